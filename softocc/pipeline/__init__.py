@@ -1,0 +1,1 @@
+"""State, contexts and queries: the API both backends share."""

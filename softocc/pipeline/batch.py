@@ -1,0 +1,151 @@
+"""Batches: one recorded command list, run as many independent jobs in one call.
+
+The per-vertex sampling pattern is thousands of tiny queries that differ only in their
+matrices.  A batch records the commands once, with the state API of a context, and takes
+per-job arrays where jobs differ: ``mvp`` of shape (J, 4, 4) and ``enabled`` (J,) per
+draw.  ``run()`` (or reading any result) executes all J jobs; each starts from a copy of
+the context's framebuffer as it is then, and none changes it.  A job's results equal those
+of the same calls made one by one on a fresh copy of the context.
+
+    b = ctx.batch(jobs=len(mvps))
+    b.clear(depth=1.0)
+    b.draw(occluders, mvp=mvps)
+    b.depth_mask = False
+    q = b.query("samples_passed")
+    with q:
+        b.draw(light, mvp=mvps)
+    counts = q.result            # (J,) int64
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .context import BaseContext, Query
+from .mesh import Mesh, as_float_array
+
+
+class Batch(BaseContext):
+    """A recorder of commands for ``jobs`` independent jobs on ``ctx``'s framebuffer size;
+    the state starts as ``ctx``'s state when the batch is made."""
+
+    def __init__(self, ctx: BaseContext, jobs: int) -> None:
+        jobs = self._check_int(jobs, "jobs")
+        if jobs < 1:
+            raise ValueError(f"a batch needs at least one job, got {jobs}")
+        super().__init__(ctx.width, ctx.height, log_queries=ctx.log_queries)
+        self.backend = ctx.backend
+        self.jobs = jobs
+        self._parent = ctx
+        self._state = ctx._state.copy()
+        self.commands: list[tuple] = []
+        self.queries: list[Query] = []
+        self._ended: list[Query] = []
+        self._ran = False
+
+    def _mesh_owner(self) -> BaseContext:
+        return self._parent
+
+    def _adopt_mesh(self, mesh: Mesh) -> None:
+        self._parent._adopt_mesh(mesh)
+
+    def _check_open(self) -> None:
+        if self._ran:
+            raise ValueError("this batch has already run; record a new batch")
+
+    def _check_mvp(self, mvp: object) -> np.ndarray | None:
+        if mvp is None:
+            return None
+        a = np.asarray(mvp)
+        if a.ndim == 3:
+            if a.shape != (self.jobs, 4, 4):
+                raise ValueError(f"per-job mvp must have shape ({self.jobs}, 4, 4), got {a.shape}")
+            return as_float_array(a, "mvp", (self.jobs, 4, 4))
+        return super()._check_mvp(mvp)
+
+    def draw(self, mesh: Mesh, mvp: object = None, color: object = (1, 1, 1, 1),
+             colors: object = None, enabled: object = None) -> None:
+        """Record a draw for every job: ``mvp`` (4, 4) shared or (J, 4, 4) per job;
+        ``enabled`` (J,) bool skips the draw in the jobs where it is False."""
+        self._check_open()
+        if enabled is None:
+            self._enabled = None
+        else:
+            e = np.asarray(enabled)
+            if e.shape != (self.jobs,) or e.dtype != bool:
+                raise ValueError(f"enabled must be a ({self.jobs},) bool array, got "
+                                 f"{e.dtype} {e.shape}")
+            self._enabled = np.ascontiguousarray(e)
+        super().draw(mesh, mvp, color, colors)
+
+    def _exec_draw(self, mesh: Mesh, mvp: np.ndarray | None, rgba: np.ndarray,
+                   vcol: np.ndarray | None) -> None:
+        self.commands.append(("draw", mesh, mvp, rgba, vcol, self._state.pack(),
+                              getattr(self, "_enabled", None)))
+        self._enabled = None
+        if self._active is not None:
+            self._active.draws += 1
+
+    def clear(self, color: object = None, depth: float | None = None,
+              stencil: int | None = None) -> None:
+        """Record a clear for every job (see BaseContext.clear)."""
+        self._check_open()
+        super().clear(color, depth, stencil)
+
+    def _exec_clear(self, rgba: np.ndarray | None, depth: float | None,
+                    stencil: int | None) -> None:
+        self.commands.append(("clear", self._state.pack(), rgba, depth, stencil))
+
+    def _begin_query(self, q: Query) -> None:
+        self._check_open()
+        super()._begin_query(q)
+
+    def _exec_query(self, q: Query, begin: bool) -> None:
+        if begin and q not in self.queries:
+            self.queries.append(q)
+        self.commands.append(("begin" if begin else "end", q))
+
+    def _exec_condition(self, q: Query | None) -> None:
+        self._check_open()
+        self.commands.append(("condition", q))
+
+    def _log(self, q: Query) -> None:
+        self._ended.append(q)  # logged after the run, when results exist
+
+    def run(self) -> None:
+        """Execute every job (once); results become readable."""
+        if self._ran:
+            return
+        if self._active is not None:
+            raise ValueError("cannot run a batch while one of its queries is active")
+        counts, frags = self._parent._run_batch(self)
+        self._ran = True
+        for slot, q in enumerate(self.queries):
+            q._count = counts[:, slot]
+            if q.record:
+                q._fragments = frags[q]
+        for q in self._ended:
+            res = q.result
+            self._parent.query_log.entries.append({
+                "index": len(self._parent.query_log),
+                "target": q.target,
+                "jobs": self.jobs,
+                "result": res.tolist(),
+                "draws": q.draws,
+            })
+
+    def _query_count(self, q: Query) -> Any:
+        self.run()
+        return q._count
+
+    def _query_available(self, q: Query) -> bool:
+        return self._ran
+
+    def __enter__(self) -> Batch:
+        return self
+
+    def __exit__(self, exc_type: object, *rest: object) -> None:
+        if exc_type is None:
+            self.run()

@@ -1,0 +1,193 @@
+"""The software backend: each command runs at once in the compiled pipeline."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..raster.draw import clear_buffers, draw_mesh
+from .context import BaseContext, Query, to_unorm8
+from .mesh import Mesh
+
+_NO_MVP = np.eye(4, dtype=np.float32)
+_NO_COLORS = np.zeros((1, 4), dtype=np.float32)
+_NO_RECORD = np.zeros((1, 1), dtype=np.uint32)
+_NO_RGBA = np.zeros(4, dtype=np.uint8)
+
+
+class SoftContext(BaseContext):
+    """A GL context emulated in software: float32 depth (DEPTH32F), 8-bit stencil, RGBA8.
+
+    Buffers start as color (0, 0, 0, 0), depth 1.0, stencil 0.
+    """
+
+    backend = "soft"
+
+    def __init__(self, width: int, height: int, log_queries: bool = False) -> None:
+        super().__init__(width, height, log_queries)
+        self._depth = np.ones((self.height, self.width), dtype=np.float32)
+        self._stencil = np.zeros((self.height, self.width), dtype=np.uint8)
+        self._color = np.zeros((self.height, self.width, 4), dtype=np.uint8)
+
+    def batch(self, jobs: int):  # noqa: ANN201 - Batch is imported lazily
+        """Start a batch of ``jobs`` independent jobs; see ``softocc.pipeline.batch.Batch``."""
+        from .batch import Batch
+
+        return Batch(self, jobs)
+
+    def _discarded(self) -> bool:
+        q = self._condition
+        return q is not None and q._count == 0
+
+    def _exec_draw(self, mesh: Mesh, mvp: np.ndarray | None, rgba: np.ndarray,
+                   vcol: np.ndarray | None) -> None:
+        if self._discarded():
+            return
+        q = self._active
+        rec = q is not None and q.record
+        passed = draw_mesh(
+            mesh.positions, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
+            _NO_COLORS if vcol is None else vcol, vcol is not None, to_unorm8(rgba),
+            self._state.pack(), self._depth, self._stencil, self._color,
+            q._fragments if rec else _NO_RECORD, rec,
+        )
+        if q is not None:
+            q._count += passed
+            self._note_draw(mesh, int(passed))
+
+    def _exec_clear(self, rgba: np.ndarray | None, depth: float | None,
+                    stencil: int | None) -> None:
+        if self._discarded():
+            return
+        which = (rgba is not None) | ((depth is not None and self._state.depth_mask) << 1)
+        which |= (stencil is not None) << 2
+        if which:
+            clear_buffers(self._state.pack(), which, _NO_RGBA if rgba is None else to_unorm8(rgba),
+                          np.float32(depth or 0.0), stencil or 0, self._depth, self._stencil,
+                          self._color)
+
+    def _exec_query(self, q: Query, begin: bool) -> None:
+        if begin:
+            q._count = 0
+            if q.record:
+                q._fragments = np.zeros((self.height, self.width), dtype=np.uint32)
+
+    def _exec_condition(self, q: Query | None) -> None:
+        pass
+
+    def _run_batch(self, batch) -> tuple[np.ndarray, dict]:  # noqa: ANN001 - Batch
+        """Encode a batch's commands as arrays and run all its jobs in one compiled call;
+        returns (counts (J, Q) int64, {query: (J, H, W) uint32 fragments})."""
+        import numba
+
+        from ..raster import execute as ex
+
+        J = batch.jobs
+        meshes: dict[int, int] = {}
+        mesh_rows, pos, tris = [], [], []
+        colspans, cols = [], []
+        mvps = [_NO_MVP[None]]
+        states: dict[int, int] = {}
+        state_rows = []
+        rgbas = [_NO_RGBA]
+        zvals = [np.float32(0.0)]
+        enables = []
+        nv = nt = nc = ne = 0
+        nm = 1
+        rec_slots: dict[Query, int] = {}
+        cmds = []
+
+        def state_index(packed: np.ndarray) -> int:
+            key = id(packed)
+            if key not in states:
+                states[key] = len(state_rows)
+                state_rows.append(packed)
+            return states[key]
+
+        slots = {q: i for i, q in enumerate(batch.queries)}
+        for cmd in batch.commands:
+            kind = cmd[0]
+            row = [0] * ex.CMD_WIDTH
+            if kind == "draw":
+                _, mesh, mvp, rgba, vcol, packed, enabled = cmd
+                if mesh.id not in meshes:
+                    meshes[mesh.id] = len(mesh_rows)
+                    mesh_rows.append((nv, nv + mesh.n_vertices, nt, nt + mesh.n_triangles))
+                    pos.append(mesh.positions)
+                    tris.append(mesh.triangles)
+                    nv += mesh.n_vertices
+                    nt += mesh.n_triangles
+                row[0] = ex.OP_DRAW
+                row[1] = meshes[mesh.id]
+                row[2] = state_index(packed)
+                if mvp is not None:
+                    m = mvp if mvp.ndim == 3 else mvp[None]
+                    row[3], row[4], row[5] = nm, int(mvp.ndim == 3), 1
+                    mvps.append(m)
+                    nm += m.shape[0]
+                row[6] = len(rgbas)
+                rgbas.append(to_unorm8(rgba))
+                row[7] = -1
+                if vcol is not None:
+                    row[7] = len(colspans)
+                    colspans.append((nc, nc + vcol.shape[0]))
+                    cols.append(vcol)
+                    nc += vcol.shape[0]
+                row[8] = -1
+                if enabled is not None:
+                    row[8] = ne
+                    enables.append(enabled.astype(np.uint8))
+                    ne += J
+            elif kind == "clear":
+                _, packed, rgba, depth, stencil = cmd
+                which = (rgba is not None) | ((depth is not None and packed[12] != 0) << 1)
+                which |= (stencil is not None) << 2
+                row[0], row[1], row[2] = ex.OP_CLEAR, state_index(packed), which
+                row[3] = len(rgbas)
+                rgbas.append(_NO_RGBA if rgba is None else to_unorm8(rgba))
+                row[4] = len(zvals)
+                zvals.append(np.float32(depth or 0.0))
+                row[5] = stencil or 0
+            elif kind in ("begin", "end"):
+                q = cmd[1]
+                row[0] = ex.OP_BEGIN if kind == "begin" else ex.OP_END
+                row[1] = slots[q]
+                row[2] = -1
+                if kind == "begin" and q.record:
+                    row[2] = rec_slots.setdefault(q, len(rec_slots))
+            else:
+                q = cmd[1]
+                row[0] = ex.OP_COND_END if q is None else ex.OP_COND_BEGIN
+                row[1] = -1 if q is None else slots[q]
+            cmds.append(row)
+
+        def cat(parts: list, shape: tuple, dtype: type) -> np.ndarray:
+            return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
+
+        results = np.zeros((J, max(1, len(slots))), dtype=np.int64)
+        frags = np.zeros((J, len(rec_slots), self.height, self.width) if rec_slots
+                         else (1, 1, 1, 1), dtype=np.uint32)
+        workers = max(1, min(J, numba.get_num_threads()))
+        ex.run_jobs(
+            J, workers, np.array(cmds, dtype=np.int64).reshape(-1, ex.CMD_WIDTH),
+            np.array(mesh_rows, dtype=np.int64).reshape(-1, 4),
+            cat(pos, (0, 4), np.float32), cat(tris, (0, 3), np.int32),
+            np.array(colspans, dtype=np.int64).reshape(-1, 2), cat(cols, (1, 4), np.float32),
+            np.ascontiguousarray(np.concatenate(mvps)), np.array(state_rows, np.int32).reshape(
+                -1, len(self._state.pack())),
+            np.array(rgbas, dtype=np.uint8), np.array(zvals, dtype=np.float32),
+            cat(enables, (1,), np.uint8), self._depth, self._stencil, self._color,
+            results, frags,
+        )
+        return results, {q: frags[:, k] for q, k in rec_slots.items()}
+
+    def read_color(self) -> np.ndarray:
+        """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order)."""
+        return self._color.copy()
+
+    def read_depth(self) -> np.ndarray:
+        """Return the depth buffer, (H, W) float32 window depth in [0, 1], row 0 = bottom."""
+        return self._depth.copy()
+
+    def read_stencil(self) -> np.ndarray:
+        """Return the stencil buffer, (H, W) uint8, row 0 = bottom."""
+        return self._stencil.copy()

@@ -1,0 +1,229 @@
+"""The one description of GL fragment state that both backends share.
+
+State is kept as a small Python object with validated setters; ``pack()`` turns it into
+the int32 vector the compiled kernels read (layout below), so a draw carries a snapshot of
+exactly the state it ran under.  Names are GL's, spelled as plain strings (moderngl style).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Comparison functions, shared by depth and stencil (GL's glDepthFunc / glStencilFunc).
+FUNCS: dict[str, int] = {
+    "never": 0,
+    "<": 1,
+    "==": 2,
+    "<=": 3,
+    ">": 4,
+    "!=": 5,
+    ">=": 6,
+    "always": 7,
+}
+FUNC_ALIASES: dict[str, str] = {
+    "less": "<",
+    "equal": "==",
+    "lequal": "<=",
+    "greater": ">",
+    "notequal": "!=",
+    "gequal": ">=",
+}
+STENCIL_OPS: dict[str, int] = {
+    "keep": 0,
+    "zero": 1,
+    "replace": 2,
+    "incr": 3,
+    "incr_wrap": 4,
+    "decr": 5,
+    "decr_wrap": 6,
+    "invert": 7,
+}
+CULL_MODES: dict[str | None, int] = {None: 0, "back": 1, "front": 2, "front_and_back": 3}
+FRONT_FACES: dict[str, int] = {"ccw": 0, "cw": 1}
+FACES = ("front", "back", "front_and_back")
+
+# Largest framebuffer side: GL_MAX_VIEWPORT_DIMS / GL_MAX_RENDERBUFFER_SIZE on llvmpipe.
+MAX_SIZE = 16384
+
+# Packed state layout (int32 indices).
+S_VP = 0  # viewport x, y, w, h: 0..3
+S_SCISSOR_ON = 4
+S_SC = 5  # scissor x, y, w, h: 5..8
+S_COLOR_MASK = 9  # bit 0 = r, 1 = g, 2 = b, 3 = a
+S_DEPTH_TEST = 10
+S_DEPTH_FUNC = 11
+S_DEPTH_MASK = 12
+S_STENCIL_TEST = 13
+S_FRONT = 14  # func, ref, value mask, write mask, sfail, dpfail, dppass: 14..20
+S_BACK = 21  # same for back faces: 21..27
+S_CULL = 28
+S_FRONT_FACE = 29
+NSTATE = 30
+# Offsets inside a face's stencil block.
+ST_FUNC, ST_REF, ST_MASK, ST_WMASK, ST_SFAIL, ST_DPFAIL, ST_DPPASS = range(7)
+
+
+def func_code(name: str, what: str) -> int:
+    """Return the kernel code of a comparison function name; ValueError if unknown."""
+    if not isinstance(name, str):
+        raise ValueError(f"{what} must be a string such as '<' or 'always', not {name!r}")
+    key = FUNC_ALIASES.get(name.lower(), name.lower())
+    if key not in FUNCS:
+        raise ValueError(f"unknown {what} {name!r}; expected one of {sorted(FUNCS)}")
+    return FUNCS[key]
+
+
+def op_code(name: str) -> int:
+    """Return the kernel code of a stencil operation name; ValueError if unknown."""
+    if not isinstance(name, str) or name.lower() not in STENCIL_OPS:
+        raise ValueError(f"unknown stencil op {name!r}; expected one of {list(STENCIL_OPS)}")
+    return STENCIL_OPS[name.lower()]
+
+
+def check_rect(value: object, what: str) -> tuple[int, int, int, int]:
+    """Validate an (x, y, w, h) rectangle of integers; w, h >= 0 (GL: INVALID_VALUE otherwise)."""
+    try:
+        items = tuple(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise ValueError(f"{what} must be (x, y, w, h), not {value!r}") from None
+    if len(items) != 4:
+        raise ValueError(f"{what} must have 4 integers (x, y, w, h), got {len(items)}")
+    out = []
+    for v in items:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise ValueError(f"{what} must hold integers, got {v!r}")
+        out.append(int(v))
+    x, y, w, h = out
+    if w < 0 or h < 0:
+        raise ValueError(f"{what} width and height must be >= 0, got {w}x{h}")
+    if max(abs(x), abs(y), w, h) > 4 * MAX_SIZE:
+        raise ValueError(f"{what} {tuple(out)} is out of range (|values| <= {4 * MAX_SIZE})")
+    return x, y, w, h
+
+
+@dataclass
+class StencilFace:
+    """Stencil state of one face (glStencilFuncSeparate / glStencilOpSeparate / mask)."""
+
+    func: str = "always"
+    ref: int = 0
+    mask: int = 0xFF
+    write_mask: int = 0xFF
+    sfail: str = "keep"
+    dpfail: str = "keep"
+    dppass: str = "keep"
+
+    def __setattr__(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)
+        parent = self.__dict__.get("_parent")
+        if parent is not None:
+            parent._packed = None
+
+    def describe(self) -> dict:
+        """Return this face's state as plain values."""
+        return {k: v for k, v in vars(self).items() if not k.startswith("_")}
+
+    def pack(self) -> list[int]:
+        """Return the 7 ints of this face's block in the packed state vector."""
+        # GL clamps the reference to [0, 2^bits - 1] when it is used.
+        ref = min(max(self.ref, 0), 0xFF)
+        return [
+            func_code(self.func, "stencil func"),
+            ref,
+            self.mask & 0xFF,
+            self.write_mask & 0xFF,
+            op_code(self.sfail),
+            op_code(self.dpfail),
+            op_code(self.dppass),
+        ]
+
+
+@dataclass
+class GLState:
+    """GL fragment state as an occlusion-query user touches it (not a shader VM)."""
+
+    width: int
+    height: int
+    viewport: tuple[int, int, int, int] = (0, 0, 0, 0)
+    scissor: tuple[int, int, int, int] | None = None
+    color_mask: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    depth_test: bool = False
+    depth_func: str = "<"
+    depth_mask: bool = True
+    stencil_test: bool = False
+    front: StencilFace = field(default_factory=StencilFace)
+    back: StencilFace = field(default_factory=StencilFace)
+    cull_face: str | None = None
+    front_face: str = "ccw"
+
+    def __post_init__(self) -> None:
+        if self.viewport == (0, 0, 0, 0):
+            self.viewport = (0, 0, self.width, self.height)
+        self.front._parent = self
+        self.back._parent = self
+
+    def __setattr__(self, name: str, value: object) -> None:
+        # Any change invalidates the packed vector, so pack() runs once per state change.
+        object.__setattr__(self, name, value)
+        if name != "_packed":
+            object.__setattr__(self, "_packed", None)
+
+    def copy(self) -> GLState:
+        """Return an independent deep copy."""
+        twin = copy.deepcopy(self)
+        twin.front._parent = twin
+        twin.back._parent = twin
+        return twin
+
+    def faces(self, face: str) -> list[StencilFace]:
+        """Return the stencil face blocks that ``face`` names."""
+        if face == "front":
+            return [self.front]
+        if face == "back":
+            return [self.back]
+        if face == "front_and_back":
+            return [self.front, self.back]
+        raise ValueError(f"unknown face {face!r}; expected one of {FACES}")
+
+    def pack(self) -> np.ndarray:
+        """Return the (NSTATE,) int32 vector the kernels read (cached until a change; do
+        not modify it)."""
+        if self.__dict__.get("_packed") is None:
+            self._packed = self._pack()
+        return self._packed
+
+    def _pack(self) -> np.ndarray:
+        s = np.zeros(NSTATE, dtype=np.int32)
+        s[S_VP : S_VP + 4] = self.viewport
+        if self.scissor is not None:
+            s[S_SCISSOR_ON] = 1
+            s[S_SC : S_SC + 4] = self.scissor
+        s[S_COLOR_MASK] = sum(1 << i for i, on in enumerate(self.color_mask) if on)
+        s[S_DEPTH_TEST] = int(self.depth_test)
+        s[S_DEPTH_FUNC] = func_code(self.depth_func, "depth func")
+        s[S_DEPTH_MASK] = int(self.depth_mask)
+        s[S_STENCIL_TEST] = int(self.stencil_test)
+        s[S_FRONT : S_FRONT + 7] = self.front.pack()
+        s[S_BACK : S_BACK + 7] = self.back.pack()
+        s[S_CULL] = CULL_MODES[self.cull_face]
+        s[S_FRONT_FACE] = FRONT_FACES[self.front_face]
+        return s
+
+    def describe(self) -> dict:
+        """Return the state as plain JSON-able values (for the query log)."""
+        return {
+            "viewport": list(self.viewport),
+            "scissor": None if self.scissor is None else list(self.scissor),
+            "color_mask": list(self.color_mask),
+            "depth_test": self.depth_test,
+            "depth_func": self.depth_func,
+            "depth_mask": self.depth_mask,
+            "stencil_test": self.stencil_test,
+            "stencil_front": self.front.describe(),
+            "stencil_back": self.back.describe(),
+            "cull_face": self.cull_face,
+            "front_face": self.front_face,
+        }

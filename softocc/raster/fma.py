@@ -1,0 +1,32 @@
+"""A correctly rounded float32 fused multiply-add for the kernels (LLVM's llvm.fma.f32).
+
+llvmpipe applies the viewport transform to the vertices a shader emits with a fused
+multiply-add on CPUs that have one (every x86-64 CPU with AVX2); ``fma32`` gives the same
+bits on every machine, with or without the instruction, because fma is defined as the
+exact a*b + c rounded once.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+
+@intrinsic
+def _fma_f32(typingctx, a, b, c):  # noqa: ANN001, ANN202 - numba intrinsic signature
+    sig = types.float32(types.float32, types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        f32 = ir.FloatType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [f32], ir.FunctionType(f32, [f32] * 3))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def fma32(a, b, c):  # noqa: ANN001, ANN201 - numba scalar
+    """Return float32(a * b + c) rounded once (a, b, c float32)."""
+    return _fma_f32(nb.float32(a), nb.float32(b), nb.float32(c))
