@@ -41,8 +41,10 @@ class Batch(BaseContext):
         self._parent = ctx
         self._state = ctx._state.copy()
         self.commands: list[tuple] = []
-        self.queries: list[Query] = []
-        self._ended: list[Query] = []
+        # One result slot per begin, so that a query begun twice keeps both results.
+        self.slots: list[Query] = []
+        self._slot: dict[Query, int] = {}
+        self._ended: list[tuple[Query, int, list]] = []
         self._ran = False
 
     def _mesh_owner(self) -> BaseContext:
@@ -85,8 +87,7 @@ class Batch(BaseContext):
         self.commands.append(("draw", mesh, mvp, rgba, vcol, self._state.pack(),
                               getattr(self, "_enabled", None)))
         self._enabled = None
-        if self._active is not None:
-            self._active.draws += 1
+        self._note_draw(mesh, None)
 
     def clear(self, color: object = None, depth: float | None = None,
               stencil: int | None = None) -> None:
@@ -103,37 +104,41 @@ class Batch(BaseContext):
         super()._begin_query(q)
 
     def _exec_query(self, q: Query, begin: bool) -> None:
-        if begin and q not in self.queries:
-            self.queries.append(q)
-        self.commands.append(("begin" if begin else "end", q))
+        if begin:
+            self._slot[q] = len(self.slots)
+            self.slots.append(q)
+        self.commands.append(("begin" if begin else "end", q, self._slot[q]))
 
     def _exec_condition(self, q: Query | None) -> None:
         self._check_open()
-        self.commands.append(("condition", q))
+        self.commands.append(("condition", q, None if q is None else self._slot[q]))
 
     def _log(self, q: Query) -> None:
-        self._ended.append(q)  # logged after the run, when results exist
+        # Logged after the run, when results exist.
+        self._ended.append((q, self._slot[q], q._log_draws))
 
     def run(self) -> None:
-        """Execute every job (once); results become readable."""
+        """Execute every job (once); results become readable.  The backend's
+        ``_run_batch(batch)`` returns (counts (J, len(slots)) int64, {slot: (J, H, W)
+        uint32 fragments of recording queries})."""
         if self._ran:
             return
         if self._active is not None:
             raise ValueError("cannot run a batch while one of its queries is active")
         counts, frags = self._parent._run_batch(self)
         self._ran = True
-        for slot, q in enumerate(self.queries):
+        for q, slot in self._slot.items():  # each query's latest begin
             q._count = counts[:, slot]
             if q.record:
-                q._fragments = frags[q]
-        for q in self._ended:
-            res = q.result
+                q._fragments = frags[slot]
+        for q, slot, draws in self._ended:
+            res = counts[:, slot] if q.target == "samples_passed" else counts[:, slot] > 0
             self._parent.query_log.entries.append({
                 "index": len(self._parent.query_log),
                 "target": q.target,
                 "jobs": self.jobs,
                 "result": res.tolist(),
-                "draws": q.draws,
+                "draws": draws,
             })
 
     def _query_count(self, q: Query) -> Any:

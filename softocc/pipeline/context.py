@@ -46,9 +46,19 @@ def check_size(width: object, height: object) -> tuple[int, int]:
 
 
 def to_unorm8(rgba: np.ndarray) -> np.ndarray:
-    """Float RGBA -> uint8 as GL stores it in an RGBA8 buffer: round(clamp(c, 0, 1) * 255)."""
-    c = np.clip(rgba.astype(np.float64), 0.0, 1.0)
-    return np.floor(c * 255.0 + 0.5).astype(np.uint8)
+    """Float RGBA -> uint8 as llvmpipe stores it in an RGBA8 buffer:
+    round-half-even(float32(clamp(c, 0, 1) * 255))."""
+    key = rgba.tobytes()
+    out = _UNORM8.get(key)
+    if out is None:
+        c = np.clip(rgba.astype(np.float32), np.float32(0.0), np.float32(1.0))
+        out = np.rint(c * np.float32(255.0)).astype(np.uint8)
+        if len(_UNORM8) < 4096:
+            _UNORM8[key] = out
+    return out
+
+
+_UNORM8: dict[bytes, np.ndarray] = {}
 
 
 class Query:
@@ -299,7 +309,7 @@ class BaseContext:
 
     @cull_face.setter
     def cull_face(self, value: str | None) -> None:
-        if value not in CULL_MODES:
+        if not isinstance(value, (str, type(None))) or value not in CULL_MODES:
             raise ValueError(f"unknown cull_face {value!r}; expected one of {list(CULL_MODES)}")
         self._state.cull_face = value
 
@@ -310,7 +320,7 @@ class BaseContext:
 
     @front_face.setter
     def front_face(self, value: str) -> None:
-        if value not in FRONT_FACES:
+        if not isinstance(value, str) or value not in FRONT_FACES:
             raise ValueError(f"unknown front_face {value!r}; expected 'ccw' or 'cw'")
         self._state.front_face = value
 
@@ -384,7 +394,8 @@ class BaseContext:
             if not np.isfinite(depth):
                 raise ValueError(f"clear depth must be finite, got {depth!r}")
             z = float(np.float32(min(max(float(depth), 0.0), 1.0)))  # glClearDepth clamps
-        s = None if stencil is None else self._check_int(stencil, "clear stencil")
+        # glClearStencil keeps the low bits that fit the stencil buffer.
+        s = None if stencil is None else self._check_int(stencil, "clear stencil") & 0xFF
         self._exec_clear(rgba, z, s)
 
     def _begin_query(self, q: Query) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
+import math
 
 import numpy as np
 
@@ -19,7 +21,9 @@ def as_float_array(value: object, what: str, shape: tuple) -> np.ndarray:
     or raise ValueError naming what is wrong: shape, dtype, NaN or infinity."""
     a = np.asarray(value)
     _numeric(a, what)
-    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape, strict=True)):
+    if a.ndim != len(shape) or any(
+        s is not None and s != d for s, d in zip(shape, a.shape, strict=True)
+    ):
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
         raise ValueError(f"{what} must have shape {want}, got {a.shape}")
     with np.errstate(over="ignore", invalid="ignore"):
@@ -32,12 +36,34 @@ def as_float_array(value: object, what: str, shape: tuple) -> np.ndarray:
 
 def as_matrix(value: object, what: str = "mvp") -> np.ndarray:
     """Validate a 4x4 matrix (clip = M @ [x, y, z, 1]) and return it as float32."""
+    if (type(value) is np.ndarray and value.dtype == np.float32 and value.shape == (4, 4)
+            and value.flags.c_contiguous):
+        # The per-query hot path: only finiteness to check (a float64 sum cannot overflow
+        # for float32 entries, and NaN or infinity propagate into it).
+        if math.isfinite(value.sum(dtype=np.float64)):
+            return value
     return as_float_array(value, what, (4, 4))
+
+
+@functools.lru_cache(maxsize=256)
+def _rgba_cached(value: tuple, what: str) -> np.ndarray:
+    out = _as_rgba(value, what)
+    out.flags.writeable = False
+    return out
 
 
 def as_rgba(value: object, what: str = "color") -> np.ndarray:
     """Validate an RGB or RGBA color of floats in any range and return (4,) float32
     (alpha 1 when only three components are given)."""
+    if type(value) is tuple:
+        try:
+            return _rgba_cached(value, what)
+        except TypeError:  # unhashable items: validate without the cache
+            pass
+    return _as_rgba(value, what)
+
+
+def _as_rgba(value: object, what: str) -> np.ndarray:
     a = np.asarray(value)
     if a.ndim != 1 or a.shape[0] not in (3, 4):
         raise ValueError(f"{what} must be 3 or 4 numbers (RGBA), got {value!r}")

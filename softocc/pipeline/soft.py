@@ -76,7 +76,7 @@ class SoftContext(BaseContext):
 
     def _run_batch(self, batch) -> tuple[np.ndarray, dict]:  # noqa: ANN001 - Batch
         """Encode a batch's commands as arrays and run all its jobs in one compiled call;
-        returns (counts (J, Q) int64, {query: (J, H, W) uint32 fragments})."""
+        returns (counts (J, slots) int64, {slot: (J, H, W) uint32 fragments})."""
         import numba
 
         from ..raster import execute as ex
@@ -93,7 +93,7 @@ class SoftContext(BaseContext):
         enables = []
         nv = nt = nc = ne = 0
         nm = 1
-        rec_slots: dict[Query, int] = {}
+        rec_slots: dict[int, int] = {}
         cmds = []
 
         def state_index(packed: np.ndarray) -> int:
@@ -103,7 +103,6 @@ class SoftContext(BaseContext):
                 state_rows.append(packed)
             return states[key]
 
-        slots = {q: i for i, q in enumerate(batch.queries)}
         for cmd in batch.commands:
             kind = cmd[0]
             row = [0] * ex.CMD_WIDTH
@@ -148,22 +147,22 @@ class SoftContext(BaseContext):
                 zvals.append(np.float32(depth or 0.0))
                 row[5] = stencil or 0
             elif kind in ("begin", "end"):
-                q = cmd[1]
+                _, q, slot = cmd
                 row[0] = ex.OP_BEGIN if kind == "begin" else ex.OP_END
-                row[1] = slots[q]
+                row[1] = slot
                 row[2] = -1
                 if kind == "begin" and q.record:
-                    row[2] = rec_slots.setdefault(q, len(rec_slots))
+                    row[2] = rec_slots.setdefault(slot, len(rec_slots))
             else:
-                q = cmd[1]
+                _, q, slot = cmd
                 row[0] = ex.OP_COND_END if q is None else ex.OP_COND_BEGIN
-                row[1] = -1 if q is None else slots[q]
+                row[1] = -1 if q is None else slot
             cmds.append(row)
 
         def cat(parts: list, shape: tuple, dtype: type) -> np.ndarray:
             return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
 
-        results = np.zeros((J, max(1, len(slots))), dtype=np.int64)
+        results = np.zeros((J, max(1, len(batch.slots))), dtype=np.int64)
         frags = np.zeros((J, len(rec_slots), self.height, self.width) if rec_slots
                          else (1, 1, 1, 1), dtype=np.uint32)
         workers = max(1, min(J, numba.get_num_threads()))
@@ -178,7 +177,7 @@ class SoftContext(BaseContext):
             cat(enables, (1,), np.uint8), self._depth, self._stencil, self._color,
             results, frags,
         )
-        return results, {q: frags[:, k] for q, k in rec_slots.items()}
+        return results, {slot: frags[:, k] for slot, k in rec_slots.items()}
 
     def read_color(self) -> np.ndarray:
         """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order)."""

@@ -48,6 +48,9 @@ FACES = ("front", "back", "front_and_back")
 # Largest framebuffer side: GL_MAX_VIEWPORT_DIMS / GL_MAX_RENDERBUFFER_SIZE on llvmpipe.
 MAX_SIZE = 16384
 
+# Packed vectors by value, shared by every context (never written after creation).
+_PACKED: dict[tuple, np.ndarray] = {}
+
 # Packed state layout (int32 indices).
 S_VP = 0  # viewport x, y, w, h: 0..3
 S_SCISSOR_ON = 4
@@ -196,21 +199,33 @@ class GLState:
         return self._packed
 
     def _pack(self) -> np.ndarray:
-        s = np.zeros(NSTATE, dtype=np.int32)
-        s[S_VP : S_VP + 4] = self.viewport
-        if self.scissor is not None:
-            s[S_SCISSOR_ON] = 1
-            s[S_SC : S_SC + 4] = self.scissor
-        s[S_COLOR_MASK] = sum(1 << i for i, on in enumerate(self.color_mask) if on)
-        s[S_DEPTH_TEST] = int(self.depth_test)
-        s[S_DEPTH_FUNC] = func_code(self.depth_func, "depth func")
-        s[S_DEPTH_MASK] = int(self.depth_mask)
-        s[S_STENCIL_TEST] = int(self.stencil_test)
-        s[S_FRONT : S_FRONT + 7] = self.front.pack()
-        s[S_BACK : S_BACK + 7] = self.back.pack()
-        s[S_CULL] = CULL_MODES[self.cull_face]
-        s[S_FRONT_FACE] = FRONT_FACES[self.front_face]
-        return s
+        f, b = self.front, self.back
+        key = (self.viewport, self.scissor, self.color_mask, self.depth_test, self.depth_func,
+               self.depth_mask, self.stencil_test, f.func, f.ref, f.mask, f.write_mask, f.sfail,
+               f.dpfail, f.dppass, b.func, b.ref, b.mask, b.write_mask, b.sfail, b.dpfail,
+               b.dppass, self.cull_face, self.front_face)
+        # Toggling state back and forth (depth writes on for occluders, off for the light)
+        # reuses the vectors already made; nothing writes to them, so commands keep them.
+        packed = _PACKED.get(key)
+        if packed is None:
+            sc = self.scissor
+            packed = np.array([
+                *self.viewport,
+                0 if sc is None else 1,
+                *((0, 0, 0, 0) if sc is None else sc),
+                sum(1 << i for i, on in enumerate(self.color_mask) if on),
+                int(self.depth_test),
+                func_code(self.depth_func, "depth func"),
+                int(self.depth_mask),
+                int(self.stencil_test),
+                *f.pack(),
+                *b.pack(),
+                CULL_MODES[self.cull_face],
+                FRONT_FACES[self.front_face],
+            ], dtype=np.int32)
+            if len(_PACKED) < 4096:
+                _PACKED[key] = packed
+        return packed
 
     def describe(self) -> dict:
         """Return the state as plain JSON-able values (for the query log)."""

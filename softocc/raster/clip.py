@@ -25,14 +25,21 @@ ORIGINAL = 8
 MAX_POLY = 4 + N_PLANES
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def copy_vertex(src: np.ndarray, i: int, dst: np.ndarray, j: int) -> None:
+    """dst[j] = src[i], element by element (no temporary array views)."""
+    for k in range(NATTR):
+        dst[j, k] = src[i, k]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def _interp(src: np.ndarray, a: int, b: int, t: np.float32, dst: np.ndarray, m: int) -> None:
     for k in range(ORIGINAL):
         dst[m, k] = src[a, k] + t * (src[b, k] - src[a, k])
     dst[m, ORIGINAL] = 0.0
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def clip_polygon(poly: np.ndarray, n: int, planes: int, tmp: np.ndarray) -> int:
     """Clip the ``n``-vertex polygon in ``poly`` (MAX_POLY, NATTR) float32 against the
     planes whose bits are set in ``planes``; returns the new vertex count (< 3: nothing).
@@ -46,7 +53,7 @@ def clip_polygon(poly: np.ndarray, n: int, planes: int, tmp: np.ndarray) -> int:
             break
         if not (planes >> p) & 1:
             continue
-        src[n] = src[0]  # walk the closing edge last, without rotating the vertex list
+        copy_vertex(src, 0, src, n)  # walk the closing edge last, without rotating the list
         dprev = plane_distance(p, src[0, 0], src[0, 1], src[0, 2], src[0, 3])
         if not np.isfinite(dprev):
             return 0
@@ -56,7 +63,7 @@ def clip_polygon(poly: np.ndarray, n: int, planes: int, tmp: np.ndarray) -> int:
             if not np.isfinite(d):
                 return 0
             if dprev >= 0:
-                dst[m] = src[i - 1]
+                copy_vertex(src, i - 1, dst, m)
                 m += 1
                 crossing = d < 0
             else:
@@ -83,5 +90,5 @@ def clip_polygon(poly: np.ndarray, n: int, planes: int, tmp: np.ndarray) -> int:
             return 0
     if src is not poly:
         for i in range(n):
-            poly[i] = src[i]
+            copy_vertex(src, i, poly, i)
     return n

@@ -11,13 +11,42 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..pipeline.state import S_COLOR_MASK, S_FRONT, S_SC, S_SCISSOR_ON, S_VP, ST_WMASK
+from ..pipeline.state import (
+    S_COLOR_MASK,
+    S_CULL,
+    S_FRONT,
+    S_FRONT_FACE,
+    S_SC,
+    S_SCISSOR_ON,
+    S_VP,
+    ST_WMASK,
+)
 from .clip import MAX_POLY, NATTR, ORIGINAL, clip_polygon
-from .setup import NWIN, raster_triangle, to_window
+from .fragment import F_BARY, F_COL, NFSETUP
+from .setup import I_FACE, NISETUP, NWIN, raster_triangles, setup_triangle, to_window
 from .transform import OUT_NAN, outcodes, transform_vertices
 
+# Set-up triangles per rasterization chunk: small enough to stay in L1/L2 cache.
+CHUNK = 256
 
-@nb.njit(cache=True, nogil=True)
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def drawable_rect(st: np.ndarray, fbw: int, fbh: int) -> tuple:
+    """The pixels a draw may touch: framebuffer, viewport and scissor box intersected, as
+    inclusive (x0, y0, x1, y1)."""
+    x0 = max(0, st[S_VP])
+    y0 = max(0, st[S_VP + 1])
+    x1 = min(fbw, st[S_VP] + st[S_VP + 2]) - 1
+    y1 = min(fbh, st[S_VP + 1] + st[S_VP + 3]) - 1
+    if st[S_SCISSOR_ON] != 0:
+        x0 = max(x0, st[S_SC])
+        y0 = max(y0, st[S_SC + 1])
+        x1 = min(x1, st[S_SC] + st[S_SC + 2] - 1)
+        y1 = min(y1, st[S_SC + 1] + st[S_SC + 3] - 1)
+    return x0, y0, x1, y1
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
               vcol: np.ndarray, interp: bool, rgba: np.ndarray, st: np.ndarray,
               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
@@ -32,32 +61,41 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     fbh, fbw = depth.shape
     vw = st[S_VP + 2]
     vh = st[S_VP + 3]
-    if vw <= 0 or vh <= 0 or tris.shape[0] == 0:
+    rect = drawable_rect(st, fbw, fbh)
+    if vw <= 0 or vh <= 0 or tris.shape[0] == 0 or rect[0] > rect[2] or rect[1] > rect[3]:
         return 0
     hw = np.float32(vw * 0.5)
     hh = np.float32(vh * 0.5)
     cx = np.float32(st[S_VP] + vw * 0.5)
     cy = np.float32(st[S_VP + 1] + vh * 0.5)
+    cull = st[S_CULL]
+    ccw_front = st[S_FRONT_FACE] == 0
 
+    # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
     n = pos.shape[0]
     clip = np.empty((n, 4), dtype=np.float32)
     transform_vertices(pos, mvp, has_mvp, clip)
     codes = np.empty(n, dtype=np.int32)
     outcodes(clip, codes)
-    # Window coordinates of every vertex inside the clip volume (shared by its triangles).
     win = np.empty((n + MAX_POLY, NWIN), dtype=np.float64)
     for v in range(n):
         if codes[v] == 0:
-            to_window(clip[v, 0], clip[v, 1], clip[v, 2], clip[v, 3], hw, hh, cx, cy, True,
-                      win, v)
-
+            r = to_window(clip[v, 0], clip[v, 1], clip[v, 2], clip[v, 3], hw, hh, cx, cy, True)
+            for j in range(NWIN):
+                win[v, j] = r[j]
     poly = np.empty((MAX_POLY, NATTR), dtype=np.float32)
     tmp = np.empty((MAX_POLY, NATTR), dtype=np.float32)
     pcol = np.empty((n + MAX_POLY, 4), dtype=np.float32) if interp else vcol
     if interp:
-        pcol[:n] = vcol
-    bary = np.empty((3, 3), dtype=np.float64)
-    tcol = np.empty((3, 4), dtype=np.float32)
+        for v in range(n):
+            for j in range(4):
+                pcol[v, j] = vcol[v, j]
+
+    # Setup: set-up triangles are rasterized in chunks, in order, as GL draws them.
+    chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
+    isetup = np.empty((chunk, NISETUP), dtype=np.int64)
+    fsetup = np.empty((chunk, NFSETUP), dtype=np.float64)
+    nset = 0
     count = 0
     for t in range(tris.shape[0]):
         a = tris[t, 0]
@@ -68,33 +106,75 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
         cc = codes[c]
         if (ca & cb & cc) or ((ca | cb | cc) & OUT_NAN):
             continue  # entirely outside one plane, or not a number
-        if (ca | cb | cc) == 0:
-            count += raster_triangle(win, a, b, c, pcol, interp, st, fbw, fbh, depth, stencil,
-                                     color, rgba, record, rec_on, bary, tcol)
-            continue
-        # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
-        for i in range(3):
-            v = (a, b, c)[i]
-            for k in range(4):
-                poly[i, k] = clip[v, k]
-            for k in range(4):
-                poly[i, 4 + k] = vcol[v, k] if interp else np.float32(0.0)
-            poly[i, ORIGINAL] = 1.0
-        m = clip_polygon(poly, 3, ca | cb | cc, tmp)
-        for i in range(m):
-            to_window(poly[i, 0], poly[i, 1], poly[i, 2], poly[i, 3], hw, hh, cx, cy,
-                      poly[i, ORIGINAL] != 0, win, n + i)
+        n_tri = 1
+        if (ca | cb | cc) != 0:
+            # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
+            for i in range(3):
+                v = (a, b, c)[i]
+                for j in range(4):
+                    poly[i, j] = clip[v, j]
+                    poly[i, 4 + j] = vcol[v, j] if interp else np.float32(0.0)
+                poly[i, ORIGINAL] = 1.0
+            m = clip_polygon(poly, 3, ca | cb | cc, tmp)
+            for i in range(m):
+                r = to_window(poly[i, 0], poly[i, 1], poly[i, 2], poly[i, 3], hw, hh, cx, cy,
+                              poly[i, ORIGINAL] != 0)
+                for j in range(NWIN):
+                    win[n + i, j] = r[j]
+                if interp:
+                    for j in range(4):
+                        pcol[n + i, j] = poly[i, 4 + j]
+            n_tri = m - 2
+        for i in range(n_tri):
+            if (ca | cb | cc) != 0:
+                # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
+                a, b, c = n + i + 1, n + i + 2, n
+            w0 = (win[a, 0], win[a, 1], win[a, 2], win[a, 3], win[a, 4], win[a, 5])
+            w1 = (win[b, 0], win[b, 1], win[b, 2], win[b, 3], win[b, 4], win[b, 5])
+            w2 = (win[c, 0], win[c, 1], win[c, 2], win[c, 3], win[c, 4], win[c, 5])
+            ok, swapped, front, ints, floats = setup_triangle(w0, w1, w2, cull, ccw_front, rect)
+            if not ok:
+                continue
+            for j in range(13):
+                isetup[nset, j] = ints[j]
+            isetup[nset, I_FACE] = 1 if front else 0
+            for j in range(3):
+                fsetup[nset, j] = floats[j]
             if interp:
-                for k in range(4):
-                    pcol[n + i, k] = poly[i, 4 + k]
-        # The clipped polygon as a fan, each triangle (v[i-1], v[i], v[0]) as Mesa emits it.
-        for i in range(2, m):
-            count += raster_triangle(win, n + i - 1, n + i, n, pcol, interp, st, fbw, fbh,
-                                     depth, stencil, color, rgba, record, rec_on, bary, tcol)
+                if swapped:
+                    b, c = c, b
+                set_color_planes(fsetup, nset, ints, (win[a, 5], win[b, 5], win[c, 5]),
+                                 pcol, (a, b, c))
+            nset += 1
+        if nset > chunk - (MAX_POLY - 2):
+            count += raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color,
+                                      rgba, record, rec_on)
+            nset = 0
+    if nset:
+        count += raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
+                                  record, rec_on)
     return count
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def set_color_planes(fsetup: np.ndarray, k: int, ints: tuple, qs: tuple, pcol: np.ndarray,
+                     ids: tuple) -> None:
+    """Store triangle ``k``'s barycentric planes over w and its vertex colors, for
+    perspective-correct interpolation: vertex e's weight at pixel (x, y) is its edge
+    function (without the fill-rule bias) times 1/w_e; the pixel normalises the sum, so the
+    common factor 1/area drops out."""
+    for e in range(3):
+        A = ints[3 * e]
+        B = ints[3 * e + 1]
+        C = ints[3 * e + 2] - (1 if (A > 0 or (A == 0 and B > 0)) else 0)
+        fsetup[k, F_BARY + 3 * e] = 256.0 * float(A) * qs[e]
+        fsetup[k, F_BARY + 3 * e + 1] = 256.0 * float(B) * qs[e]
+        fsetup[k, F_BARY + 3 * e + 2] = float(C) * qs[e]
+        for ch in range(4):
+            fsetup[k, F_COL + 4 * e + ch] = pcol[ids[e], ch]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32, sval: int,
                   depth: np.ndarray, stencil: np.ndarray, color: np.ndarray) -> None:
     """glClear: ``which`` bit 0 color, 1 depth, 2 stencil; honours the scissor box, the

@@ -25,7 +25,7 @@ OP_COND_END = 5
 CMD_WIDTH = 9
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris: np.ndarray,
             colspans: np.ndarray, cols: np.ndarray, mvps: np.ndarray, states: np.ndarray,
             rgbas: np.ndarray, zvals: np.ndarray, enables: np.ndarray, depth: np.ndarray,
@@ -76,7 +76,7 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             skip = False
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              pos: np.ndarray, tris: np.ndarray, colspans: np.ndarray, cols: np.ndarray,
              mvps: np.ndarray, states: np.ndarray, rgbas: np.ndarray, zvals: np.ndarray,

@@ -26,7 +26,7 @@ def _fma_f32(typingctx, a, b, c):  # noqa: ANN001, ANN202 - numba intrinsic sign
     return sig, codegen
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True)
 def fma32(a, b, c):  # noqa: ANN001, ANN201 - numba scalar
     """Return float32(a * b + c) rounded once (a, b, c float32)."""
     return _fma_f32(nb.float32(a), nb.float32(b), nb.float32(c))

@@ -19,33 +19,52 @@ import numpy as np
 
 from ..pipeline.state import (
     S_BACK,
-    S_CULL,
+    S_COLOR_MASK,
+    S_DEPTH_FUNC,
+    S_DEPTH_MASK,
+    S_DEPTH_TEST,
     S_FRONT,
-    S_FRONT_FACE,
-    S_SC,
-    S_SCISSOR_ON,
-    S_VP,
+    S_STENCIL_TEST,
+    ST_DPFAIL,
+    ST_DPPASS,
+    ST_FUNC,
+    ST_MASK,
+    ST_REF,
+    ST_SFAIL,
+    ST_WMASK,
 )
 from .fma import fma32
-from .fragment import shade_span
+from .fragment import (
+    F_A0,
+    F_DZDX,
+    F_DZDY,
+    fragment_depth,
+    fragment_tests,
+    interpolate_color,
+    to_unorm8,
+)
 
 # Window-vertex record: X, Y (subpixels: exact integers stored in float64), then the
 # unsnapped float32 window x, y, z, and 1/w.
-WX, WY, FX, FY, FZ, WQ = 0, 1, 2, 3, 4, 5
 NWIN = 6
+# A triangle's integer setup record: three edges (A, B, C'), the pixel bounding box,
+# and 1 if front-facing.
+I_EDGES, I_X0, I_X1, I_Y0, I_Y1, I_FACE = 0, 9, 10, 11, 12, 13
+NISETUP = 14
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def snap(v: np.float32) -> np.int64:
     """Window coordinate (pixels, float32) -> 8-bit subpixel fixed point, centre-relative."""
     return np.int64(np.rint(np.float32(np.float32(v - np.float32(0.5)) * np.float32(256.0))))
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
               hw: np.float32, hh: np.float32, cx: np.float32, cy: np.float32,
-              fused: bool, out: np.ndarray, i: int) -> None:
-    """Perspective divide and viewport transform of one clip vertex (w > 0) into out[i].
+              fused: bool) -> tuple:
+    """Perspective divide and viewport transform of one clip vertex (w > 0); returns the
+    window-vertex record (X, Y, x, y, z, 1/w).
 
     ``fused``: the vertex came from the vertex stage and gets (x/w) * scale + translate
     with one rounding (llvmpipe's vertex path); a vertex made by clipping rounds twice
@@ -61,146 +80,214 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
         xw = np.float32(np.float32(x * q) * hw) + cx
         yw = np.float32(np.float32(y * q) * hh) + cy
         zw = np.float32(np.float32(z * q) * half) + half
-    out[i, WX] = float(snap(xw))
-    out[i, WY] = float(snap(yw))
-    out[i, FX] = float(xw)
-    out[i, FY] = float(yw)
-    out[i, FZ] = float(zw)
-    out[i, WQ] = float(q)
+    f64 = np.float64
+    return f64(snap(xw)), f64(snap(yw)), f64(xw), f64(yw), f64(zw), f64(q)
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def ceil_div(a: np.int64, b: np.int64) -> np.int64:
     """Exact ceil(a / b) for b > 0."""
     return -((-a) // b)
 
 
-@nb.njit(cache=True, nogil=True)
-def raster_triangle(win: np.ndarray, i0: int, i1: int, i2: int, vcol: np.ndarray,
-                    interp: bool, st: np.ndarray, fbw: int, fbh: int,
-                    depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
-                    rgba: np.ndarray, record: np.ndarray, rec_on: bool,
-                    bary: np.ndarray, tcol: np.ndarray) -> int:
-    """Set up and rasterize the triangle whose window vertices are rows i0, i1, i2 of ``win``
-    (and, when ``interp``, whose colors are rows of ``vcol``); returns passed fragments.
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
+    """Edge a->b of a counter-clockwise triangle: (A, B, C') with a pixel centre
+    (X, Y) inside iff A X + B Y + C' >= 1.  C' folds in the fill rule: a left edge (A > 0)
+    or a bottom edge (A == 0, B > 0) owns the centres lying exactly on it."""
+    A = ay - by
+    B = bx - ax
+    C = ax * by - ay * bx
+    owned = A > 0 or (A == 0 and B > 0)
+    return A, B, C + (1 if owned else 0)
 
-    ``bary`` (3, 3) and ``tcol`` (3, 4) are scratch.
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
+                   rect: tuple) -> tuple:
+    """Triangle setup from three window-vertex records (see ``to_window``).
+
+    Returns (ok, swapped, front, ints, floats): ``ok`` False when the triangle makes no
+    fragment (zero snapped area, culled, or no pixel centre in ``rect`` = (x0, y0, x1, y1),
+    inclusive); ``swapped`` when v1 and v2 were exchanged to make it counter-clockwise;
+    ``ints`` = (A, B, C') of the three edges opposite v0, v1, v2, then the pixel bounding
+    box (x0, x1, y0, y1); ``floats`` = depth plane (a0, dz/dx, dz/dy) at pixel indices.
     """
-    X0 = np.int64(win[i0, WX])
-    Y0 = np.int64(win[i0, WY])
-    X1 = np.int64(win[i1, WX])
-    Y1 = np.int64(win[i1, WY])
-    X2 = np.int64(win[i2, WX])
-    Y2 = np.int64(win[i2, WY])
+    X0 = np.int64(v0[0])
+    Y0 = np.int64(v0[1])
+    X1 = np.int64(v1[0])
+    Y1 = np.int64(v1[1])
+    X2 = np.int64(v2[0])
+    Y2 = np.int64(v2[1])
+    z = np.int64(0)
+    zi = (z, z, z, z, z, z, z, z, z, z, z, z, z)
+    zf = (0.0, 0.0, 0.0)
     area = (X1 - X0) * (Y2 - Y0) - (X2 - X0) * (Y1 - Y0)
-    if area == 0:
-        return 0
-    front = (area > 0) == (st[S_FRONT_FACE] == 0)
-    cull = st[S_CULL]
-    if cull == 3 or (cull == 1 and not front) or (cull == 2 and front):
-        return 0
-    if area < 0:
+    front = (area > 0) == ccw_front
+    if area == 0 or cull == 3 or (cull == 1 and not front) or (cull == 2 and front):
+        return False, False, front, zi, zf
+    swapped = area < 0
+    if swapped:
         # Make the winding counter-clockwise so that inside means every edge > 0.
-        i1, i2 = i2, i1
+        v1, v2 = v2, v1
         X1, Y1, X2, Y2 = X2, Y2, X1, Y1
-        area = -area
-    face_base = S_FRONT if front else S_BACK
 
-    # Bounding box of pixel centres, clipped to framebuffer, viewport and scissor.
-    xmin = ceil_div(min(X0, X1, X2), 256)
-    xmax = max(X0, X1, X2) // 256
-    ymin = ceil_div(min(Y0, Y1, Y2), 256)
-    ymax = max(Y0, Y1, Y2) // 256
-    rx0 = max(0, st[S_VP])
-    ry0 = max(0, st[S_VP + 1])
-    rx1 = min(fbw, st[S_VP] + st[S_VP + 2]) - 1
-    ry1 = min(fbh, st[S_VP + 1] + st[S_VP + 3]) - 1
-    if st[S_SCISSOR_ON] != 0:
-        rx0 = max(rx0, st[S_SC])
-        ry0 = max(ry0, st[S_SC + 1])
-        rx1 = min(rx1, st[S_SC] + st[S_SC + 2] - 1)
-        ry1 = min(ry1, st[S_SC + 1] + st[S_SC + 3] - 1)
-    xmin = max(xmin, np.int64(rx0))
-    xmax = min(xmax, np.int64(rx1))
-    ymin = max(ymin, np.int64(ry0))
-    ymax = min(ymax, np.int64(ry1))
+    # Bounding box of pixel centres (X = 256 i), clipped to the drawable rectangle.
+    xmin = max(ceil_div(min(X0, X1, X2), 256), np.int64(rect[0]))
+    ymin = max(ceil_div(min(Y0, Y1, Y2), 256), np.int64(rect[1]))
+    xmax = min(max(X0, X1, X2) // 256, np.int64(rect[2]))
+    ymax = min(max(Y0, Y1, Y2) // 256, np.int64(rect[3]))
     if xmin > xmax or ymin > ymax:
-        return 0
+        return False, swapped, front, zi, zf
+    A0, B0, C0 = edge(X1, Y1, X2, Y2)
+    A1, B1, C1 = edge(X2, Y2, X0, Y0)
+    A2, B2, C2 = edge(X0, Y0, X1, Y1)
 
-    # Edge i runs between the two vertices other than i: E_i = A x + B y + C, > 0 inside.
-    ax = (X1, X2, X0)
-    ay = (Y1, Y2, Y0)
-    bx = (X2, X0, X1)
-    by = (Y2, Y0, Y1)
-    A0 = ay[0] - by[0]
-    B0 = bx[0] - ax[0]
-    C0 = ax[0] * by[0] - ay[0] * bx[0]
-    A1 = ay[1] - by[1]
-    B1 = bx[1] - ax[1]
-    C1 = ax[1] * by[1] - ay[1] * bx[1]
-    A2 = ay[2] - by[2]
-    B2 = bx[2] - ax[2]
-    C2 = ax[2] * by[2] - ay[2] * bx[2]
-    # Fill rule: a left edge (A > 0) or a bottom edge (A == 0, B > 0) owns its centres.
-    O0 = 1 if (A0 > 0 or (A0 == 0 and B0 > 0)) else 0
-    O1 = 1 if (A1 > 0 or (A1 == 0 and B1 > 0)) else 0
-    O2 = 1 if (A2 > 0 or (A2 == 0 and B2 > 0)) else 0
-
-    # Depth plane, in float32 from the unsnapped window positions, origin at pixel (0, 0)'s
-    # centre: z(x, y) = (a0 + dzdy*y) + dzdx*x at pixel indices.
+    # Depth plane in float32 from the unsnapped window positions, origin at the centre of
+    # pixel (0, 0) (llvmpipe's setup arithmetic).
     f32 = np.float32
-    x0 = f32(win[i0, FX])
-    y0 = f32(win[i0, FY])
-    z0 = f32(win[i0, FZ])
-    dx01 = x0 - f32(win[i1, FX])
-    dy01 = y0 - f32(win[i1, FY])
-    dx20 = f32(win[i2, FX]) - x0
-    dy20 = f32(win[i2, FY]) - y0
+    x0 = f32(v0[2])
+    y0 = f32(v0[3])
+    z0 = f32(v0[4])
+    dx01 = x0 - f32(v1[2])
+    dy01 = y0 - f32(v1[3])
+    dx20 = f32(v2[2]) - x0
+    dy20 = f32(v2[3]) - y0
     ooa = f32(1.0) / (dx01 * dy20 - dy01 * dx20)
-    dz01 = z0 - f32(win[i1, FZ])
-    dz20 = f32(win[i2, FZ]) - z0
+    dz01 = z0 - f32(v1[4])
+    dz20 = f32(v2[4]) - z0
     dzdx = dz01 * (dy20 * ooa) - dz20 * (dy01 * ooa)
     dzdy = dz20 * (dx01 * ooa) - dz01 * (dx20 * ooa)
     a0 = z0 - (dzdx * (x0 - f32(0.5)) + dzdy * (y0 - f32(0.5)))
-    fa = float(area)
+    ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, xmin, xmax, ymin, ymax)
+    f64 = np.float64
+    return True, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
 
-    if interp:
-        # Barycentric planes over w for perspective-correct colors, per pixel index.
-        qs = (win[i0, WQ], win[i1, WQ], win[i2, WQ])
-        As = (A0, A1, A2)
-        Bs = (B0, B1, B2)
-        Cs = (C0, C1, C2)
-        ids = (i0, i1, i2)
-        for k in range(3):
-            f = qs[k] / fa
-            bary[k, 0] = 256.0 * float(As[k]) * f
-            bary[k, 1] = 256.0 * float(Bs[k]) * f
-            bary[k, 2] = float(Cs[k]) * f
-            for c in range(4):
-                tcol[k, c] = vcol[ids[k], c]
 
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def edge_walk(A: np.int64, B: np.int64, C: np.int64, y0: np.int64) -> tuple:
+    """Start walking edge A X + B Y + C >= 1 down the rows from row ``y0``.
+
+    For A != 0 the pixels of row y on the inside side of the edge are x >= -q (A > 0) or
+    x <= q (A < 0) with q = floor((e(y) - 1) / (256 |A|)), e(y) = B*256*y + C.  Returns
+    (q, r, qs, rs, Q): q and its remainder r in [0, Q), and their exact step per row
+    (Bresenham style: integer divisions once per triangle, none per row).
+    """
+    if A == 0:
+        return np.int64(0), np.int64(0), np.int64(0), np.int64(0), np.int64(1)
+    Q = abs(A) << 8
+    P = B * (y0 << 8) + C - 1
+    q = P // Q
+    S = B << 8
+    qs = S // Q
+    return q, P - q * Q, qs, S - qs * Q, Q
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def edge_bound(A: np.int64, e: np.int64, q: np.int64, lo: np.int64, hi: np.int64) -> tuple:
+    """Narrow the row's span [lo, hi] by one edge: its walk value ``q`` when A != 0, or for
+    a horizontal edge (A == 0) its value ``e`` on this row (inside iff e >= 1)."""
+    if A > 0:
+        lo = max(lo, -q)
+    elif A < 0:
+        hi = min(hi, q)
+    elif e < 1:
+        hi = lo - 1
+    return lo, hi
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64) -> tuple:
+    """Advance an edge walk (see ``edge_walk``) by one row; returns the new (q, r)."""
+    q += qs
+    r += rs
+    if r >= Q:
+        r -= Q
+        q += 1
+    return q, r
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
+                     st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
+                     color: np.ndarray, rgba: np.ndarray, record: np.ndarray,
+                     rec_on: bool) -> int:
+    """Rasterize set-up triangles 0..n-1 in order, row by row, span by span, and run every
+    fragment through ``fragment_tests`` and the writes GL makes after it; returns the
+    number of fragments that passed every test."""
+    stencil_on = st[S_STENCIL_TEST] != 0
+    depth_on = st[S_DEPTH_TEST] != 0
+    depth_write = depth_on and st[S_DEPTH_MASK] != 0
+    dfunc = st[S_DEPTH_FUNC]
+    cmask = st[S_COLOR_MASK]
+    # The occlusion-query case: depth test only.  Same fragment_tests, constant flags.
+    depth_only = depth_on and not stencil_on and cmask == 0 and not rec_on
     count = 0
-    for y in range(ymin, ymax + 1):
-        py = y << 8
-        lo = xmin
-        hi = xmax
-        # Each edge bounds the span on one side: solve A*256*x + (B*py + C + owned) >= 1.
-        for k in range(3):
-            if k == 0:
-                A, e = A0, B0 * py + C0 + O0
-            elif k == 1:
-                A, e = A1, B1 * py + C1 + O1
-            else:
-                A, e = A2, B2 * py + C2 + O2
-            if A > 0:
-                lo = max(lo, ceil_div(1 - e, A << 8))
-            elif A < 0:
-                hi = min(hi, (e - 1) // ((-A) << 8))
-            elif e < 1:
-                hi = lo - 1
-        if lo > hi:
-            continue
-        zrow = a0 + dzdy * f32(y)
-        count += shade_span(y, lo, hi, zrow, dzdx, st, face_base, depth, stencil, color,
-                            rgba, interp, bary, tcol, record, rec_on)
+    for k in range(n):
+        zr0 = np.float32(fsetup[k, F_A0])
+        dzdx = np.float32(fsetup[k, F_DZDX])
+        dzdy = np.float32(fsetup[k, F_DZDY])
+        fb = S_FRONT if isetup[k, I_FACE] else S_BACK
+        face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
+                st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
+        y0 = isetup[k, I_Y0]
+        A0 = isetup[k, I_EDGES]
+        A1 = isetup[k, I_EDGES + 3]
+        A2 = isetup[k, I_EDGES + 6]
+        B0 = isetup[k, I_EDGES + 1]
+        B1 = isetup[k, I_EDGES + 4]
+        B2 = isetup[k, I_EDGES + 7]
+        C0 = isetup[k, I_EDGES + 2]
+        C1 = isetup[k, I_EDGES + 5]
+        C2 = isetup[k, I_EDGES + 8]
+        q0, r0, qs0, rs0, Q0 = edge_walk(A0, B0, C0, y0)
+        q1, r1, qs1, rs1, Q1 = edge_walk(A1, B1, C1, y0)
+        q2, r2, qs2, rs2, Q2 = edge_walk(A2, B2, C2, y0)
+        for y in range(y0, isetup[k, I_Y1] + 1):
+            if y > y0:
+                q0, r0 = edge_step(q0, r0, qs0, rs0, Q0)
+                q1, r1 = edge_step(q1, r1, qs1, rs1, Q1)
+                q2, r2 = edge_step(q2, r2, qs2, rs2, Q2)
+            lo = isetup[k, I_X0]
+            hi = isetup[k, I_X1]
+            py = y << 8
+            lo, hi = edge_bound(A0, B0 * py + C0, q0, lo, hi)
+            lo, hi = edge_bound(A1, B1 * py + C1, q1, lo, hi)
+            lo, hi = edge_bound(A2, B2 * py + C2, q2, lo, hi)
+            if lo > hi:
+                continue
+            zrow = zr0 + dzdy * np.float32(y)
+            # Unsigned pixel indices: no negative-index wrap-around in the loops.
+            if depth_only:
+                passed_row = np.int32(0)  # int32 lanes and an int32 index vectorise best
+                for x in range(np.uint64(lo), np.uint64(hi + 1)):
+                    z = fragment_depth(zrow, dzdx, np.int32(x))
+                    d = depth[y, x]
+                    passed, _ = fragment_tests(z, d, 0, False, True, dfunc, face)
+                    depth[y, x] = z if passed & depth_write else d
+                    passed_row += np.int32(passed)
+                count += passed_row
+                continue
+            for x in range(np.uint64(lo), np.uint64(hi + 1)):
+                z = fragment_depth(zrow, dzdx, np.int32(x))
+                d = depth[y, x]
+                s = int(stencil[y, x])
+                passed, s_new = fragment_tests(z, d, s, stencil_on, depth_on, dfunc, face)
+                if stencil_on:
+                    stencil[y, x] = np.uint8(s_new)
+                if not passed:
+                    continue
+                if depth_write:
+                    depth[y, x] = z
+                if cmask != 0:
+                    for c in range(4):
+                        if (cmask >> c) & 1:
+                            if interp:
+                                v = to_unorm8(interpolate_color(fsetup, k, x, y, c))
+                            else:
+                                v = rgba[c]
+                            color[y, x, c] = v
+                if rec_on:
+                    record[y, x] += 1
+                count += 1
     return count

@@ -17,7 +17,7 @@ N_PLANES = 6
 OUT_NAN = 1 << N_PLANES  # a NaN coordinate: the vertex's triangles are dropped
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def transform_vertices(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, out: np.ndarray) -> None:
     """Write clip coordinates of ``pos`` (N, 4) float32 into ``out`` (N, 4) float32."""
     n = pos.shape[0]
@@ -36,7 +36,7 @@ def transform_vertices(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, out: np.
             out[v, i] = ((mvp[i, 0] * x + mvp[i, 1] * y) + mvp[i, 2] * z) + mvp[i, 3] * w
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def plane_distance(p: int, x: np.float32, y: np.float32, z: np.float32,
                    w: np.float32) -> np.float32:
     """Distance-like value of a clip vertex to clip plane ``p``; inside iff >= 0."""
@@ -53,7 +53,7 @@ def plane_distance(p: int, x: np.float32, y: np.float32, z: np.float32,
     return w - z
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def outcodes(clip: np.ndarray, out: np.ndarray) -> None:
     """Write each clip vertex's outcode (bit p set: outside plane p; OUT_NAN: a NaN)."""
     for v in range(clip.shape[0]):
