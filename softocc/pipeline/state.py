@@ -7,7 +7,6 @@ exactly the state it ran under.  Names are GL's, spelled as plain strings (moder
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -175,11 +174,11 @@ class GLState:
             object.__setattr__(self, "_packed", None)
 
     def copy(self) -> GLState:
-        """Return an independent deep copy."""
-        twin = copy.deepcopy(self)
-        twin.front._parent = twin
-        twin.back._parent = twin
-        return twin
+        """Return an independent copy (the packed-vector cache is shared, never written)."""
+        fields = {k: v for k, v in vars(self).items() if not k.startswith("_")}
+        fields["front"] = StencilFace(**self.front.describe())
+        fields["back"] = StencilFace(**self.back.describe())
+        return GLState(**fields)
 
     def faces(self, face: str) -> list[StencilFace]:
         """Return the stencil face blocks that ``face`` names."""

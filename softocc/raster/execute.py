@@ -29,14 +29,16 @@ CMD_WIDTH = 9
 def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris: np.ndarray,
             colspans: np.ndarray, cols: np.ndarray, mvps: np.ndarray, states: np.ndarray,
             rgbas: np.ndarray, zvals: np.ndarray, enables: np.ndarray, depth: np.ndarray,
-            stencil: np.ndarray, color: np.ndarray, results: np.ndarray,
-            frags: np.ndarray, scratch_rec: np.ndarray) -> None:
-    """Run the command list for job ``j`` on the given framebuffer; query counts go to
-    ``results[j, slot]`` and recorded fragments to ``frags[j, record slot]``."""
+            stencil: np.ndarray, color: np.ndarray, counts: np.ndarray,
+            record: np.ndarray, results: np.ndarray, frags: np.ndarray) -> None:
+    """Run the command list for job ``j`` on the given framebuffer; each query's count goes
+    to ``results[j, slot]`` and a recording query's image to ``frags[j, record slot]``
+    when it ends.  ``counts`` and ``record`` are the worker's own scratch."""
     active = -1
     rec = -1
     skip = False
     dummy_col = cols[:1]
+    h, w = depth.shape
     for c in range(cmds.shape[0]):
         op = cmds[c, 0]
         if op == OP_DRAW:
@@ -50,12 +52,11 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             interp = ci >= 0
             vcol = cols[colspans[ci, 0]:colspans[ci, 1]] if interp else dummy_col
             m = mvps[cmds[c, 3] + cmds[c, 4] * j]
-            record = frags[j, rec] if rec >= 0 else scratch_rec
             passed = draw_mesh(pos[v0:v1], tris[t0:t1], m, cmds[c, 5] != 0, vcol, interp,
                                rgbas[cmds[c, 6]], states[cmds[c, 2]], depth, stencil, color,
                                record, rec >= 0)
             if active >= 0:
-                results[j, active] += passed
+                counts[active] += passed
         elif op == OP_CLEAR:
             if skip:
                 continue
@@ -64,14 +65,21 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
         elif op == OP_BEGIN:
             active = cmds[c, 1]
             rec = cmds[c, 2]
-            results[j, active] = 0
+            counts[active] = 0
             if rec >= 0:
-                frags[j, rec] = 0
+                for y in range(h):
+                    for x in range(w):
+                        record[y, x] = 0
         elif op == OP_END:
+            results[j, active] = counts[active]
+            if rec >= 0:
+                for y in range(h):
+                    for x in range(w):
+                        frags[j, rec, y, x] = record[y, x]
             active = -1
             rec = -1
         elif op == OP_COND_BEGIN:
-            skip = results[j, cmds[c, 1]] == 0
+            skip = counts[cmds[c, 1]] == 0
         else:
             skip = False
 
@@ -83,16 +91,40 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              enables: np.ndarray, depth0: np.ndarray, stencil0: np.ndarray,
              color0: np.ndarray, results: np.ndarray, frags: np.ndarray) -> None:
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
-    jobs w, w + n_workers, ...  The split changes nothing but speed."""
+    a contiguous block of jobs.  The split changes nothing but speed."""
     h, w = depth0.shape
+    n_slots = results.shape[1]
     for wk in nb.prange(n_workers):
+        # Worker-private copies of everything the jobs read: numba reference-counts arrays
+        # on every call, and counting on arrays shared between threads would contend.
+        l_cmds = cmds.copy()
+        l_meshes = meshes.copy()
+        l_pos = pos.copy()
+        l_tris = tris.copy()
+        l_colspans = colspans.copy()
+        l_cols = cols.copy()
+        l_mvps = mvps.copy()
+        l_states = states.copy()
+        l_rgbas = rgbas.copy()
+        l_zvals = zvals.copy()
+        l_enables = enables.copy()
+        d0 = depth0.ravel().copy()
+        s0 = stencil0.ravel().copy()
+        c0 = color0.ravel().copy()
         depth = np.empty((h, w), dtype=np.float32)
         stencil = np.empty((h, w), dtype=np.uint8)
         color = np.empty((h, w, 4), dtype=np.uint8)
-        scratch_rec = np.zeros((1, 1), dtype=np.uint32)
-        for j in range(wk, n_jobs, n_workers):
-            depth[:] = depth0
-            stencil[:] = stencil0
-            color[:] = color0
-            run_job(j, cmds, meshes, pos, tris, colspans, cols, mvps, states, rgbas, zvals,
-                    enables, depth, stencil, color, results, frags, scratch_rec)
+        df = depth.ravel()
+        sf = stencil.ravel()
+        cf = color.ravel()
+        counts = np.zeros(n_slots, dtype=np.int64)
+        record = np.zeros((h, w), dtype=np.uint32)
+        for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
+            for i in range(d0.shape[0]):
+                df[i] = d0[i]
+                sf[i] = s0[i]
+            for i in range(c0.shape[0]):
+                cf[i] = c0[i]
+            run_job(j, l_cmds, l_meshes, l_pos, l_tris, l_colspans, l_cols, l_mvps, l_states,
+                    l_rgbas, l_zvals, l_enables, depth, stencil, color, counts, record,
+                    results, frags)
