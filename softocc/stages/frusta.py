@@ -1,0 +1,109 @@
+"""Frustum geometry shared by the stages: look-at bases with a robust up vector,
+projections, fitting a frustum around points, and box-versus-frustum tests.
+
+All matrices follow GL conventions (the eye looks down -z; clip = P @ V @ world).
+Arrays broadcast over a leading batch axis so that thousands of per-vertex frusta are
+built and tested in a few numpy calls.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def robust_up(forward: np.ndarray) -> np.ndarray:
+    """An up vector orthogonal to each unit ``forward`` (..., 3): the world axis least
+    aligned with it, made orthogonal.  Never degenerate (the seed's cross product of the
+    light position and normal vanishes when the two are parallel)."""
+    f = np.asarray(forward, dtype=np.float64)
+    axis = np.zeros_like(f)
+    k = np.argmin(np.abs(f), axis=-1)
+    np.put_along_axis(axis, k[..., None], 1.0, axis=-1)
+    side = _normalize(np.cross(f, axis))
+    return np.cross(side, f)
+
+
+def look_at(eye: np.ndarray, forward: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
+    """View matrices (..., 4, 4) for eyes (..., 3) looking along unit ``forward``; ``up``
+    defaults to ``robust_up(forward)`` (it need only not be parallel to ``forward``)."""
+    eye = np.asarray(eye, dtype=np.float64)
+    f = _normalize(np.asarray(forward, dtype=np.float64))
+    u = robust_up(f) if up is None else np.asarray(up, dtype=np.float64)
+    s = _normalize(np.cross(f, u))
+    u = np.cross(s, f)
+    shape = np.broadcast_shapes(eye.shape, f.shape)[:-1]
+    view = np.zeros(shape + (4, 4))
+    view[..., 0, :3] = s
+    view[..., 1, :3] = u
+    view[..., 2, :3] = -f
+    view[..., :3, 3] = -np.einsum("...ij,...j->...i", view[..., :3, :3], eye)
+    view[..., 3, 3] = 1.0
+    return view
+
+
+def perspective(half_tan: np.ndarray, near: np.ndarray, far: np.ndarray,
+                aspect: float = 1.0) -> np.ndarray:
+    """Symmetric GL projections (..., 4, 4): ``half_tan`` = tan(fov_y / 2), x scaled by
+    ``aspect`` = width / height; ``near`` < ``far`` distances along the view axis."""
+    t = np.asarray(half_tan, dtype=np.float64)
+    n = np.asarray(near, dtype=np.float64)
+    f = np.asarray(far, dtype=np.float64)
+    shape = np.broadcast_shapes(t.shape, n.shape, f.shape)
+    p = np.zeros(shape + (4, 4))
+    p[..., 0, 0] = 1.0 / (t * aspect)
+    p[..., 1, 1] = 1.0 / t
+    p[..., 2, 2] = (f + n) / (n - f)
+    p[..., 2, 3] = 2.0 * f * n / (n - f)
+    p[..., 3, 2] = -1.0
+    return p
+
+
+def fov_from_width(width: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Full field of view (radians) that spans ``width`` at ``distance``: 2 atan(w / 2d).
+    (The seed writes tan(Fw / 2) * 2 * D, which is not an angle.)"""
+    return 2.0 * np.arctan(np.asarray(width) / (2.0 * np.asarray(distance)))
+
+
+def fit_frusta(eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray,
+               near: np.ndarray, max_half_tan: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frusta from ``eyes`` (J, 3) towards ``targets`` (J, 3), fitted around the bounding
+    boxes given by their ``corners`` (J, 8, 3): near plane at ``near`` (J,), far plane just
+    behind the farthest corner.  Returns (mvp (J, 4, 4) float64, half_tan (J,), clamped
+    (J,) bool) where ``clamped`` marks frusta that could not contain the whole box (a corner
+    at or behind the near plane, or wider than ``max_half_tan``)."""
+    forward = _normalize(targets - eyes)
+    view = look_at(eyes, forward)
+    local = np.einsum("jab,jkb->jka", view[:, :3, :3], corners) + view[:, None, :3, 3]
+    depth = -local[..., 2]
+    ok = depth > near[:, None] * 1.0001
+    safe = np.where(ok, depth, np.inf)
+    spread = np.max(np.maximum(np.abs(local[..., 0]), np.abs(local[..., 1])) / safe, axis=1)
+    half_tan = spread * (1.0 + 1e-3) + 1e-9
+    clamped = ~ok.all(axis=1) | (half_tan > max_half_tan)
+    half_tan = np.where(clamped, max_half_tan, half_tan)
+    far = np.max(depth, axis=1) * 1.01 + near
+    return perspective(half_tan, near, far) @ view, half_tan, clamped
+
+
+def box_corners(bounds: np.ndarray) -> np.ndarray:
+    """The 8 corners (..., 8, 3) of axis-aligned boxes ``bounds`` (..., 2, 3) = (min, max)."""
+    b = np.asarray(bounds, dtype=np.float64)
+    idx = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)])
+    return np.stack([b[..., idx[:, a], a] for a in range(3)], axis=-1)
+
+
+def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """(J, K) bool: whether box k (``bounds`` (K, 2, 3)) may intersect frustum j (``mvps``
+    (J, 4, 4)).  Conservative: False only when all 8 corners lie outside one clip plane."""
+    corners = box_corners(bounds)  # (K, 8, 3)
+    homo = np.concatenate([corners, np.ones(corners.shape[:-1] + (1,))], axis=-1)
+    clip = np.einsum("jab,kcb->jkca", mvps, homo)  # (J, K, 8, 4)
+    x, y, z, w = clip[..., 0], clip[..., 1], clip[..., 2], clip[..., 3]
+    outside = ((x > w).all(-1) | (x < -w).all(-1) | (y > w).all(-1) | (y < -w).all(-1)
+               | (z < -w).all(-1) | (z > w).all(-1))
+    return ~outside
