@@ -14,7 +14,7 @@ import numpy as np
 # The six planes of GL's clip volume, in llvmpipe's order (bit p of an outcode = outside
 # plane p).  Plane distances, inside iff >= 0:  w - x, x + w, w - y, y + w, z + w, w - z.
 N_PLANES = 6
-OUT_NAN = 1 << N_PLANES  # a NaN coordinate: the vertex's triangles are dropped
+OUT_NAN = 1 << N_PLANES  # a NaN coordinate or w = 0: the vertex's triangles are dropped
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -64,4 +64,6 @@ def outcodes(clip: np.ndarray, out: np.ndarray) -> None:
                 code |= 1 << p
             elif not (d >= 0):
                 code |= OUT_NAN
+        if code == 0 and not (clip[v, 3] > 0):
+            code = OUT_NAN  # the clip-space origin: inside every plane, but w = 0
         out[v] = code
