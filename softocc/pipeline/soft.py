@@ -7,6 +7,7 @@ import numpy as np
 from ..raster.draw import clear_buffers, draw_mesh
 from .context import BaseContext, Query, to_unorm8
 from .mesh import Mesh
+from .state import S_DEPTH_MASK, S_DEPTH_TEST, S_FRONT, S_SCISSOR_ON, S_STENCIL_TEST, ST_WMASK
 
 _NO_MVP = np.eye(4, dtype=np.float32)
 _NO_COLORS = np.zeros((1, 4), dtype=np.float32)
@@ -138,7 +139,7 @@ class SoftContext(BaseContext):
                     ne += J
             elif kind == "clear":
                 _, packed, rgba, depth, stencil = cmd
-                which = (rgba is not None) | ((depth is not None and packed[12] != 0) << 1)
+                which = (rgba is not None) | ((depth is not None and packed[S_DEPTH_MASK]) << 1)
                 which |= (stencil is not None) << 2
                 row[0], row[1], row[2] = ex.OP_CLEAR, state_index(packed), which
                 row[3] = len(rgbas)
@@ -165,6 +166,7 @@ class SoftContext(BaseContext):
         results = np.zeros((J, max(1, len(batch.slots))), dtype=np.int64)
         frags = np.zeros((J, len(rec_slots), self.height, self.width) if rec_slots
                          else (1, 1, 1, 1), dtype=np.uint32)
+        copy_depth, copy_stencil = self._buffers_read(batch.commands)
         workers = max(1, min(J, numba.get_num_threads()))
         ex.run_jobs(
             J, workers, np.array(cmds, dtype=np.int64).reshape(-1, ex.CMD_WIDTH),
@@ -175,9 +177,28 @@ class SoftContext(BaseContext):
                 -1, len(self._state.pack())),
             np.array(rgbas, dtype=np.uint8), np.array(zvals, dtype=np.float32),
             cat(enables, (1,), np.uint8), self._depth, self._stencil, self._color,
-            results, frags,
+            results, frags, copy_depth, copy_stencil,
         )
         return results, {slot: frags[:, k] for slot, k in rec_slots.items()}
+
+    @staticmethod
+    def _buffers_read(commands: list) -> tuple[bool, bool]:
+        """Whether a batch's jobs may read the depth / stencil they start with: depth is
+        not read when a full depth clear (no scissor) comes before any draw; stencil is
+        read only by draws with the stencil test on, unless a full clear came first."""
+        depth_set = stencil_set = False
+        read_depth = read_stencil = False
+        for cmd in commands:
+            if cmd[0] == "clear":
+                _, packed, _, depth, stencil = cmd
+                full = packed[S_SCISSOR_ON] == 0
+                depth_set |= full and depth is not None and packed[S_DEPTH_MASK] != 0
+                stencil_set |= full and stencil is not None and packed[S_FRONT + ST_WMASK] == 0xFF
+            elif cmd[0] == "draw":
+                packed = cmd[5]
+                read_depth |= not depth_set and packed[S_DEPTH_TEST] != 0
+                read_stencil |= not stencil_set and packed[S_STENCIL_TEST] != 0
+        return read_depth, read_stencil
 
     def read_color(self) -> np.ndarray:
         """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order)."""

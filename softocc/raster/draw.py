@@ -189,13 +189,18 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
     cmask = st[S_COLOR_MASK]
     wmask = st[S_FRONT + ST_WMASK]
     sv = sval & 0xFF
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            if which & 1:
+    # One loop per buffer, so that each is a plain vectorised fill.
+    if which & 2:
+        for y in range(y0, y1):
+            for x in range(x0, x1):
+                depth[y, x] = zval
+    if which & 4:
+        for y in range(y0, y1):
+            for x in range(x0, x1):
+                stencil[y, x] = np.uint8((int(stencil[y, x]) & ~wmask) | (sv & wmask))
+    if which & 1:
+        for y in range(y0, y1):
+            for x in range(x0, x1):
                 for k in range(4):
                     if (cmask >> k) & 1:
                         color[y, x, k] = rgba[k]
-            if which & 2:
-                depth[y, x] = zval
-            if which & 4:
-                stencil[y, x] = np.uint8((int(stencil[y, x]) & ~wmask) | (sv & wmask))

@@ -89,9 +89,14 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              pos: np.ndarray, tris: np.ndarray, colspans: np.ndarray, cols: np.ndarray,
              mvps: np.ndarray, states: np.ndarray, rgbas: np.ndarray, zvals: np.ndarray,
              enables: np.ndarray, depth0: np.ndarray, stencil0: np.ndarray,
-             color0: np.ndarray, results: np.ndarray, frags: np.ndarray) -> None:
+             color0: np.ndarray, results: np.ndarray, frags: np.ndarray,
+             copy_depth: bool, copy_stencil: bool) -> None:
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
-    a contiguous block of jobs.  The split changes nothing but speed."""
+    a contiguous block of jobs.  The split changes nothing but speed.
+
+    A job's color buffer is never read (there is no blending) and is discarded, so it is
+    not copied; depth and stencil are copied only when the command list may read them
+    before overwriting them (``copy_depth``, ``copy_stencil``, decided by the caller)."""
     h, w = depth0.shape
     n_slots = results.shape[1]
     for wk in nb.prange(n_workers):
@@ -119,12 +124,18 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         cf = color.ravel()
         counts = np.zeros(n_slots, dtype=np.int64)
         record = np.zeros((h, w), dtype=np.uint32)
+        for i in range(c0.shape[0]):
+            cf[i] = c0[i]
+        for i in range(d0.shape[0]):
+            df[i] = d0[i]
+            sf[i] = s0[i]
         for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
-            for i in range(d0.shape[0]):
-                df[i] = d0[i]
-                sf[i] = s0[i]
-            for i in range(c0.shape[0]):
-                cf[i] = c0[i]
+            if copy_depth:
+                for i in range(d0.shape[0]):
+                    df[i] = d0[i]
+            if copy_stencil:
+                for i in range(s0.shape[0]):
+                    sf[i] = s0[i]
             run_job(j, l_cmds, l_meshes, l_pos, l_tris, l_colspans, l_cols, l_mvps, l_states,
                     l_rgbas, l_zvals, l_enables, depth, stencil, color, counts, record,
                     results, frags)
