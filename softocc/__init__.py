@@ -20,7 +20,22 @@ __all__ = [
     "Query",
     "QueryLog",
     "create_context",
+    "load_scene",
+    "sample",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # The algorithm and the scene loaders import trimesh and friends: load them on use.
+    if name == "sample":
+        from .sample import sample
+
+        return sample
+    if name == "load_scene":
+        from .scene import load
+
+        return load
+    raise AttributeError(f"module 'softocc' has no attribute {name!r}")
 
 BACKENDS = ("soft", "moderngl")
 

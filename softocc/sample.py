@@ -31,7 +31,9 @@ class SampleResult:
     which weighs each piece of the light by its projected size in the query frustum (not
     the area-uniform visibility, not irradiance); ``irradiance`` (V, L, 3): Lambert's
     analytic unshadowed irradiance of the light's polygons (radiance x color) times that
-    visibility, in the scene's radiance units times steradians.
+    visibility, in the scene's radiance units times steradians; ``unshadowed`` (V, L, 3)
+    the analytic irradiance alone.  ``object_vertices[k]`` maps object k's vertices to
+    rows; ``culled_by[k]`` is the stage (1, 2 or 3) that removed object k, 0 if kept.
     """
 
     positions: np.ndarray
@@ -47,6 +49,7 @@ class SampleResult:
     resolution: int
     mode: str
     object_vertices: list[np.ndarray]
+    culled_by: np.ndarray
     stats: dict = field(default_factory=dict)
 
     def save_npz(self, path: str | Path) -> Path:
@@ -122,6 +125,7 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     if cam is not None:
         t = time.perf_counter()
         visible = view.view_cull(cam, bounds)
+        view_pass = visible.copy()
         cam_mvp = view.camera_matrix(cam)
         for i, light in enumerate(lights):
             sides = light_stage.light_sides(light)
@@ -145,6 +149,11 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     in_light = light_stage.light_cull(active, bounds, depth, c_deg) if active \
         else np.zeros(K, dtype=bool)
     receivers_obj = visible & in_light
+    culled_by = np.zeros(K, dtype=np.int64)
+    if cam is not None:
+        culled_by[~view_pass] = 1
+        culled_by[view_pass & ~visible] = 2
+    culled_by[(culled_by == 0) & ~in_light] = 3
     occluder_obj = in_light if occluders == "all" else receivers_obj
     stats["3 light frustum"] = {"objects in": int(visible.sum()),
                                 "objects out": int(receivers_obj.sum()),
@@ -259,7 +268,8 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
         irradiance = unshadowed * visibility[:, :, None]
         names = [lt.name for lt in lights]
     return SampleResult(points, normals, sampled, counts, unocc, visibility, irradiance,
-                        unshadowed, names, method, int(resolution), mode, per_object, stats)
+                        unshadowed, names, method, int(resolution), mode, per_object, culled_by,
+                        stats)
 
 
 def _progress(enabled: bool, method: str):  # noqa: ANN202 - a tqdm update or None

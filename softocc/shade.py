@@ -1,0 +1,267 @@
+"""The shaded image and the debugging views.
+
+Visibility comes from the pipeline (so both backends agree): an ID pass draws every
+triangle with its index encoded in its color, then each pixel's triangle is intersected
+exactly with the camera ray through the pixel centre to get perspective-correct
+barycentrics, which interpolate the per-vertex lighting of a ``SampleResult``.  Shading:
+diffuse albedo (material color or texture) x irradiance / pi, plus an energy-normalised
+Phong lobe toward each light scaled by its unshadowed irradiance and interpolated
+visibility; then Reinhard tone mapping with an exposure, then sRGB.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .lighting import reinhard, to_srgb8
+from .stages.view import camera_matrix
+
+
+def id_buffer(scene, backend: str = "soft") -> np.ndarray:  # noqa: ANN001 - Scene
+    """(H, W) int64: 1 + the global index of the triangle seen at each pixel of the camera
+    (objects first, in order, then lights), 0 where nothing is."""
+    from . import create_context
+
+    cam = scene.camera
+    w, h = (int(v) for v in cam.size)
+    ctx = create_context(w, h, backend=backend)
+    mvp = camera_matrix(cam).astype(np.float32)
+    ctx.depth_test = True
+    ctx.clear(color=(0, 0, 0, 0), depth=1.0)
+    base = 1
+    for m in [*scene.objects, *scene.lights]:
+        tri = np.asarray(m.triangles)
+        ids = np.repeat(np.arange(base, base + len(tri)), 3)
+        rgb = np.stack([(ids >> 16) & 255, (ids >> 8) & 255, ids & 255], axis=1) / 255.0
+        mesh = ctx.mesh(np.asarray(m.positions)[tri.reshape(-1)],
+                        np.arange(3 * len(tri)).reshape(-1, 3))
+        ctx.draw(mesh, mvp=mvp, colors=rgb)
+        base += len(tri)
+    c = ctx.read_color().astype(np.int64)
+    return (c[..., 0] << 16) | (c[..., 1] << 8) | c[..., 2]
+
+
+def pixel_rays(camera) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001 - Camera
+    """Camera ray origins (3,) and unit directions (H, W, 3) through pixel centres (row 0 at
+    the bottom, as the buffers)."""
+    w, h = (int(v) for v in camera.size)
+    inv = np.linalg.inv(camera_matrix(camera))
+    xs = (np.arange(w) + 0.5) / w * 2 - 1
+    ys = (np.arange(h) + 0.5) / h * 2 - 1
+    X, Y = np.meshgrid(xs, ys)
+    ndc = np.stack([X, Y, np.ones_like(X), np.ones_like(X)], axis=-1)
+    far = ndc @ inv.T
+    far = far[..., :3] / far[..., 3:]
+    eye = np.asarray(camera.eye, dtype=np.float64)
+    d = far - eye
+    return eye, d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def _barycentrics(eye: np.ndarray, dirs: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Barycentric weights (P, 3) of rays (P, 3) from ``eye`` hitting the planes of
+    triangles ``tri`` (P, 3, 3) (Moller-Trumbore, without the inside test)."""
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    pv = np.cross(dirs, e2)
+    det = np.einsum("ij,ij->i", e1, pv)
+    det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+    tv = eye - tri[:, 0]
+    u = np.einsum("ij,ij->i", tv, pv) / det
+    qv = np.cross(tv, e1)
+    v = np.einsum("ij,ij->i", dirs, qv) / det
+    return np.stack([1 - u - v, u, v], axis=1)
+
+
+def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa: ANN001
+           specular: bool = True) -> np.ndarray:
+    """The shaded camera view (H, W, 3) uint8 sRGB, row 0 at the top (ready to save)."""
+    cam = scene.camera
+    if cam is None:
+        raise ValueError("rendering needs a camera in the scene")
+    ids = id_buffer(scene, backend)
+    eye, dirs = pixel_rays(cam)
+    hdr = np.zeros(ids.shape + (3,))
+    irr = result.irradiance.sum(axis=1)  # (V, 3)
+    base = 1
+    for k, o in enumerate(scene.objects):
+        tri = np.asarray(o.triangles)
+        mask = (ids >= base) & (ids < base + len(tri))
+        if mask.any():
+            t = ids[mask] - base
+            corners = tri[t]  # (P, 3) vertex indices
+            bary = _barycentrics(eye, dirs[mask], np.asarray(o.positions)[corners])
+            rows = result.object_vertices[k][corners]  # result rows of the 3 vertices
+            e = np.einsum("pk,pkc->pc", bary, irr[rows])
+            albedo = _albedo(o, corners, bary)
+            color = albedo * e / np.pi
+            if specular:
+                color += _phong(o, scene, result, corners, rows, bary, dirs[mask])
+            hdr[mask] = color
+        base += len(tri)
+    for light in scene.lights:
+        tri = np.asarray(light.triangles)
+        mask = (ids >= base) & (ids < base + len(tri))
+        hdr[mask] = np.asarray(light.color) * light.intensity
+        base += len(tri)
+    return to_srgb8(reinhard(hdr, exposure))[::-1]
+
+
+def _albedo(o, corners: np.ndarray, bary: np.ndarray) -> np.ndarray:  # noqa: ANN001
+    mat = o.material
+    tex = getattr(mat, "texture", None)
+    uvs = getattr(o, "uvs", None)
+    if tex is None or uvs is None:
+        return np.broadcast_to(np.asarray(mat.color, dtype=np.float64), (len(bary), 3))
+    uv = np.einsum("pk,pkc->pc", bary, np.asarray(uvs)[corners])
+    th, tw = tex.shape[:2]
+    x = np.clip((uv[:, 0] % 1.0) * tw, 0, tw - 1).astype(int)
+    y = np.clip((1.0 - uv[:, 1] % 1.0) * th, 0, th - 1).astype(int)
+    srgb = tex[y, x, :3] / 255.0
+    # Textures are stored in sRGB; lighting is linear.
+    return np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+
+
+def _phong(o, scene, result, corners, rows, bary, dirs) -> np.ndarray:  # noqa: ANN001
+    mat = o.material
+    ks = np.asarray(getattr(mat, "specular", (0.0, 0.0, 0.0)), dtype=np.float64)
+    if not ks.any() or result.method == "lq":
+        return 0.0
+    shin = float(getattr(mat, "shininess", 32.0))
+    pos = np.einsum("pk,pkc->pc", bary, np.asarray(o.positions)[corners])
+    nrm = np.einsum("pk,pkc->pc", bary, np.asarray(o.normals)[corners])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    out = np.zeros((len(bary), 3))
+    for i, light in enumerate(scene.lights):
+        ld = np.asarray(light.center) - pos
+        ld /= np.maximum(np.linalg.norm(ld, axis=1, keepdims=True), 1e-300)
+        r = 2 * np.einsum("ij,ij->i", nrm, ld)[:, None] * nrm - ld
+        lobe = np.maximum(np.einsum("ij,ij->i", r, -dirs), 0.0) ** shin * (shin + 2) / (2 * np.pi)
+        e = np.einsum("pk,pkc->pc", bary, result.unshadowed[rows, i])
+        vis = np.einsum("pk,pk->p", bary, result.visibility[rows, i])
+        out += ks * e * (lobe * vis)[:, None]
+    return out
+
+
+def _interpolated(scene, values: np.ndarray, result, backend: str) -> tuple:  # noqa: ANN001
+    """Per-pixel interpolation of per-result-row ``values`` (V,) over the camera view;
+    returns (image (H, W) float with NaN where no object is, light mask (H, W))."""
+    ids = id_buffer(scene, backend)
+    eye, dirs = pixel_rays(scene.camera)
+    out = np.full(ids.shape, np.nan)
+    base = 1
+    for k, o in enumerate(scene.objects):
+        tri = np.asarray(o.triangles)
+        mask = (ids >= base) & (ids < base + len(tri))
+        if mask.any():
+            corners = tri[ids[mask] - base]
+            bary = _barycentrics(eye, dirs[mask], np.asarray(o.positions)[corners])
+            out[mask] = np.einsum("pk,pk->p", bary, values[result.object_vertices[k][corners]])
+        base += len(tri)
+    return out, ids >= base
+
+
+def lit_map(scene, result, backend: str = "soft") -> np.ndarray:  # noqa: ANN001
+    """The seed's lit/unlit debugging view (H, W, 3) uint8, row 0 at the top: green where
+    the interpolated passed-sample count is > 0, red where it is 0 (vertices never
+    sampled count as 0), white on the lights, black elsewhere."""
+    lit = (result.counts.sum(axis=1) > 0).astype(np.float64)
+    img, lights = _interpolated(scene, lit, result, backend)
+    out = np.zeros(img.shape + (3,), dtype=np.uint8)
+    out[img >= 0.5] = (0, 200, 0)
+    out[img < 0.5] = (200, 0, 0)
+    out[lights] = (255, 255, 255)
+    return out[::-1]
+
+
+STAGE_COLORS = {0: (170, 170, 170), 1: (220, 60, 60), 2: (240, 160, 40), 3: (230, 220, 60)}
+
+
+def culling_view(scene, result, backend: str = "soft") -> np.ndarray:  # noqa: ANN001
+    """The culling-stages debugging view (H, W, 3) uint8, row 0 at the top: objects kept in
+    grey, culled by stage 1 (view frustum) red, 2 (view occlusion) orange, 3 (light frusta)
+    yellow; every object's bounding box outlined in a darker shade of its color."""
+    from skimage.draw import line
+
+    from .stages.frusta import box_corners
+
+    ids = id_buffer(scene, backend)
+    out = np.zeros(ids.shape + (3,), dtype=np.uint8)
+    base = 1
+    for k, o in enumerate(scene.objects):
+        n = len(o.triangles)
+        out[(ids >= base) & (ids < base + n)] = STAGE_COLORS[int(result.culled_by[k])]
+        base += n
+    out[ids >= base] = (255, 255, 255)
+    h, w = ids.shape
+    mvp = camera_matrix(scene.camera)
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    for k, o in enumerate(scene.objects):
+        c = np.concatenate([box_corners(o.bounds), np.ones((8, 1))], axis=1) @ mvp.T
+        if (c[:, 3] <= 1e-9).any():
+            continue  # a box reaching behind the eye: no honest 2D outline
+        px = (c[:, 0] / c[:, 3] + 1) / 2 * w
+        py = (c[:, 1] / c[:, 3] + 1) / 2 * h
+        for a, b in edges:
+            if max(abs(px[a]), abs(px[b]), abs(py[a]), abs(py[b])) > 8 * max(w, h):
+                continue
+            rr, cc = line(int(py[a]), int(px[a]), int(py[b]), int(px[b]))
+            ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+            # Outlines in a darker shade of the stage's color, to show over the objects.
+            out[rr[ok], cc[ok]] = np.array(STAGE_COLORS[int(result.culled_by[k])]) // 2
+    return out[::-1]
+
+
+def debug_vertex(scene, result, index: int, light: int = 0, resolution: int = 256,  # noqa: ANN001
+                 backend: str = "soft", occluders: str = "all") -> np.ndarray:
+    """The seed's sampling view of result row ``index`` toward ``light``: the hq query
+    frustum rendered to color at ``resolution``, the light blue, occluders green
+    (H, W, 3) uint8, row 0 at the top.  ValueError when the vertex does not see the light."""
+    from . import create_context
+    from .stages import light as light_stage
+    from .stages.frusta import box_corners, fit_frusta
+
+    if not 0 <= index < len(result.positions):
+        raise ValueError(f"vertex index {index} is out of range [0, {len(result.positions)})")
+    if not 0 <= light < len(scene.lights):
+        raise ValueError(f"light index {light} is out of range [0, {len(scene.lights)})")
+    lt = scene.lights[light]
+    p = result.positions[index][None]
+    n = result.normals[index][None]
+    side = light_stage.lit_sides(lt, p, n)[0]
+    if side < 0:
+        raise ValueError(f"vertex {index} does not see light {lt.name!r} (behind a plane or "
+                         "outside the angle of influence)")
+    scale = float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
+    mvp, _, _ = fit_frusta(p + n * 1e-5 * scale, np.asarray(lt.center)[None],
+                           box_corners(lt.bounds)[None], np.array([1e-4 * scale]),
+                           float(np.tan(np.radians(85.0))))
+    ctx = create_context(resolution, resolution, backend=backend)
+    m = mvp[0].astype(np.float32)
+    ctx.depth_test = True
+    ctx.clear(color=(0, 0, 0, 1), depth=1.0)
+    for o in scene.objects:
+        ctx.draw(ctx.mesh(o.positions, o.triangles), mvp=m, color=(0, 0.8, 0, 1))
+    ctx.cull_face = ("back", "front")[side]
+    ctx.depth_mask = False
+    ctx.draw(ctx.mesh(lt.positions, lt.triangles), mvp=m, color=(0.2, 0.4, 1.0, 1))
+    return ctx.read_color()[::-1, :, :3]
+
+
+def lit_mesh(scene, result, path: str, exposure: float = 1.0) -> None:  # noqa: ANN001
+    """Write the scene's objects with per-vertex colors (diffuse albedo x irradiance / pi,
+    tone mapped, sRGB) as a PLY or glTF/GLB file (by ``path``'s suffix) that MeshLab and
+    Blender open."""
+    import trimesh
+
+    irr = result.irradiance.sum(axis=1)
+    meshes = []
+    for k, o in enumerate(scene.objects):
+        e = irr[result.object_vertices[k]]
+        rgb = to_srgb8(reinhard(np.asarray(o.material.color) * e / np.pi, exposure))
+        colors = np.concatenate([rgb, np.full((len(rgb), 1), 255, np.uint8)], axis=1)
+        meshes.append(trimesh.Trimesh(o.positions, o.triangles, vertex_colors=colors,
+                                      process=False))
+    if path.lower().endswith(".ply"):
+        trimesh.util.concatenate(meshes).export(path)
+    else:
+        trimesh.Scene(meshes).export(path)
