@@ -39,8 +39,9 @@ def as_matrix(value: object, what: str = "mvp") -> np.ndarray:
     if (type(value) is np.ndarray and value.dtype == np.float32 and value.shape == (4, 4)
             and value.flags.c_contiguous):
         # The per-query hot path: only finiteness to check (a float64 sum cannot overflow
-        # for float32 entries, and NaN or infinity propagate into it).
-        if math.isfinite(value.sum(dtype=np.float64)):
+        # for float32 entries, and NaN or infinity propagate into it; Python floats are
+        # several times quicker than a numpy reduction for 16 values).
+        if math.isfinite(sum(value.ravel().tolist())):
             return value
     return as_float_array(value, what, (4, 4))
 

@@ -47,8 +47,11 @@ FACES = ("front", "back", "front_and_back")
 # Largest framebuffer side: GL_MAX_VIEWPORT_DIMS / GL_MAX_RENDERBUFFER_SIZE on llvmpipe.
 MAX_SIZE = 16384
 
-# Packed vectors by value, shared by every context (never written after creation).
+# Packed vectors by value, shared by every context (never written after creation), and
+# remembered transitions between them: (id of the vector, field, new value) -> vector.
 _PACKED: dict[tuple, np.ndarray] = {}
+_CACHED_IDS: set[int] = set()
+_TRANSITIONS: dict[tuple, np.ndarray] = {}
 
 # Packed state layout (int32 indices).
 S_VP = 0  # viewport x, y, w, h: 0..3
@@ -122,7 +125,8 @@ class StencilFace:
         object.__setattr__(self, name, value)
         parent = self.__dict__.get("_parent")
         if parent is not None:
-            parent._packed = None
+            object.__setattr__(parent, "_packed", None)
+            object.__setattr__(parent, "_pending", None)
 
     def describe(self) -> dict:
         """Return this face's state as plain values."""
@@ -168,10 +172,23 @@ class GLState:
         self.back._parent = self
 
     def __setattr__(self, name: str, value: object) -> None:
-        # Any change invalidates the packed vector, so pack() runs once per state change.
+        # A change invalidates the packed vector; toggling between states already seen (depth
+        # writes on for occluders, off for the light, per query) follows a remembered
+        # transition between cached vectors instead of packing again.
+        old = self.__dict__.get("_packed")
         object.__setattr__(self, name, value)
-        if name != "_packed":
-            object.__setattr__(self, "_packed", None)
+        if name in ("_packed", "_pending"):
+            return
+        nxt = None
+        pending = None
+        if old is not None and id(old) in _CACHED_IDS:
+            pending = (id(old), name, value)
+            try:
+                nxt = _TRANSITIONS.get(pending)
+            except TypeError:  # an unhashable value: no shortcut
+                pending = None
+        object.__setattr__(self, "_packed", nxt)
+        object.__setattr__(self, "_pending", None if nxt is not None else pending)
 
     def copy(self) -> GLState:
         """Return an independent copy (the packed-vector cache is shared, never written)."""
@@ -193,9 +210,15 @@ class GLState:
     def pack(self) -> np.ndarray:
         """Return the (NSTATE,) int32 vector the kernels read (cached until a change; do
         not modify it)."""
-        if self.__dict__.get("_packed") is None:
-            self._packed = self._pack()
-        return self._packed
+        packed = self.__dict__.get("_packed")
+        if packed is None:
+            packed = self._pack()
+            self._packed = packed
+            pending = self.__dict__.get("_pending")
+            if pending is not None and id(packed) in _CACHED_IDS and len(_TRANSITIONS) < 65536:
+                _TRANSITIONS[pending] = packed
+            self._pending = None
+        return packed
 
     def _pack(self) -> np.ndarray:
         f, b = self.front, self.back
@@ -223,7 +246,8 @@ class GLState:
                 FRONT_FACES[self.front_face],
             ], dtype=np.int32)
             if len(_PACKED) < 4096:
-                _PACKED[key] = packed
+                _PACKED[key] = packed  # cached vectors live for the whole process
+                _CACHED_IDS.add(id(packed))
         return packed
 
     def describe(self) -> dict:
