@@ -165,22 +165,35 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
+def floor_divmod(P: np.int64, Q: np.int64) -> tuple:
+    """Exact (floor(P / Q), P mod Q) for Q > 0: a float64 quotient corrected with integer
+    arithmetic (an int64 division costs several times more on x86)."""
+    q = np.int64(np.floor(float(P) / float(Q)))
+    r = P - q * Q
+    while r < 0:
+        q -= 1
+        r += Q
+    while r >= Q:
+        q += 1
+        r -= Q
+    return q, r
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def edge_walk(A: np.int64, B: np.int64, C: np.int64, y0: np.int64) -> tuple:
     """Start walking edge A X + B Y + C >= 1 down the rows from row ``y0``.
 
     For A != 0 the pixels of row y on the inside side of the edge are x >= -q (A > 0) or
     x <= q (A < 0) with q = floor((e(y) - 1) / (256 |A|)), e(y) = B*256*y + C.  Returns
     (q, r, qs, rs, Q): q and its remainder r in [0, Q), and their exact step per row
-    (Bresenham style: integer divisions once per triangle, none per row).
+    (Bresenham style: divisions once per triangle, none per row).
     """
     if A == 0:
         return np.int64(0), np.int64(0), np.int64(0), np.int64(0), np.int64(1)
     Q = abs(A) << 8
-    P = B * (y0 << 8) + C - 1
-    q = P // Q
-    S = B << 8
-    qs = S // Q
-    return q, P - q * Q, qs, S - qs * Q, Q
+    q, r = floor_divmod(B * (y0 << 8) + C - 1, Q)
+    qs, rs = floor_divmod(B << 8, Q)
+    return q, r, qs, rs, Q
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -199,12 +212,9 @@ def edge_bound(A: np.int64, e: np.int64, q: np.int64, lo: np.int64, hi: np.int64
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64) -> tuple:
     """Advance an edge walk (see ``edge_walk``) by one row; returns the new (q, r)."""
-    q += qs
     r += rs
-    if r >= Q:
-        r -= Q
-        q += 1
-    return q, r
+    carry = r >= Q  # branch-free: the carry is as likely as not
+    return q + qs + carry, r - Q * carry
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
