@@ -28,14 +28,13 @@ __all__ = [
 def __getattr__(name: str) -> object:
     # The algorithm and the scene loaders import trimesh and friends: load them on use.
     if name == "sample":
-        from .sample import sample
-
-        return sample
-    if name == "load_scene":
-        from .scene import load
-
-        return load
-    raise AttributeError(f"module 'softocc' has no attribute {name!r}")
+        from .sampling import sample as fn
+    elif name == "load_scene":
+        from .scene import load as fn
+    else:
+        raise AttributeError(f"module 'softocc' has no attribute {name!r}")
+    globals()[name] = fn  # later lookups find it directly
+    return fn
 
 BACKENDS = ("soft", "moderngl")
 

@@ -74,7 +74,7 @@ def _render(args: argparse.Namespace) -> None:
     from skimage.io import imsave
 
     from . import shade
-    from .sample import sample
+    from .sampling import sample
 
     if not 1 <= args.resolution <= 4096:
         raise ValueError(f"--resolution must lie in [1, 4096], got {args.resolution}")

@@ -11,6 +11,8 @@ visibility; then Reinhard tone mapping with an exposure, then sRGB.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .lighting import reinhard, to_srgb8
@@ -222,6 +224,8 @@ def debug_vertex(scene, result, index: int, light: int = 0, resolution: int = 25
 
     if not 0 <= index < len(result.positions):
         raise ValueError(f"vertex index {index} is out of range [0, {len(result.positions)})")
+    if occluders not in ("all", "receivers"):
+        raise ValueError(f"occluders must be 'all' or 'receivers', got {occluders!r}")
     if not 0 <= light < len(scene.lights):
         raise ValueError(f"light index {light} is out of range [0, {len(scene.lights)})")
     lt = scene.lights[light]
@@ -239,21 +243,25 @@ def debug_vertex(scene, result, index: int, light: int = 0, resolution: int = 25
     m = mvp[0].astype(np.float32)
     ctx.depth_test = True
     ctx.clear(color=(0, 0, 0, 1), depth=1.0)
-    for o in scene.objects:
-        ctx.draw(ctx.mesh(o.positions, o.triangles), mvp=m, color=(0, 0.8, 0, 1))
+    # The occluders sample() used: every object stage 3 kept, or only the receivers.
+    drawn = result.culled_by == 0 if occluders == "receivers" else result.culled_by != 3
+    for o, on in zip(scene.objects, drawn, strict=True):
+        if on:
+            ctx.draw(ctx.mesh(o.positions, o.triangles), mvp=m, color=(0, 0.8, 0, 1))
     ctx.cull_face = ("back", "front")[side]
     ctx.depth_mask = False
     ctx.draw(ctx.mesh(lt.positions, lt.triangles), mvp=m, color=(0.2, 0.4, 1.0, 1))
     return ctx.read_color()[::-1, :, :3]
 
 
-def lit_mesh(scene, result, path: str, exposure: float = 1.0) -> None:  # noqa: ANN001
+def lit_mesh(scene, result, path: str | Path, exposure: float = 1.0) -> None:  # noqa: ANN001
     """Write the scene's objects with per-vertex colors (diffuse albedo x irradiance / pi,
     tone mapped, sRGB) as a PLY or glTF/GLB file (by ``path``'s suffix) that MeshLab and
     Blender open."""
     import trimesh
 
     irr = result.irradiance.sum(axis=1)
+    path = str(path)
     meshes = []
     for k, o in enumerate(scene.objects):
         e = irr[result.object_vertices[k]]
@@ -264,4 +272,7 @@ def lit_mesh(scene, result, path: str, exposure: float = 1.0) -> None:  # noqa: 
     if path.lower().endswith(".ply"):
         trimesh.util.concatenate(meshes).export(path)
     else:
-        trimesh.Scene(meshes).export(path)
+        out = trimesh.Scene()
+        for o, mesh in zip(scene.objects, meshes, strict=True):
+            out.add_geometry(mesh, geom_name=o.name, node_name=o.name)
+        out.export(path)

@@ -166,7 +166,7 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     for k, o in enumerate(objects):
         if not receivers_obj[k]:
             faces.append(np.zeros(len(o.triangles), dtype=bool))
-        elif cam is not None:
+        elif cam is not None and not getattr(o, "two_sided", False):
             faces.append(view.backface_cull(np.asarray(cam.eye), o.positions, o.triangles))
         else:
             faces.append(np.ones(len(o.triangles), dtype=bool))

@@ -1,0 +1,50 @@
+"""``softocc.scene``: scenes to sample — objects, lights and an optional camera.
+
+``load(path, **options)`` reads a scene: a ``.toml`` scene file (``load_scene``; the format
+is in ``softocc.scene.toml``) or a single model file — ``.3ds`` or anything trimesh
+loads — whose emissive or name-matched objects are its lights (``load_model_scene``).
+Everything returned is validated (``softocc.scene.model``); bad input raises
+``SceneError`` (a ``ValueError``) whose message names the file and the place in it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .loaders import load_mesh_file, load_model_scene
+from .model import LIGHT_KINDS, Camera, Light, Material, Object, Scene, SceneError
+from .primitives import PRIMITIVES
+from .tds import parse_3ds, read_3ds
+from .toml import load_scene
+
+__all__ = [
+    "LIGHT_KINDS",
+    "PRIMITIVES",
+    "Camera",
+    "Light",
+    "Material",
+    "Object",
+    "Scene",
+    "SceneError",
+    "load",
+    "load_mesh_file",
+    "load_model_scene",
+    "load_scene",
+    "parse_3ds",
+    "read_3ds",
+]
+
+
+def load(path: str | Path, **options: object) -> Scene:
+    """The scene in ``path``: ``.toml`` -> ``load_scene(path)``; any other suffix ->
+    ``load_model_scene(path, **options)`` (``light_pattern``, ``light_kind``,
+    ``light_intensity``, ``two_sided_lights``, ``use_camera``, ``camera_size``).  Options
+    left at None are ignored for TOML scenes; others are an error there."""
+    path = Path(path)
+    if path.suffix.lower() == ".toml":
+        given = sorted(k for k, v in options.items() if v is not None)
+        if given:
+            raise SceneError(f"options {given} apply to model files, not TOML scenes (set "
+                             "them in the scene file)", path=path)
+        return load_scene(path)
+    return load_model_scene(path, **options)  # type: ignore[arg-type]

@@ -1,0 +1,442 @@
+"""Mesh files and model files as scenes: .3ds (our reader) and whatever trimesh loads.
+
+``load_mesh_file(path)`` gives a file's meshes as scene ``Object``s (materials, uvs and
+textures included); ``load_model_scene(path)`` makes a whole ``Scene`` of one model file,
+taking as lights the objects whose material emits (OBJ/MTL ``Ke``, glTF
+``emissiveFactor``, 3DS self-illumination) or whose name matches ``light_pattern`` —
+never "the first object".  Textures are read with ``skimage.io.imread`` relative to the
+file that names them; a missing one is an error.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .model import (
+    Camera,
+    Light,
+    Material,
+    Object,
+    Scene,
+    SceneError,
+    is_closed,
+    signed_volume,
+    unique_names,
+)
+from .primitives import Geometry, apply_transform
+from .tds import TdsCamera, camera_frame, lens_to_fov_x, mesh_objects, read_3ds
+
+# map_Kd options and how many arguments each takes (-o/-s/-t take one to three).
+_MTL_MAP_OPTIONS = {"-blendu": 1, "-blendv": 1, "-bm": 1, "-boost": 1, "-cc": 1,
+                    "-clamp": 1, "-imfchan": 1, "-mm": 2, "-texres": 1, "-type": 1,
+                    "-o": 3, "-s": 3, "-t": 3}
+
+
+# ---------------------------------------------------------------------------------------
+# Textures.
+
+
+def resolve_asset(name: str, base_dir: Path) -> Path | None:
+    """The file ``name`` (relative to ``base_dir`` unless absolute; ``\\`` read as ``/``)
+    if it exists, trying a case-insensitive match of the file name (3DS names are often
+    upper-case 8.3), else None."""
+    cand = Path(name.replace("\\", "/"))
+    if not cand.is_absolute():
+        cand = base_dir / cand
+    if cand.is_file():
+        return cand
+    if cand.parent.is_dir():
+        low = cand.name.lower()
+        for f in sorted(cand.parent.iterdir()):
+            if f.name.lower() == low and f.is_file():
+                return f
+    return None
+
+
+def as_texture(image: object) -> np.ndarray:
+    """An image array as an (H, W, 3|4) uint8 texture: gray expands to RGB, 16-bit and
+    float images scale to 8 bits."""
+    a = np.asarray(image)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3 or a.shape[2] not in (1, 2, 3, 4) or a.shape[0] < 1 or a.shape[1] < 1:
+        raise SceneError(f"a texture must be a 2D gray, RGB or RGBA image, got shape {a.shape}")
+    if a.shape[2] in (1, 2):  # gray (+ alpha)
+        a = np.concatenate([np.repeat(a[:, :, :1], 3, axis=2), a[:, :, 1:]], axis=2)
+    if a.dtype == np.uint8:
+        return np.ascontiguousarray(a)
+    if a.dtype == bool:
+        return a.astype(np.uint8) * 255
+    if a.dtype.kind == "f":
+        return np.round(np.clip(np.nan_to_num(a), 0.0, 1.0) * 255).astype(np.uint8)
+    if a.dtype.kind in "iu":
+        hi = 65535 if a.dtype.itemsize >= 2 else 255
+        return np.round(np.clip(a, 0, hi) * (255 / hi)).astype(np.uint8)
+    raise SceneError(f"unsupported texture pixel type {a.dtype}")
+
+
+def load_texture(name: str, base_dir: Path, *, path: Path | None = None,
+                 key: str | None = None, line: int | None = None) -> tuple[np.ndarray, Path]:
+    """Read the texture ``name`` (relative to ``base_dir``) with ``skimage.io.imread``;
+    returns (the (H, W, 3|4) uint8 image, the file).  SceneError (placed at ``path`` /
+    ``key`` / ``line``, the file that refers to it) when missing or unreadable."""
+    f = resolve_asset(name, base_dir)
+    if f is None:
+        raise SceneError(f"texture file {name!r} not found (relative to {base_dir})",
+                         path=path, key=key, line=line)
+    import skimage.io
+
+    try:
+        img = skimage.io.imread(f)
+    except Exception as e:  # image decoders raise many types on bad data
+        raise SceneError(f"cannot read texture {str(f)!r}: {type(e).__name__}: {e}",
+                         path=path, key=key, line=line) from None
+    try:
+        return as_texture(img), f
+    except SceneError as e:
+        raise SceneError(f"texture {str(f)!r}: {e.detail}", path=path, key=key,
+                         line=line) from None
+
+
+# ---------------------------------------------------------------------------------------
+# OBJ materials (parsed here: trimesh drops missing textures and emission silently).
+
+
+def _mtl_numbers(tokens: list[str], n: int) -> list[float] | None:
+    try:
+        v = [float(x) for x in tokens]
+    except ValueError:
+        return None
+    if len(v) == 1 and n == 3:
+        v = v * 3
+    return v if len(v) == n and all(math.isfinite(x) for x in v) else None
+
+
+def _map_file(tokens: list[str]) -> str:
+    """The file name of a ``map_Kd`` line after its options."""
+    i = 0
+    while i < len(tokens) and tokens[i].lower() in _MTL_MAP_OPTIONS:
+        n = _MTL_MAP_OPTIONS[tokens[i].lower()]
+        i += 1
+        taken = 0
+        while taken < n and i < len(tokens):
+            if n == 3 and taken >= 1 and _mtl_numbers([tokens[i]], 1) is None:
+                break  # -o/-s/-t take one to three numbers
+            i += 1
+            taken += 1
+    return " ".join(tokens[i:])
+
+
+def parse_mtl(path: Path) -> dict[str, Material]:
+    """The materials of an MTL file: ``Kd`` -> color, ``Ks`` -> specular, ``Ns`` ->
+    shininess (Phong exponent as is), ``Ke`` -> emission, ``map_Kd`` -> texture (read
+    relative to the MTL file).  SceneError names the file, line and material."""
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise SceneError(f"cannot read the material file: {e.strerror or e}",
+                         path=path) from None
+    text = raw.decode("utf-8", errors="replace")
+    out: dict[str, Material] = {}
+    cur: dict | None = None
+
+    def flush() -> None:
+        if cur is None:
+            return
+        try:
+            out[cur["name"]] = Material(**{k: v for k, v in cur.items() if k != "line"})
+        except SceneError as e:
+            raise SceneError(e.detail, path=path, line=cur["line"],
+                             key=f"newmtl {cur['name']}") from None
+
+    for n, line in enumerate(text.splitlines(), 1):
+        tok = line.split("#", 1)[0].split()
+        if not tok:
+            continue
+        k = tok[0].lower()
+        if k == "newmtl":
+            flush()
+            name = " ".join(tok[1:]) or f"material{len(out)}"
+            cur = {"name": name, "line": n}
+            continue
+        if cur is None:
+            continue
+        field = {"kd": "color", "ks": "specular", "ke": "emission"}.get(k)
+        if field is not None:
+            v = _mtl_numbers(tok[1:], 3)
+            if v is None:
+                raise SceneError(f"{tok[0]} needs 1 or 3 numbers, got {' '.join(tok[1:])!r}",
+                                 path=path, line=n, key=f"newmtl {cur['name']}")
+            cur[field] = np.array(v)
+        elif k == "ns":
+            v = _mtl_numbers(tok[1:], 1)
+            if v is None or v[0] < 0:
+                raise SceneError(f"Ns needs a number >= 0, got {' '.join(tok[1:])!r}",
+                                 path=path, line=n, key=f"newmtl {cur['name']}")
+            cur["shininess"] = v[0]
+        elif k == "map_kd":
+            name = _map_file(tok[1:])
+            if not name:
+                raise SceneError("map_Kd names no file", path=path, line=n,
+                                 key=f"newmtl {cur['name']}")
+            cur["texture"], cur["texture_file"] = load_texture(
+                name, path.parent, path=path, line=n, key=f"newmtl {cur['name']}")
+    flush()
+    return out
+
+
+def _obj_materials(path: Path) -> dict[str, Material]:
+    out: dict[str, Material] = {}
+    text = path.read_bytes().decode("utf-8", errors="replace")
+    for n, line in enumerate(text.splitlines(), 1):
+        tok = line.split("#", 1)[0].split(maxsplit=1)
+        if len(tok) == 2 and tok[0] == "mtllib":
+            f = resolve_asset(tok[1].strip(), path.parent)
+            if f is None:
+                raise SceneError(f"material library {tok[1].strip()!r} not found", path=path,
+                                 line=n, key="mtllib")
+            out.update(parse_mtl(f))
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# trimesh formats.
+
+
+def _rgb(value: object, default: tuple[float, float, float]) -> np.ndarray:
+    """An RGB(A) color as trimesh stores it (uint8 or float) as float RGB in [0, 1]."""
+    if value is None:
+        return np.array(default)
+    a = np.asarray(value).reshape(-1)[:3]
+    if a.size < 3:
+        a = np.resize(a, 3)
+    a = a / 255.0 if a.dtype.kind in "iu" else a.astype(np.float64)
+    return np.clip(np.nan_to_num(a), 0.0, 1.0)
+
+
+def _trimesh_material(geom: object, obj_mats: dict[str, Material], fallback: str
+                      ) -> Material:
+    """The scene Material of a trimesh geometry's visual."""
+    visual = getattr(geom, "visual", None)
+    mat = getattr(visual, "material", None)
+    if mat is not None and getattr(mat, "name", None) in obj_mats:
+        return obj_mats[mat.name]
+    name = getattr(mat, "name", None) or fallback
+    if mat is not None and hasattr(mat, "baseColorFactor"):  # PBRMaterial (glTF)
+        tex = getattr(mat, "baseColorTexture", None)
+        emission = getattr(mat, "emissiveFactor", None)
+        return Material(name=name, color=_rgb(mat.baseColorFactor, (1.0, 1.0, 1.0)),
+                        texture=None if tex is None else as_texture(tex),
+                        emission=np.zeros(3) if emission is None
+                        else np.maximum(np.nan_to_num(np.asarray(emission, float)[:3]), 0))
+    if mat is not None and hasattr(mat, "diffuse"):  # SimpleMaterial
+        img = getattr(mat, "image", None)
+        gloss = getattr(mat, "glossiness", None)
+        return Material(name=name, color=_rgb(mat.diffuse, (0.8, 0.8, 0.8)),
+                        specular=_rgb(getattr(mat, "specular", None), (0.0, 0.0, 0.0)),
+                        shininess=float(gloss) if gloss is not None and gloss >= 0 else 0.0,
+                        texture=None if img is None else as_texture(img))
+    kind = getattr(visual, "kind", None)
+    if kind in ("face", "vertex"):  # per-face / per-vertex colors: their mean
+        colors = visual.face_colors if kind == "face" else visual.vertex_colors
+        return Material(name=name, color=_rgb(np.asarray(colors)[:, :3].mean(axis=0) / 255.0,
+                                              (0.8, 0.8, 0.8)))
+    return Material(name=name)
+
+
+def _trimesh_objects(path: Path) -> list[Object]:
+    import trimesh
+
+    obj_mats = _obj_materials(path) if path.suffix.lower() == ".obj" else {}
+    kwargs = {"split_objects": True} if path.suffix.lower() == ".obj" else {}
+    try:
+        loaded = trimesh.load(str(path), force="scene", process=False, **kwargs)
+    except Exception as e:  # trimesh raises many types on malformed or unknown input
+        raise SceneError(f"cannot load the mesh file: {type(e).__name__}: {e}",
+                         path=path) from None
+    parts = []
+    for node in loaded.graph.nodes_geometry:
+        transform, gname = loaded.graph[node]
+        geom = loaded.geometry[gname]
+        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            continue  # point clouds, paths: nothing to render
+        name = str(node)
+        if name in (path.name, path.stem) or not name:
+            name = path.stem
+        parts.append((name, geom, np.asarray(transform, dtype=np.float64)))
+    if not parts:
+        raise SceneError("the file holds no triangle meshes", path=path)
+    names = unique_names(p[0] for p in parts)
+    objects = []
+    for (_, geom, transform), name in zip(parts, names, strict=True):
+        try:
+            material = _trimesh_material(geom, obj_mats, name)
+            pos = np.asarray(geom.vertices, dtype=np.float64)
+            tri = np.asarray(geom.faces)
+            uv = getattr(geom.visual, "uv", None)
+            uv = None if uv is None or np.shape(uv) != (len(pos), 2) \
+                else np.asarray(uv, dtype=np.float64)
+            if material.texture is not None and uv is None:
+                material = material.replace(texture=None, texture_file=None)
+            obj = Object(name, pos, tri, None, uv, material)
+            if not np.allclose(transform, np.eye(4)):
+                g = apply_transform(Geometry(obj.positions, obj.triangles, obj.normals,
+                                             obj.uvs), transform)
+                obj = Object(name, g.positions, g.triangles, None, g.uvs, material)
+        except SceneError as e:
+            raise SceneError(e.detail, path=path) from None  # the detail names the object
+        objects.append(obj)
+    return objects
+
+
+# ---------------------------------------------------------------------------------------
+# Any mesh file; model files as scenes.
+
+
+def load_mesh_file(path: str | Path) -> tuple[list[Object], TdsCamera | None]:
+    """The meshes of a model file as ``Object``s (world coordinates as stored, normals
+    area-weighted or by .3ds smoothing groups, uvs, materials with textures loaded), and
+    the first .3ds camera (None for other formats).  ``.3ds`` is read by
+    ``softocc.scene.tds``, anything else by trimesh (OBJ + MTL, PLY, STL, OFF, GLB/glTF,
+    ...).  SceneError names the file and what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError("file not found", path=path)
+    if path.suffix.lower() != ".3ds":
+        return _trimesh_objects(path), None
+    tds = read_3ds(path)
+    textures: dict[str, np.ndarray] = {}
+    files: dict[str, Path] = {}
+    for m in tds.materials.values():
+        if m.texture:
+            textures[m.name], files[m.name] = load_texture(
+                m.texture, path.parent, path=path, key=f"material {m.name!r}")
+    objects = mesh_objects(tds, textures, files)
+    if not objects:
+        raise SceneError("the file holds no triangle meshes", path=path)
+    return objects, (tds.cameras[0] if tds.cameras else None)
+
+
+def camera_from_tds(cam: TdsCamera, bounds: np.ndarray, size: tuple[int, int] = (640, 480),
+                    path: Path | None = None) -> Camera:
+    """A ``Camera`` from a .3ds camera: the lens gives the horizontal field of view on
+    36 mm film, ``size`` the aspect; near / far from its ranges chunk when valid, else
+    ``far`` = distance to the scene centre + the scene diagonal, ``near`` = far / 1000."""
+    w, h = size
+    try:
+        # Corrupt files can hold huge or coincident positions: compute quietly, then check.
+        with np.errstate(all="ignore"):
+            d = np.asarray(cam.target, np.float64) - np.asarray(cam.position, np.float64)
+            if not (np.isfinite(d).all() and np.linalg.norm(d) > 0):
+                raise SceneError("the camera's position and target coincide")
+            fov_x = lens_to_fov_x(cam.lens)
+            fov_y = math.degrees(2 * math.atan(math.tan(math.radians(fov_x) / 2) * h / w))
+            up = camera_frame(cam.position, cam.target, cam.roll)
+            near, far = cam.near, cam.far
+            if near is None or far is None or not 0 < near < far:
+                diag = float(np.linalg.norm(bounds[1] - bounds[0]))
+                far = float(np.linalg.norm(cam.position - bounds.mean(axis=0))) + diag
+                near = far / 1000.0
+        return Camera(cam.position, cam.target, up, fov_y, near, far, (w, h))
+    except SceneError as e:
+        raise SceneError(e.detail, path=path, key=f"camera {cam.name!r}", chunk=0x4700,
+                         offset=cam.offset) from None
+
+
+def light_from_object(obj: Object, kind: str | None = None, intensity: float | None = None,
+                      two_sided: bool = False) -> Light:
+    """``obj``'s mesh as a ``Light``.  ``kind`` None: "omni" for a closed outward mesh,
+    else "area".  Intensity and color: from the material's emission (intensity = its
+    largest channel, color = emission / intensity) unless ``intensity`` is given; a
+    non-emissive object (picked by name) emits white at ``intensity`` (default 1).  A
+    two-sided material (3DS ``MAT_TWO_SIDE``) or ``two_sided`` makes a 2D light
+    two-sided."""
+    pos, tri = obj.positions, obj.triangles
+    if kind is None:
+        kind = "omni" if is_closed(pos, tri) and signed_volume(pos, tri) > 0 else "area"
+    e = obj.material.emission
+    peak = float(e.max())
+    color = e / peak if peak > 0 else np.ones(3)
+    value = intensity if intensity is not None else (peak if peak > 0 else 1.0)
+    two = (two_sided or obj.two_sided) and kind != "omni"
+    return Light(obj.name, pos, tri, kind, two, 180.0, value, color)
+
+
+def load_model_scene(path: str | Path, light_pattern: str | None = None, *,
+                     light_kind: str | None = None, light_intensity: float | None = None,
+                     two_sided_lights: bool = False, use_camera: bool = True,
+                     camera_size: tuple[int, int] = (640, 480)) -> Scene:
+    """A ``Scene`` of one model file (.3ds or any format trimesh loads).
+
+    Lights: every object whose material emits (``Material.emission`` > 0: OBJ/MTL ``Ke``,
+    glTF ``emissiveFactor``, 3DS self-illumination x diffuse) and every object whose name
+    matches the regular expression ``light_pattern`` (``re.search``); the rest are the
+    objects.  ``light_kind`` forces "area" / "spot" / "omni" (default: omni for closed
+    meshes, else area); ``light_intensity`` sets every light's radiance;
+    ``two_sided_lights`` makes 2D lights two-sided.  The .3ds camera, if any (and
+    ``use_camera``), makes it a perspective scene of ``camera_size`` pixels.  A model with
+    no light is an error saying how to mark one.
+    """
+    path = Path(path)
+    pattern = _light_regex(light_pattern, path)  # a bad pattern fails before any loading
+    objects, camera = load_mesh_file(path)
+    return model_scene(objects, camera, source=path, light_pattern=pattern,
+                       light_kind=light_kind, light_intensity=light_intensity,
+                       two_sided_lights=two_sided_lights, use_camera=use_camera,
+                       camera_size=camera_size)
+
+
+def _light_regex(pattern: str | re.Pattern | None, path: Path | None) -> re.Pattern | None:
+    if pattern is None or isinstance(pattern, re.Pattern):
+        return pattern
+    try:
+        return re.compile(pattern)
+    except (re.error, TypeError) as e:
+        raise SceneError(f"light_pattern {pattern!r} is not a valid regular expression: {e}",
+                         path=path, key="light_pattern") from None
+
+
+def model_scene(objects: list[Object], camera: TdsCamera | None = None, *,
+                source: Path | None = None, light_pattern: str | re.Pattern | None = None,
+                light_kind: str | None = None, light_intensity: float | None = None,
+                two_sided_lights: bool = False, use_camera: bool = True,
+                camera_size: tuple[int, int] = (640, 480)) -> Scene:
+    """The ``Scene`` of a model file's ``objects`` and .3ds ``camera`` (what
+    ``load_mesh_file`` returns), lights picked as ``load_model_scene`` says; ``source``
+    names the file in errors."""
+    path = source
+    pattern = _light_regex(light_pattern, path)
+    tcam = camera
+    lights, rest = [], []
+    for o in objects:
+        if o.material.emissive or (pattern is not None and pattern.search(o.name)):
+            try:
+                lights.append(light_from_object(o, light_kind, light_intensity,
+                                                two_sided_lights))
+            except SceneError as e:
+                raise SceneError(e.detail, path=path) from None  # the detail names the light
+        else:
+            rest.append(o)
+    if not lights:
+        names = ", ".join(repr(o.name) for o in objects[:8])
+        raise SceneError(
+            "the model has no light. Mark one by giving its material an emission (OBJ/MTL "
+            "`Ke r g b`, glTF emissiveFactor, 3DS self-illumination > 0), or pass a "
+            f"light_pattern regex matching light object names (objects: {names}"
+            f"{', ...' if len(objects) > 8 else ''})", path=path)
+    if not rest:
+        raise SceneError("every object of the model is a light: nothing receives light",
+                         path=path)
+    camera = None
+    if use_camera and tcam is not None:
+        b = np.array([x.bounds for x in (*rest, *lights)])
+        bounds = np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+        camera = camera_from_tds(tcam, bounds, camera_size, path)
+    try:
+        return Scene(tuple(rest), tuple(lights), camera, path)
+    except SceneError as e:
+        raise e.located(path) from None

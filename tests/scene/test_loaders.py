@@ -1,0 +1,208 @@
+"""Model files as scenes (OBJ + MTL with textures, PLY, STL, GLB via trimesh): lights from
+emission or name patterns, never "the first object"."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import skimage.io
+import trimesh
+
+from softocc.scene import SceneError, load, load_mesh_file, load_model_scene
+from softocc.scene.loaders import as_texture
+
+OBJ = """\
+mtllib room.mtl
+o floor
+v -2 -2 0
+v 2 -2 0
+v 2 2 0
+v -2 2 0
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+usemtl checker
+f 1/1 2/2 3/3 4/4
+o ceiling_lamp
+v -0.5 -0.5 3
+v 0.5 -0.5 3
+v 0.5 0.5 3
+v -0.5 0.5 3
+usemtl glow
+f 5 8 7 6
+o crate
+v 0 0 0
+v 1 0 0
+v 0 1 0
+v 0 0 1
+usemtl plain
+f 9 11 10
+f 9 10 12
+f 9 12 11
+f 10 11 12
+"""
+
+MTL = """\
+newmtl checker
+Kd 0.9 0.8 0.7
+Ks 0.25 0.25 0.25
+Ns 30
+map_Kd -s 1 1 1 textures/check.png
+newmtl glow
+Kd 1 1 1
+Ke 4 2 1
+newmtl plain
+Kd 0.5 0.5 0.5
+"""
+
+
+@pytest.fixture
+def room(tmp_path):
+    (tmp_path / "textures").mkdir()
+    img = np.zeros((2, 3, 3), np.uint8)
+    img[0, 0] = [255, 0, 0]  # top-left pixel red
+    skimage.io.imsave(tmp_path / "textures" / "check.png", img, check_contrast=False)
+    (tmp_path / "room.obj").write_text(OBJ)
+    (tmp_path / "room.mtl").write_text(MTL)
+    return tmp_path / "room.obj"
+
+
+def test_obj_mtl_with_texture_and_emissive_light(room):
+    s = load_model_scene(room)
+    assert s.mode == "global" and s.source == room
+    names = sorted(o.name for o in s.objects)
+    assert names == ["crate_plain", "floor_checker"]
+    floor = next(o for o in s.objects if o.name.startswith("floor"))
+    m = floor.material
+    assert m.name == "checker" and m.color.tolist() == [0.9, 0.8, 0.7]
+    assert m.specular.tolist() == [0.25, 0.25, 0.25] and m.shininess == 30.0
+    assert m.texture.shape == (2, 3, 3) and m.texture[0, 0].tolist() == [255, 0, 0]
+    assert m.texture_file == room.parent / "textures" / "check.png"
+    assert floor.uvs is not None
+    # Each corner keeps its uv (trimesh may reorder vertices).
+    by_pos = {tuple(p[:2]): tuple(uv) for p, uv in zip(floor.positions, floor.uvs, strict=True)}
+    assert by_pos == {(-2, -2): (0, 0), (2, -2): (1, 0), (2, 2): (1, 1), (-2, 2): (0, 1)}
+    np.testing.assert_allclose(floor.normals, [[0, 0, 1]] * 4)
+    (lamp,) = s.lights
+    assert lamp.name == "ceiling_lamp_glow" and lamp.kind == "area"
+    assert lamp.intensity == 4.0 and lamp.color.tolist() == [1.0, 0.5, 0.25]
+    assert lamp.area == pytest.approx(1.0)
+    np.testing.assert_allclose(lamp.normal, [0, 0, -1])
+    crate = next(o for o in s.objects if o.name.startswith("crate"))
+    # Area-weighted vertex normals of a tetrahedron: unit, pointing away from its centre.
+    c = crate.positions.mean(axis=0)
+    assert (np.einsum("ij,ij->i", crate.normals, crate.positions - c) > 0).all()
+
+
+def test_lights_from_name_pattern(room):
+    s = load_model_scene(room, light_pattern=r"^crate", light_intensity=2.5)
+    assert sorted(lt.name for lt in s.lights) == ["ceiling_lamp_glow", "crate_plain"]
+    crate = next(lt for lt in s.lights if lt.name.startswith("crate"))
+    assert crate.kind == "omni"  # a closed mesh
+    assert crate.intensity == 2.5 and crate.color.tolist() == [1, 1, 1]
+    assert [o.name for o in s.objects] == ["floor_checker"]
+    with pytest.raises(SceneError, match="not a valid regular expression") as e:
+        load_model_scene(room, light_pattern="(")
+    assert e.value.key == "light_pattern"
+
+
+def test_light_kind_override_and_two_sided(room):
+    s = load_model_scene(room, two_sided_lights=True)
+    assert s.lights[0].two_sided
+    with pytest.raises(SceneError, match="spot light"):  # spot needs an angle < 180
+        load_model_scene(room, light_kind="spot")
+
+
+def test_no_light_says_how_to_mark_one(tmp_path):
+    f = tmp_path / "box.ply"
+    trimesh.creation.box().export(f)
+    with pytest.raises(SceneError) as e:
+        load(f)
+    msg = str(e.value)
+    assert msg.startswith(str(f)) and "no light" in msg
+    assert "Ke" in msg and "light_pattern" in msg and "'box'" in msg
+
+
+def test_every_object_a_light_is_an_error(tmp_path):
+    f = tmp_path / "lamp.stl"
+    trimesh.creation.box().export(f)
+    with pytest.raises(SceneError, match="nothing receives"):
+        load_model_scene(f, light_pattern="lamp")
+
+
+def test_glb_emissive_material_and_node_transform(tmp_path):
+    floor = trimesh.creation.box(extents=[4, 4, 0.1])
+    lamp = trimesh.creation.icosphere(subdivisions=1, radius=0.2)
+    lamp.visual = trimesh.visual.TextureVisuals(material=trimesh.visual.material.PBRMaterial(
+        name="bulb", baseColorFactor=[255, 255, 255, 255], emissiveFactor=[3.0, 3.0, 1.5]))
+    sc = trimesh.Scene()
+    sc.add_geometry(floor, node_name="floor", geom_name="floor")
+    sc.add_geometry(lamp, node_name="bulb", geom_name="bulb",
+                    transform=trimesh.transformations.translation_matrix([0, 0, 2]))
+    f = tmp_path / "scene.glb"
+    sc.export(f)
+    s = load(f)
+    (light,) = s.lights
+    assert light.name == "bulb" and light.kind == "omni"
+    assert light.intensity == pytest.approx(3.0)
+    np.testing.assert_allclose(light.color, [1, 1, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(light.center, [0, 0, 2], atol=1e-6)  # the node's transform
+    assert [o.name for o in s.objects] == ["floor"]
+
+
+def test_ply_vertex_colours_average(tmp_path):
+    m = trimesh.creation.box()
+    m.visual.face_colors = [255, 0, 0, 255]
+    f = tmp_path / "red.ply"
+    m.export(f)
+    objects, camera = load_mesh_file(f)
+    assert camera is None and objects[0].name == "red"
+    np.testing.assert_allclose(objects[0].material.color, [1, 0, 0])
+
+
+def test_missing_assets(room):
+    (room.parent / "textures" / "check.png").unlink()
+    with pytest.raises(SceneError, match="check.png.*not found") as e:
+        load(room)
+    assert e.value.path == room.parent / "room.mtl" and e.value.line == 5
+    (room.parent / "room.mtl").unlink()
+    with pytest.raises(SceneError, match="room.mtl.*not found") as e:
+        load(room)
+    assert e.value.path == room and e.value.line == 1
+
+
+def test_bad_mtl_values(room):
+    (room.parent / "room.mtl").write_text("newmtl a\nKd 2 0 0\n")
+    with pytest.raises(SceneError, match="color") as e:
+        load(room)
+    assert e.value.line == 1 and e.value.key == "newmtl a"
+    (room.parent / "room.mtl").write_text("newmtl a\nKd red\n")
+    with pytest.raises(SceneError, match="Kd needs") as e:
+        load(room)
+    assert e.value.line == 2
+
+
+def test_bad_mesh_files(tmp_path):
+    f = tmp_path / "bad.obj"
+    f.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")
+    with pytest.raises(SceneError, match="cannot load") as e:
+        load_mesh_file(f)
+    assert e.value.path == f
+    f.write_text("v 0 0 0\nv 1 0 inf\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(SceneError, match="non-finite"):
+        load_mesh_file(f)
+    with pytest.raises(SceneError, match="not found"):
+        load_mesh_file(tmp_path / "none.ply")
+    (tmp_path / "x.xyzzy").write_text("hello")
+    with pytest.raises(SceneError, match="cannot load"):
+        load(tmp_path / "x.xyzzy")
+
+
+def test_as_texture_conversions():
+    assert as_texture(np.zeros((2, 2), np.uint8)).shape == (2, 2, 3)
+    assert as_texture(np.zeros((2, 2, 2), np.uint8)).shape == (2, 2, 4)
+    assert as_texture(np.full((1, 1, 3), 65535, np.uint16))[0, 0].tolist() == [255] * 3
+    assert as_texture(np.full((1, 1, 3), 0.5))[0, 0].tolist() == [128] * 3
+    with pytest.raises(SceneError):
+        as_texture(np.zeros((2, 2, 5), np.uint8))
