@@ -16,6 +16,7 @@ from .lighting import polygon_irradiance
 from .stages import light as light_stage
 from .stages import vertex as vx
 from .stages import view
+from .stages.frusta import clusters
 
 METHODS = ("hq", "lq", "lq5")
 
@@ -84,7 +85,7 @@ def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray
 
 def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft",  # noqa: ANN001 - softocc.scene.Scene
            mode: str | None = None, occluders: str = "all", c_deg: float = 10.0,
-           progress: bool = False, chunk: int = 8192) -> SampleResult:
+           progress: bool = False, chunk: int = 8192, cluster: int = 1024) -> SampleResult:
     """Run stages 1-7 on ``scene`` and return the per-vertex ``SampleResult``.
 
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
@@ -92,7 +93,9 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     2 and 4 skipped), default by whether the scene has a camera; ``occluders``: "all"
     (every object that survives stage 3 casts shadows) or "receivers" (the seed's
     behaviour: only the objects left in the array, so objects the camera culled cast no
-    shadows); ``c_deg``: the constant C of the 180 - C fields of view.
+    shadows); ``c_deg``: the constant C of the 180 - C fields of view; ``cluster``: the
+    largest occluder cluster, in triangles (large meshes are split so that each query
+    frustum draws only the clusters it can see); ``chunk``: jobs per batch.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
@@ -106,6 +109,8 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
         raise ValueError(f"mode must be 'perspective' or 'global', got {mode!r}")
     if mode == "perspective" and scene.camera is None:
         raise ValueError("perspective mode needs a camera in the scene")
+    if isinstance(cluster, bool) or not isinstance(cluster, (int, np.integer)) or cluster < 1:
+        raise ValueError(f"cluster must be a positive integer, got {cluster!r}")
     if not 0.0 < c_deg < 90.0:
         raise ValueError(f"c_deg must lie in (0, 90) degrees, got {c_deg}")
 
@@ -190,9 +195,14 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     counts = np.zeros((V, ncol), dtype=np.int64)
     unocc = np.zeros((V, ncol), dtype=np.int64)
     ctx = create_context(resolution, resolution, backend=backend)
-    occ_meshes = [ctx.mesh(o.positions, o.triangles, name=o.name)
-                  for k, o in enumerate(objects) if occluder_obj[k]]
-    occ_bounds = bounds[occluder_obj]
+    # Occluders as clusters: a frustum skips the parts of a large mesh it cannot see.
+    occ_meshes, occ_bounds = [], []
+    for k, o in enumerate(objects):
+        if occluder_obj[k]:
+            for i, (pos, tri, bb) in enumerate(clusters(o.positions, o.triangles, cluster)):
+                occ_meshes.append(ctx.mesh(pos, tri, name=f"{o.name}#{i}"))
+                occ_bounds.append(bb)
+    occ_bounds = np.array(occ_bounds).reshape(-1, 2, 3)
     light_meshes = [ctx.mesh(lt.positions, lt.triangles, name=lt.name) for lt in lights]
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
     bar = _progress(progress, method)

@@ -8,6 +8,7 @@ built and tested in a few numpy calls.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 
@@ -90,6 +91,33 @@ def fit_frusta(eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray,
     return perspective(half_tan, near, far) @ view, half_tan, clamped
 
 
+def clusters(positions: np.ndarray, triangles: np.ndarray,
+             max_triangles: int = 1024) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Split a mesh into spatially coherent clusters of at most ``max_triangles`` by
+    recursive median splits of the triangle centroids along the longest axis.  Returns a
+    list of (positions (n, 3), triangles (m, 3) re-indexed, bounds (2, 3)), so that a
+    frustum can skip whole clusters of a large mesh before any triangle setup."""
+    positions = np.asarray(positions, dtype=np.float64)
+    triangles = np.asarray(triangles)
+    centroids = positions[triangles].mean(axis=1)
+    out = []
+    stack = [np.arange(len(triangles))]
+    while stack:
+        idx = stack.pop()
+        if len(idx) <= max_triangles:
+            used, local = np.unique(triangles[idx], return_inverse=True)
+            pos = positions[used]
+            out.append((pos, local.reshape(-1, 3).astype(np.int32),
+                        np.array([pos.min(axis=0), pos.max(axis=0)])))
+            continue
+        c = centroids[idx]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        half = len(idx) // 2
+        order = np.argpartition(c[:, axis], half)
+        stack += [idx[order[half:]], idx[order[:half]]]
+    return out
+
+
 def box_corners(bounds: np.ndarray) -> np.ndarray:
     """The 8 corners (..., 8, 3) of axis-aligned boxes ``bounds`` (..., 2, 3) = (min, max)."""
     b = np.asarray(bounds, dtype=np.float64)
@@ -99,11 +127,36 @@ def box_corners(bounds: np.ndarray) -> np.ndarray:
 
 def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray) -> np.ndarray:
     """(J, K) bool: whether box k (``bounds`` (K, 2, 3)) may intersect frustum j (``mvps``
-    (J, 4, 4)).  Conservative: False only when all 8 corners lie outside one clip plane."""
-    corners = box_corners(bounds)  # (K, 8, 3)
-    homo = np.concatenate([corners, np.ones(corners.shape[:-1] + (1,))], axis=-1)
-    clip = np.einsum("jab,kcb->jkca", mvps, homo)  # (J, K, 8, 4)
-    x, y, z, w = clip[..., 0], clip[..., 1], clip[..., 2], clip[..., 3]
-    outside = ((x > w).all(-1) | (x < -w).all(-1) | (y > w).all(-1) | (y < -w).all(-1)
-               | (z < -w).all(-1) | (z > w).all(-1))
-    return ~outside
+    (J, 4, 4)).  Conservative: False only when the whole box lies outside one clip plane
+    (the plane test of the box's nearest corner, in compiled code: thousands of frusta
+    against hundreds of clusters)."""
+    mvps = np.ascontiguousarray(mvps, dtype=np.float64)
+    b = np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3)
+    centre = np.ascontiguousarray((b[:, 0] + b[:, 1]) / 2)
+    half = np.ascontiguousarray((b[:, 1] - b[:, 0]) / 2)
+    out = np.empty((len(mvps), len(b)), dtype=np.bool_)
+    _boxes_in_frusta(mvps, centre, half, out)
+    return out
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _boxes_in_frusta(mvps: np.ndarray, centre: np.ndarray, half: np.ndarray,
+                     out: np.ndarray) -> None:
+    for j in nb.prange(mvps.shape[0]):
+        m = mvps[j]
+        for k in range(centre.shape[0]):
+            inside = True
+            # The six clip planes are row 3 +- rows 0, 1, 2 of the matrix.
+            for p in range(6):
+                sign = 1.0 if p % 2 == 0 else -1.0
+                r = p // 2
+                d = m[3, 3] + sign * m[r, 3]
+                e = 0.0
+                for a in range(3):
+                    n = m[3, a] + sign * m[r, a]
+                    d += n * centre[k, a]
+                    e += abs(n) * half[k, a]
+                if d + e < 0.0:
+                    inside = False
+                    break
+            out[j, k] = inside
