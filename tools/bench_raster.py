@@ -33,9 +33,9 @@ def median_time(fn: Callable[[], object], repeat: int) -> float:
     return statistics.median(times)
 
 
-def bench_fill(repeat: int) -> tuple[str, float, str]:
+def bench_fill(repeat: int, size: int = 1024) -> tuple[str, float, str]:
     """Large depth-tested triangles: full-screen quads, each nearer than the last."""
-    size, layers = 1024, 16
+    layers = 16
     ctx = softocc.create_context(size, size)
     ctx.depth_test = True
     ctx.color_mask = (False, False, False, False)
@@ -52,7 +52,8 @@ def bench_fill(repeat: int) -> tuple[str, float, str]:
 
     t = median_time(run, repeat)
     frags = size * size * layers
-    return "large depth-tested triangles (1 core)", frags / t / 1e6, "Mfragments/s"
+    return (f"large depth-tested triangles, {size}x{size} (1 core)", frags / t / 1e6,
+            "Mfragments/s")
 
 
 def bench_small(repeat: int) -> tuple[str, float, str]:
@@ -79,12 +80,12 @@ def bench_small(repeat: int) -> tuple[str, float, str]:
             ctx.draw(mesh)
 
     t = median_time(run, repeat)
-    return f"small triangles (~10 px, {q.result / n:.1f} px avg)", n / t / 1e6, "Mtriangles/s"
+    return "small depth-tested triangles (~10 px area, 1 core)", n / t / 1e6, "Mtriangles/s"
 
 
 def query_scene(seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """The per-vertex query pattern: 20 boxes (120 triangles... 240 with 2 per face: use 10
-    boxes = 120 triangles) between receiver points on a floor and a 2-triangle light."""
+    """The per-vertex query pattern: 10 boxes (120 triangles) standing on a floor between
+    the receiver points and a 2-triangle light 6 above."""
     rng = np.random.default_rng(seed)
     boxes = []
     tris = []
@@ -173,8 +174,7 @@ def bench_queries(repeat: int, jobs: int = 2000) -> list[tuple[str, float, str]]
     assert list(counts[:plain_jobs]) == plain(), "batched and plain results differ"
     tb = median_time(batched, repeat) / jobs
     tp = median_time(plain, repeat) / plain_jobs
-    shadowed = float(np.mean(counts < counts.max()))
-    label = f"per-vertex query, 32x32, {n_occ} occluder tris ({shadowed:.0%} shadowed)"
+    label = f"per-vertex query, 32x32, {n_occ} occluder tris"
     return [(label + ", batched", tb * 1e6, "us/query"),
             (label + ", plain API", tp * 1e6, "us/query")]
 
@@ -200,8 +200,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     import numba
 
-    rows = [bench_fill(args.repeat), bench_small(args.repeat), *bench_queries(args.repeat),
-            bench_first_query()]
+    rows = [bench_fill(args.repeat, 256), bench_fill(args.repeat, 1024),
+            bench_small(args.repeat), *bench_queries(args.repeat), bench_first_query()]
     print(f"softocc {softocc.__version__}, numba threads {numba.get_num_threads()}, "
           f"cpus {os.cpu_count()}")
     print("| benchmark | median | unit |\n|---|---:|---|")
