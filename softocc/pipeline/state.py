@@ -46,6 +46,8 @@ FACES = ("front", "back", "front_and_back")
 
 # Largest framebuffer side: GL_MAX_VIEWPORT_DIMS / GL_MAX_RENDERBUFFER_SIZE on llvmpipe.
 MAX_SIZE = 16384
+# GL_VIEWPORT_BOUNDS_RANGE on llvmpipe.
+VIEWPORT_MIN, VIEWPORT_MAX = -32768, 32767
 
 # Packed vectors by value, shared by every context (never written after creation), and
 # remembered transitions between them: (id of the vector, field, new value) -> vector.
@@ -231,8 +233,14 @@ class GLState:
         packed = _PACKED.get(key)
         if packed is None:
             sc = self.scissor
+            vx, vy, vw, vh = self.viewport
             packed = np.array([
-                *self.viewport,
+                # glViewport clamps x, y to GL_VIEWPORT_BOUNDS_RANGE and w, h to
+                # GL_MAX_VIEWPORT_DIMS (llvmpipe's values).
+                min(max(vx, VIEWPORT_MIN), VIEWPORT_MAX),
+                min(max(vy, VIEWPORT_MIN), VIEWPORT_MAX),
+                min(vw, MAX_SIZE),
+                min(vh, MAX_SIZE),
                 0 if sc is None else 1,
                 *((0, 0, 0, 0) if sc is None else sc),
                 sum(1 << i for i, on in enumerate(self.color_mask) if on),

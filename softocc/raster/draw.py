@@ -22,8 +22,16 @@ from ..pipeline.state import (
     ST_WMASK,
 )
 from .clip import MAX_POLY, NATTR, ORIGINAL, clip_polygon
-from .fragment import F_BARY, F_COL, NFSETUP
-from .setup import I_FACE, NISETUP, NWIN, raster_triangles, setup_triangle, to_window
+from .fragment import F_CP, F_QP, NFSETUP
+from .setup import (
+    I_FACE,
+    NISETUP,
+    NWIN,
+    attr_plane,
+    raster_triangles,
+    setup_triangle,
+    to_window,
+)
 from .transform import OUT_NAN, outcodes, transform_vertices
 
 # Set-up triangles per rasterization chunk: small enough to stay in L1/L2 cache.
@@ -141,10 +149,10 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
             for j in range(3):
                 fsetup[nset, j] = floats[j]
             if interp:
-                if swapped:
-                    b, c = c, b
-                set_color_planes(fsetup, nset, ints, (win[a, 5], win[b, 5], win[c, 5]),
-                                 pcol, (a, b, c))
+                # The plane vertex order of setup_triangle: (b, a, c) when counter-clockwise.
+                if not swapped:
+                    a, b = b, a
+                set_color_planes(fsetup, nset, win, pcol, a, b, c)
             nset += 1
         if nset > chunk - (MAX_POLY - 2):
             count += raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color,
@@ -157,21 +165,23 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def set_color_planes(fsetup: np.ndarray, k: int, ints: tuple, qs: tuple, pcol: np.ndarray,
-                     ids: tuple) -> None:
-    """Store triangle ``k``'s barycentric planes over w and its vertex colors, for
-    perspective-correct interpolation: vertex e's weight at pixel (x, y) is its edge
-    function (without the fill-rule bias) times 1/w_e; the pixel normalises the sum, so the
-    common factor 1/area drops out."""
-    for e in range(3):
-        A = ints[3 * e]
-        B = ints[3 * e + 1]
-        C = ints[3 * e + 2] - (1 if (A > 0 or (A == 0 and B > 0)) else 0)
-        fsetup[k, F_BARY + 3 * e] = 256.0 * float(A) * qs[e]
-        fsetup[k, F_BARY + 3 * e + 1] = 256.0 * float(B) * qs[e]
-        fsetup[k, F_BARY + 3 * e + 2] = float(C) * qs[e]
-        for ch in range(4):
-            fsetup[k, F_COL + 4 * e + ch] = pcol[ids[e], ch]
+def set_color_planes(fsetup: np.ndarray, k: int, win: np.ndarray, pcol: np.ndarray,
+                     a: int, b: int, c: int) -> None:
+    """Store triangle ``k``'s planes of 1/w and of color * (1/w) per channel (llvmpipe's
+    perspective-correct interpolation), from window vertices a, b, c in plane order."""
+    f32 = np.float32
+    wa = (win[a, 0], win[a, 1], win[a, 2], win[a, 3], win[a, 4], win[a, 5])
+    wb = (win[b, 0], win[b, 1], win[b, 2], win[b, 3], win[b, 4], win[b, 5])
+    wc = (win[c, 0], win[c, 1], win[c, 2], win[c, 3], win[c, 4], win[c, 5])
+    qa, qb, qc = f32(win[a, 5]), f32(win[b, 5]), f32(win[c, 5])
+    p = attr_plane(wa, wb, wc, qa, qb, qc)
+    for j in range(3):
+        fsetup[k, F_QP + j] = p[j]
+    for ch in range(4):
+        p = attr_plane(wa, wb, wc, f32(pcol[a, ch]) * qa, f32(pcol[b, ch]) * qb,
+                       f32(pcol[c, ch]) * qc)
+        for j in range(3):
+            fsetup[k, F_CP + 3 * ch + j] = p[j]
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -189,6 +199,15 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
     cmask = st[S_COLOR_MASK]
     wmask = st[S_FRONT + ST_WMASK]
     sv = sval & 0xFF
+    # Mesa clears depth with a quad (st_cb_clear.c, clear_with_quad: the value goes through
+    # NDC, z = 2d - 1 in float32, and the viewport transform) when the scissor box does not
+    # cover the framebuffer, or when stencil is cleared too under a write mask that is
+    # neither 0 nor 0xFF.
+    partial = st[S_SCISSOR_ON] != 0 and (x0 > 0 or y0 > 0 or x1 < fbw or y1 < fbh)
+    wm8 = wmask & 0xFF
+    if (which & 2) and (partial or ((which & 4) and wm8 != 0 and wm8 != 0xFF)):
+        zn = np.float32(np.float32(np.float32(2.0) * zval) - np.float32(1.0))
+        zval = np.float32(zn * np.float32(0.5) + np.float32(0.5))
     # One loop per buffer, so that each is a plain vectorised fill.
     if which & 2:
         for y in range(y0, y1):

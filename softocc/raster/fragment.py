@@ -11,6 +11,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .fma import fma32
+
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def compare(func: int, a, b) -> bool:  # noqa: ANN001 - numba scalars
@@ -40,10 +42,22 @@ def stencil_op(op: int, s: int, ref: int) -> int:
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def fragment_depth(zrow: np.float32, dzdx: np.float32, x) -> np.float32:  # noqa: ANN001
-    """Window depth of the fragment at pixel column ``x``: the triangle's float32 depth
-    plane at the pixel centre, clamped to the depth range [0, 1]."""
-    z = zrow + dzdx * np.float32(x)
+def plane_at(a0, dadx, dady, x, y) -> np.float32:  # noqa: ANN001 - numba scalars
+    """A float32 plane at pixel index (x, y) as llvmpipe's fragment shader evaluates it
+    (lp_bld_interp.c, attribs_update_simple): fma(dady, y, fma(dadx, x, a0))."""
+    return fma32(np.float32(dady), np.float32(y),
+                 fma32(np.float32(dadx), np.float32(x), np.float32(a0)))
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def fragment_depth(a0: np.float32, dzdx: np.float32, dzdy: np.float32, x,  # noqa: ANN001
+                   y) -> np.float32:  # noqa: ANN001
+    """Window depth of the fragment at pixel (x, y): the triangle's float32 depth plane,
+    clamped to the depth range [0, 1].  A NaN depth (a sliver whose float32 area is 0)
+    clamps to 1.0, as llvmpipe's min(z, 1) then max(., 0) does."""
+    z = plane_at(a0, dzdx, dzdy, x, y)
+    if z != z:
+        return np.float32(1.0)
     return min(max(z, np.float32(0.0)), np.float32(1.0))
 
 
@@ -70,23 +84,21 @@ def fragment_tests(z: np.float32, d: np.float32, s: int, stencil_on: bool, depth
     return spass and dpass, s
 
 
-# Layout of a triangle's float setup record: the depth plane (see setup.setup_triangle),
-# then per vertex i the barycentric plane over w (a_i, b_i, c_i) and the vertex colors.
-F_A0, F_DZDX, F_DZDY, F_BARY, F_COL = 0, 1, 2, 3, 12
+# Layout of a triangle's float setup record: planes (a0, d/dx, d/dy) at pixel indices, of
+# depth, of 1/w, and of color * (1/w) per channel (see setup.attr_plane).
+F_A0, F_DZDX, F_DZDY, F_QP, F_CP = 0, 1, 2, 3, 6
 NFSETUP = 24
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def interpolate_color(fsetup: np.ndarray, k: int, x: int, y: int, c: int) -> float:
-    """Perspective-correct color channel ``c`` of triangle ``k`` at pixel (x, y):
-    barycentrics over w, renormalised at the pixel."""
-    fx = float(x)
-    fy = float(y)
-    q0 = fsetup[k, F_BARY] * fx + fsetup[k, F_BARY + 1] * fy + fsetup[k, F_BARY + 2]
-    q1 = fsetup[k, F_BARY + 3] * fx + fsetup[k, F_BARY + 4] * fy + fsetup[k, F_BARY + 5]
-    q2 = fsetup[k, F_BARY + 6] * fx + fsetup[k, F_BARY + 7] * fy + fsetup[k, F_BARY + 8]
-    v = q0 * fsetup[k, F_COL + c] + q1 * fsetup[k, F_COL + 4 + c] + q2 * fsetup[k, F_COL + 8 + c]
-    return v / (q0 + q1 + q2)
+    """Perspective-correct color channel ``c`` of triangle ``k`` at pixel (x, y), as
+    llvmpipe computes it: plane(c/w) * (1 / plane(1/w)), in float32."""
+    wq = np.float32(1.0) / plane_at(fsetup[k, F_QP], fsetup[k, F_QP + 1], fsetup[k, F_QP + 2],
+                                    x, y)
+    b = F_CP + 3 * c
+    return float(np.float32(plane_at(fsetup[k, b], fsetup[k, b + 1], fsetup[k, b + 2], x, y)
+                            * wq))
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")

@@ -126,6 +126,9 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     front = (area > 0) == ccw_front
     if area == 0 or cull == 3 or (cull == 1 and not front) or (cull == 2 and front):
         return False, False, front, zi, zf
+    # llvmpipe sets up its planes from (v1, v0, v2) for a counter-clockwise triangle
+    # (y up; its own clockwise case), from (v0, v1, v2) otherwise.
+    p0, p1, p2 = (v1, v0, v2) if area > 0 else (v0, v1, v2)
     swapped = area < 0
     if swapped:
         # Make the winding counter-clockwise so that inside means every edge > 0.
@@ -145,20 +148,7 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
 
     # Depth plane in float32 from the unsnapped window positions, origin at the centre of
     # pixel (0, 0) (llvmpipe's setup arithmetic).
-    f32 = np.float32
-    x0 = f32(v0[2])
-    y0 = f32(v0[3])
-    z0 = f32(v0[4])
-    dx01 = x0 - f32(v1[2])
-    dy01 = y0 - f32(v1[3])
-    dx20 = f32(v2[2]) - x0
-    dy20 = f32(v2[3]) - y0
-    ooa = f32(1.0) / (dx01 * dy20 - dy01 * dx20)
-    dz01 = z0 - f32(v1[4])
-    dz20 = f32(v2[4]) - z0
-    dzdx = dz01 * (dy20 * ooa) - dz20 * (dy01 * ooa)
-    dzdy = dz20 * (dx01 * ooa) - dz01 * (dx20 * ooa)
-    a0 = z0 - (dzdx * (x0 - f32(0.5)) + dzdy * (y0 - f32(0.5)))
+    a0, dzdx, dzdy = attr_plane(p0, p1, p2, p0[4], p1[4], p2[4])
     ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, xmin, xmax, ymin, ymax)
     f64 = np.float64
     return True, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
@@ -177,6 +167,27 @@ def floor_divmod(P: np.int64, Q: np.int64) -> tuple:
         q += 1
         r -= Q
     return q, r
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def attr_plane(p0: tuple, p1: tuple, p2: tuple, a0v, a1v, a2v) -> tuple:  # noqa: ANN001
+    """llvmpipe's float32 plane setup (lp_state_setup.c, calc_coef4) of the attribute with
+    values a0v, a1v, a2v at window vertices p0, p1, p2 (records of ``to_window``): returns
+    (a0, da/dx, da/dy), a0 the value at the centre of pixel (0, 0)."""
+    f32 = np.float32
+    x0 = f32(p0[2])
+    y0 = f32(p0[3])
+    dx01 = x0 - f32(p1[2])
+    dy01 = y0 - f32(p1[3])
+    dx20 = f32(p2[2]) - x0
+    dy20 = f32(p2[3]) - y0
+    ooa = f32(1.0) / (dx01 * dy20 - dy01 * dx20)
+    da01 = f32(a0v) - f32(a1v)
+    da20 = f32(a2v) - f32(a0v)
+    dadx = da01 * (dy20 * ooa) - da20 * (dy01 * ooa)
+    dady = da20 * (dx01 * ooa) - da01 * (dx20 * ooa)
+    a0 = f32(a0v) - (dadx * (x0 - f32(0.5)) + dady * (y0 - f32(0.5)))
+    return a0, dadx, dady
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -266,12 +277,11 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
             lo, hi = edge_bound(A2, B2 * py + C2, q2, lo, hi)
             if lo > hi:
                 continue
-            zrow = zr0 + dzdy * np.float32(y)
             # Unsigned pixel indices: no negative-index wrap-around in the loops.
             if depth_only:
                 passed_row = np.int32(0)  # int32 lanes and an int32 index vectorise best
                 for x in range(np.uint64(lo), np.uint64(hi + 1)):
-                    z = fragment_depth(zrow, dzdx, np.int32(x))
+                    z = fragment_depth(zr0, dzdx, dzdy, np.int32(x), y)
                     d = depth[y, x]
                     passed, _ = fragment_tests(z, d, 0, False, True, dfunc, face)
                     depth[y, x] = z if passed & depth_write else d
@@ -279,7 +289,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 count += passed_row
                 continue
             for x in range(np.uint64(lo), np.uint64(hi + 1)):
-                z = fragment_depth(zrow, dzdx, np.int32(x))
+                z = fragment_depth(zr0, dzdx, dzdy, np.int32(x), y)
                 d = depth[y, x]
                 s = int(stencil[y, x])
                 passed, s_new = fragment_tests(z, d, s, stencil_on, depth_on, dfunc, face)
