@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -455,12 +454,13 @@ def test_release() -> None:
         ctx.draw(m)
 
 
-@pytest.mark.skipif(os.environ.get("CI") == "true", reason="checks the local skip path only")
 def test_skip_logic_never_skips_on_ci(monkeypatch: pytest.MonkeyPatch) -> None:
-    """gl_support fails (not skips) when CI=true and GL is missing."""
+    """gl_support skips without GL on a developer machine, and fails (not skips) when
+    CI=true and GL is missing."""
     from . import gl_support
 
     monkeypatch.setattr(gl_support, "gl_status", lambda: (None, "no GL here"))
+    monkeypatch.delenv("CI", raising=False)
     with pytest.raises(pytest.skip.Exception):
         gl_support.require_gl()
     monkeypatch.setenv("CI", "true")
