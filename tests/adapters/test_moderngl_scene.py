@@ -1,0 +1,31 @@
+"""The staged algorithm and the shaded image through the moderngl adapter equal the
+software backend's, on a shipped scene."""
+
+from pathlib import Path
+
+import numpy as np
+
+import softocc
+from softocc.sampling import sample
+from softocc.shade import lit_map, render
+
+from .gl_support import require_gl
+
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
+
+
+def test_cornell_counts_and_image_identical_on_both_backends() -> None:
+    require_gl()
+    scene = softocc.load_scene(SCENES / "cornell.toml")
+    soft = sample(scene, method="hq", resolution=16, backend="soft")
+    gl = sample(scene, method="hq", resolution=16, backend="moderngl")
+    assert soft.stats["5-7 per vertex"]["jobs"] > 1000
+    assert np.array_equal(soft.counts, gl.counts)
+    assert np.array_equal(soft.unoccluded, gl.unoccluded)
+    assert [s["objects out"] for k, s in soft.stats.items() if k.startswith(("1", "2", "3"))] \
+        == [s["objects out"] for k, s in gl.stats.items() if k.startswith(("1", "2", "3"))]
+    img_soft = render(scene, soft, backend="soft")
+    img_gl = render(scene, gl, backend="moderngl")
+    assert img_soft.shape == (512, 512, 3) and img_soft.max() > 200
+    assert np.array_equal(img_soft, img_gl)
+    assert np.array_equal(lit_map(scene, soft, "soft"), lit_map(scene, gl, "moderngl"))
