@@ -254,7 +254,8 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
         bar.close()
     stats["5-7 per vertex"] = {"vertices in": int(len(sv)),
                                "vertex-light pairs lit": int((sides >= 0).sum()),
-                               **run, "resolution": resolution, "backend": backend,
+                               **run, "fragments": int(counts.sum() + unocc.sum()),
+                               "resolution": resolution, "backend": backend,
                                "seconds": time.perf_counter() - t}
 
     # Visibility and irradiance.

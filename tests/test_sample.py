@@ -65,6 +65,8 @@ def test_stats_structure_perspective(results):
     assert hq["jobs"] == hq["vertex-light pairs lit"]
     assert hq["queries"] == 2 * hq["jobs"]
     assert hq["hq fallbacks"] == 0
+    # Fragments counted: every query's result, occluded and unoccluded.
+    assert hq["fragments"] == int(res["hq"].counts.sum() + res["hq"].unoccluded.sum()) > 0
     # lq: one job per vertex that sees any light, two queries per job.
     lit_any = (res["hq"].unshadowed[..., 0] > 0).any(axis=1).sum()
     assert lq["jobs"] == lit_any and lq["queries"] == 2 * lq["jobs"]
