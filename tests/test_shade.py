@@ -171,7 +171,7 @@ def test_debug_vertex_half_covered_light():
 
 
 def test_lit_mesh_ply_and_glb(shadowed, tmp_path):
-    trimesh = pytest.importorskip("trimesh")
+    import trimesh  # a runtime dependency of softocc
     scn, r = shadowed
     irr = r.irradiance.sum(axis=1)
     want = []
