@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..raster.draw import clear_buffers, draw_mesh
+from ..raster.draw import clear_buffers, draw_mesh, workspace
 from .context import BaseContext, Query, to_unorm8
 from .mesh import Mesh
 from .state import S_DEPTH_MASK, S_DEPTH_TEST, S_FRONT, S_SCISSOR_ON, S_STENCIL_TEST, ST_WMASK
@@ -28,6 +28,7 @@ class SoftContext(BaseContext):
         self._depth = np.ones((self.height, self.width), dtype=np.float32)
         self._stencil = np.zeros((self.height, self.width), dtype=np.uint8)
         self._color = np.zeros((self.height, self.width, 4), dtype=np.uint8)
+        self._ws = workspace(64)  # grown to the largest mesh drawn
 
     def batch(self, jobs: int):  # noqa: ANN201 - Batch is imported lazily
         """Start a batch of ``jobs`` independent jobs; see ``softocc.pipeline.batch.Batch``."""
@@ -45,11 +46,13 @@ class SoftContext(BaseContext):
             return
         q = self._active
         rec = q is not None and q.record
+        if self._ws[0].shape[0] < mesh.n_vertices:
+            self._ws = workspace(mesh.n_vertices)
         passed = draw_mesh(
             mesh.positions, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
             _NO_COLORS if vcol is None else vcol, vcol is not None, to_unorm8(rgba),
             self._state.pack(), self._depth, self._stencil, self._color,
-            q._fragments if rec else _NO_RECORD, rec,
+            q._fragments if rec else _NO_RECORD, rec, self._ws,
         )
         if q is not None:
             q._count += passed

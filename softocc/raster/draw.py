@@ -39,6 +39,19 @@ CHUNK = 256
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
+def workspace(n_vertices: int) -> tuple:
+    """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices: clip
+    coordinates, outcodes, window records, the clipper's two polygons, the setup chunk."""
+    return (np.empty((n_vertices, 4), dtype=np.float32),
+            np.empty(n_vertices, dtype=np.int32),
+            np.empty((n_vertices + MAX_POLY, NWIN), dtype=np.float64),
+            np.empty((MAX_POLY, NATTR), dtype=np.float32),
+            np.empty((MAX_POLY, NATTR), dtype=np.float32),
+            np.empty((CHUNK, NISETUP), dtype=np.int64),
+            np.empty((CHUNK, NFSETUP), dtype=np.float64))
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def drawable_rect(st: np.ndarray, fbw: int, fbh: int) -> tuple:
     """The pixels a draw may touch: framebuffer, viewport and scissor box intersected, as
     inclusive (x0, y0, x1, y1)."""
@@ -58,13 +71,15 @@ def drawable_rect(st: np.ndarray, fbw: int, fbh: int) -> tuple:
 def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
               vcol: np.ndarray, interp: bool, rgba: np.ndarray, st: np.ndarray,
               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
-              record: np.ndarray, rec_on: bool) -> int:
+              record: np.ndarray, rec_on: bool, ws: tuple) -> int:
     """Draw triangles ``tris`` (M, 3) int32 of vertices ``pos`` (N, 4) float32 under the
     packed state ``st``; returns the number of fragments that passed every test.
 
     ``mvp`` (4, 4) float32 maps positions to clip space when ``has_mvp``; ``vcol`` (N, 4)
     float32 are per-vertex colors when ``interp``, else ``rgba`` (4,) uint8 is the color.
-    ``record`` (H, W) uint32 gains one per passing fragment when ``rec_on``.
+    ``record`` (H, W) uint32 gains one per passing fragment when ``rec_on``.  ``ws`` is a
+    scratch ``workspace`` (reused across draws: no allocation per draw when it is big
+    enough for the mesh).
     """
     fbh, fbw = depth.shape
     vw = st[S_VP + 2]
@@ -81,18 +96,23 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
 
     # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
     n = pos.shape[0]
-    clip = np.empty((n, 4), dtype=np.float32)
+    if ws[0].shape[0] >= n:
+        clip = ws[0][:n]
+        codes = ws[1][:n]
+        win = ws[2]
+    else:
+        clip = np.empty((n, 4), dtype=np.float32)
+        codes = np.empty(n, dtype=np.int32)
+        win = np.empty((n + MAX_POLY, NWIN), dtype=np.float64)
     transform_vertices(pos, mvp, has_mvp, clip)
-    codes = np.empty(n, dtype=np.int32)
     outcodes(clip, codes)
-    win = np.empty((n + MAX_POLY, NWIN), dtype=np.float64)
     for v in range(n):
         if codes[v] == 0:
             r = to_window(clip[v, 0], clip[v, 1], clip[v, 2], clip[v, 3], hw, hh, cx, cy, True)
             for j in range(NWIN):
                 win[v, j] = r[j]
-    poly = np.empty((MAX_POLY, NATTR), dtype=np.float32)
-    tmp = np.empty((MAX_POLY, NATTR), dtype=np.float32)
+    poly = ws[3]
+    tmp = ws[4]
     pcol = np.empty((n + MAX_POLY, 4), dtype=np.float32) if interp else vcol
     if interp:
         for v in range(n):
@@ -101,8 +121,8 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
 
     # Setup: set-up triangles are rasterized in chunks, in order, as GL draws them.
     chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
-    isetup = np.empty((chunk, NISETUP), dtype=np.int64)
-    fsetup = np.empty((chunk, NFSETUP), dtype=np.float64)
+    isetup = ws[5]
+    fsetup = ws[6]
     nset = 0
     count = 0
     for t in range(tris.shape[0]):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .draw import clear_buffers, draw_mesh
+from .draw import clear_buffers, draw_mesh, workspace
 
 # Command opcodes and their int64 fields.
 OP_DRAW = 0  # mesh, state, mvp base, mvp stride (0 shared / 1 per job), has mvp, rgba,
@@ -30,7 +30,7 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             colspans: np.ndarray, cols: np.ndarray, mvps: np.ndarray, states: np.ndarray,
             rgbas: np.ndarray, zvals: np.ndarray, enables: np.ndarray, depth: np.ndarray,
             stencil: np.ndarray, color: np.ndarray, counts: np.ndarray,
-            record: np.ndarray, results: np.ndarray, frags: np.ndarray) -> None:
+            record: np.ndarray, results: np.ndarray, frags: np.ndarray, ws: tuple) -> None:
     """Run the command list for job ``j`` on the given framebuffer; each query's count goes
     to ``results[j, slot]`` and a recording query's image to ``frags[j, record slot]``
     when it ends.  ``counts`` and ``record`` are the worker's own scratch."""
@@ -54,7 +54,7 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             m = mvps[cmds[c, 3] + cmds[c, 4] * j]
             passed = draw_mesh(pos[v0:v1], tris[t0:t1], m, cmds[c, 5] != 0, vcol, interp,
                                rgbas[cmds[c, 6]], states[cmds[c, 2]], depth, stencil, color,
-                               record, rec >= 0)
+                               record, rec >= 0, ws)
             if active >= 0:
                 counts[active] += passed
         elif op == OP_CLEAR:
@@ -124,6 +124,10 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         cf = color.ravel()
         counts = np.zeros(n_slots, dtype=np.int64)
         record = np.zeros((h, w), dtype=np.uint32)
+        n_max = 0
+        for mi in range(meshes.shape[0]):
+            n_max = max(n_max, meshes[mi, 1] - meshes[mi, 0])
+        ws = workspace(n_max)
         for i in range(c0.shape[0]):
             cf[i] = c0[i]
         for i in range(d0.shape[0]):
@@ -138,4 +142,4 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                     sf[i] = s0[i]
             run_job(j, l_cmds, l_meshes, l_pos, l_tris, l_colspans, l_cols, l_mvps, l_states,
                     l_rgbas, l_zvals, l_enables, depth, stencil, color, counts, record,
-                    results, frags)
+                    results, frags, ws)
