@@ -1,0 +1,71 @@
+"""The ray-traced reference (softocc.reference, Embree) against exact cases."""
+
+import os
+
+import numpy as np
+import pytest
+
+from softocc.lighting import polygon_irradiance
+
+from .stages import plane, quad_light, scene
+
+try:
+    import embreex  # noqa: F401
+
+    from softocc.reference import reference
+except ImportError:  # the [ray] extra is part of the test extras; CI must have it
+    if os.environ.get("CI") == "true":
+        raise
+    pytest.skip("embreex (softocc[ray]) is not installed", allow_module_level=True)
+
+P = np.array([[0.0, 0.0, 0.0]])
+N = np.array([[0.0, 0.0, 1.0]])
+
+
+def light_scene(occluders=()):
+    floor = plane("floor", (4, 4))
+    light = quad_light("light", size=(1.0, 1.0), center=(0.0, 0.0, 2.0))
+    return scene([floor, *occluders], [light])
+
+
+def test_unoccluded_light_visibility_one_and_irradiance_lambert():
+    scn = light_scene()
+    ref = reference(scn, P, N, samples=1024, passes=4)
+    assert ref.visibility[0, 0] == 1.0  # every sample in front and unblocked
+    light = scn.lights[0]
+    exact = polygon_irradiance(P, N, light.positions, light.triangles, light.intensity)[0]
+    err = abs(ref.irradiance[0, 0, 0] - exact)
+    # Stratified samples: the error is within a few of the reference's own standard errors.
+    assert err < max(4 * ref.irradiance_stderr[0, 0, 0], 1e-3 * exact), (err, exact)
+    assert ref.irradiance_stderr[0, 0, 0] < 2e-3 * exact
+
+
+def test_half_covered_light():
+    # An occluder covering x < 0 halfway up hides exactly the half x < 0 of the light from
+    # the point below its centre: area-uniform visibility 1/2, irradiance 1/2 by symmetry.
+    sheet = plane("sheet", (2.0, 4.0), center=(-1.0, 0.0, 1.0))
+    scn = light_scene([sheet])
+    ref = reference(scn, P, N, samples=4096, passes=4)
+    assert abs(ref.visibility[0, 0] - 0.5) < 0.01
+    light = scn.lights[0]
+    exact = polygon_irradiance(P, N, light.positions, light.triangles, light.intensity)[0]
+    assert abs(ref.irradiance[0, 0, 0] - exact / 2) < 0.01 * exact
+
+
+def test_noise_falls_with_samples_and_passes_are_independent():
+    sheet = plane("sheet", (2.0, 4.0), center=(-1.3, 0.0, 1.0))
+    scn = light_scene([sheet])
+    pts = np.array([[0.1, 0.2, 0.0], [-0.3, 0.4, 0.0]])
+    nrm = np.repeat(N, 2, axis=0)
+    few = reference(scn, pts, nrm, samples=64, passes=6, seed=1)
+    many = reference(scn, pts, nrm, samples=4096, passes=6, seed=1)
+    assert (many.irradiance_stderr[..., 0] < few.irradiance_stderr[..., 0]).all()
+    again = reference(scn, pts, nrm, samples=64, passes=6, seed=1)
+    assert np.array_equal(again.irradiance, few.irradiance)  # seeded: reproducible
+    assert (few.visibility >= 0).all() and (few.visibility <= 1).all()
+
+
+def test_light_behind_the_receiver_contributes_nothing():
+    scn = light_scene()
+    ref = reference(scn, P, -N, samples=256, passes=2)
+    assert ref.visibility[0, 0] == 0.0 and ref.irradiance[0, 0, 0] == 0.0
