@@ -16,7 +16,7 @@ from .lighting import polygon_irradiance
 from .stages import light as light_stage
 from .stages import vertex as vx
 from .stages import view
-from .stages.frusta import clusters
+from .stages.frusta import boxes_in_frusta, clusters
 
 METHODS = ("hq", "lq", "lq5")
 
@@ -85,7 +85,8 @@ def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray
 
 def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft",  # noqa: ANN001 - softocc.scene.Scene
            mode: str | None = None, occluders: str = "all", c_deg: float = 10.0,
-           progress: bool = False, chunk: int = 8192, cluster: int = 1024) -> SampleResult:
+           progress: bool = False, chunk: int = 8192, cluster: int = 1024,
+           reuse: tuple | None = None) -> SampleResult:
     """Run stages 1-7 on ``scene`` and return the per-vertex ``SampleResult``.
 
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
@@ -96,6 +97,12 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     shadows); ``c_deg``: the constant C of the 180 - C fields of view; ``cluster``: the
     largest occluder cluster, in triangles (large meshes are split so that each query
     frustum draws only the clusters it can see); ``chunk``: jobs per batch.
+
+    ``reuse=(old_scene, old_result)`` is the seed's unfinished "minimal recomputation"
+    for a scene that changed (``hq`` only, same settings and lights): a (vertex, light)
+    query pair runs again only when the vertex is new or its frustum meets the old or new
+    bounds of an object that changed; every other pair keeps its old counts, which equal
+    what a full run would give.  ``result.stats`` counts the reused pairs.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
@@ -113,6 +120,9 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
         raise ValueError(f"cluster must be a positive integer, got {cluster!r}")
     if not 0.0 < c_deg < 90.0:
         raise ValueError(f"c_deg must lie in (0, 90) degrees, got {c_deg}")
+    if reuse is not None and (method != "hq" or occluders != "all"):
+        raise ValueError("reuse (minimal recomputation) works with method='hq' and "
+                         "occluders='all' only")
 
     from . import create_context
 
@@ -216,6 +226,17 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))
     if method == "hq":
         p, jv, jl = vx.hq_pass(rec, sides, corners, centers, max_half_tan)
+        keep = np.zeros(len(jv), dtype=bool)
+        if reuse is not None:
+            keep, old_counts, old_unocc = _reusable(reuse, scene, method, resolution, mode,
+                                                    occluders, c_deg, points[sv[jv]],
+                                                    normals[sv[jv]], jl, p.mvps)
+            counts[sv[jv[keep]], jl[keep]] = old_counts[keep]
+            unocc[sv[jv[keep]], jl[keep]] = old_unocc[keep]
+            run["reused"] = int(keep.sum())
+            p = vx.Pass(p.mvps[~keep], p.vertex[~keep],
+                        [[(li, s, m[~keep]) for li, s, m in g] for g in p.groups])
+            jv, jl = jv[~keep], jl[~keep]
         o, u, r = vx.run_pass(ctx, p, occ_meshes, occ_bounds, light_meshes, chunk, tick)
         counts[sv[jv], jl] = o[:, 0]
         unocc[sv[jv], jl] = u[:, 0]
@@ -255,6 +276,7 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     stats["5-7 per vertex"] = {"vertices in": int(len(sv)),
                                "vertex-light pairs lit": int((sides >= 0).sum()),
                                **run, "fragments": int(counts.sum() + unocc.sum()),
+                               "occluders": occluders, "c_deg": c_deg,
                                "resolution": resolution, "backend": backend,
                                "seconds": time.perf_counter() - t}
 
@@ -281,6 +303,51 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     return SampleResult(points, normals, sampled, counts, unocc, visibility, irradiance,
                         unshadowed, names, method, int(resolution), mode, per_object, culled_by,
                         stats)
+
+
+def _same_mesh(a, b) -> bool:  # noqa: ANN001 - scene objects or lights
+    return (a.name == b.name and np.array_equal(a.positions, b.positions)
+            and np.array_equal(a.triangles, b.triangles))
+
+
+def _reusable(reuse: tuple, scene, method: str, resolution: int, mode: str,  # noqa: ANN001
+              occluders: str, c_deg: float, pts: np.ndarray, nrm: np.ndarray,
+              light: np.ndarray, mvps: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Which hq jobs (vertex ``pts``/``nrm``, ``light``, frustum ``mvps``) can keep their
+    counts from ``reuse = (old_scene, old_result)``; returns (keep, old counts, old
+    unoccluded) per job."""
+    old_scene, old = reuse
+    J = len(light)
+    none = np.zeros(J, dtype=bool), np.zeros(J, np.int64), np.zeros(J, np.int64)
+    # With occluders="receivers" a change can alter which *unchanged* objects occlude
+    # (stage 2), so only "all" is safe.
+    old_run = old.stats.get("5-7 per vertex", {})
+    same_settings = (old.method == method and old.resolution == resolution
+                     and old.mode == mode and occluders == "all"
+                     and old_run.get("occluders") == "all" and old_run.get("c_deg") == c_deg)
+    lights_same = len(old_scene.lights) == len(scene.lights) and all(
+        _same_mesh(a, b) and a.kind == b.kind and a.two_sided == b.two_sided
+        and a.angle == b.angle for a, b in zip(old_scene.lights, scene.lights, strict=True))
+    ca, cb = old_scene.camera, scene.camera
+    cams_same = (ca is None) == (cb is None) and (cb is None or all(
+        np.array_equal(np.asarray(getattr(ca, f)), np.asarray(getattr(cb, f)))
+        for f in ("eye", "target", "up", "fov_y", "near", "far", "size")))
+    if not (same_settings and lights_same and cams_same):
+        return none
+    old_objs = {o.name: o for o in old_scene.objects}
+    new_objs = {o.name: o for o in scene.objects}
+    changed = [o.bounds for n, o in old_objs.items()
+               if n not in new_objs or not _same_mesh(o, new_objs[n])]
+    changed += [o.bounds for n, o in new_objs.items()
+                if n not in old_objs or not _same_mesh(o, old_objs[n])]
+    # Old rows by exact (position, normal).
+    index = {tuple(r): i for i, r in enumerate(np.hstack([old.positions, old.normals]))}
+    rows = np.array([index.get(tuple(r), -1) for r in np.hstack([pts, nrm])], dtype=np.int64)
+    keep = (rows >= 0) & old.sampled[np.maximum(rows, 0)]
+    if changed:
+        keep &= ~boxes_in_frusta(mvps, np.array(changed)).any(axis=1)
+    r = np.maximum(rows, 0)
+    return keep, old.counts[r, light], old.unoccluded[r, light]
 
 
 def _progress(enabled: bool, method: str):  # noqa: ANN202 - a tqdm update or None

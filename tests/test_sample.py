@@ -24,8 +24,8 @@ STAGE_KEYS = {
     "3 light frustum": {"objects in", "objects out", "occluders", "seconds"},
     "4 back faces": {"faces in", "faces out", "vertices out", "skipped", "seconds"},
     "5-7 per vertex": {"vertices in", "vertex-light pairs lit", "jobs", "queries",
-                       "occluder_draws", "hq fallbacks", "fragments", "resolution", "backend",
-                       "seconds"},
+                       "occluder_draws", "hq fallbacks", "fragments", "occluders", "c_deg",
+                       "resolution", "backend", "seconds"},
 }
 
 
