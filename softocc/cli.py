@@ -25,6 +25,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--backend", choices=("soft", "moderngl"), default="soft")
     r.add_argument("--mode", choices=("perspective", "global"), default=None)
     r.add_argument("--exposure", type=float, default=1.0, help="Reinhard exposure")
+    r.add_argument("--bounces", type=int, default=0,
+                   help="diffuse interreflection bounces (radiosity, hemicubes) to add")
     r.add_argument("--light-pattern", default=None,
                    help="regex: objects of a model file whose names match are lights")
     r.add_argument("--vertex-data", default=None, help="write the per-vertex results (.npz)")
@@ -94,6 +96,21 @@ def _render(args: argparse.Namespace) -> None:
         print(f"  {int(result.sampled.sum())} vertices sampled, {int(seen.sum())} vertex-light "
               f"pairs saw their light: mean visibility {vis.mean():.4f}, fully shadowed "
               f"{(vis == 0).mean():.1%}")
+    if args.bounces:
+        import dataclasses
+
+        from .radiosity import gather
+
+        if not 0 < args.bounces <= 64:
+            raise ValueError(f"--bounces must lie in [0, 64], got {args.bounces}")
+        t = time.perf_counter()
+        total = gather(scene, result, resolution=args.resolution, bounces=args.bounces,
+                       backend=args.backend)
+        direct = result.irradiance.sum(axis=1)
+        # The shaded outputs use the total irradiance as one combined column.
+        result = dataclasses.replace(result, irradiance=total[:, None, :])
+        print(f"  radiosity: {args.bounces} bounces, mean irradiance {direct.mean():.4f} -> "
+              f"{total.mean():.4f}, {time.perf_counter() - t:.2f} s")
     if args.vertex_data:
         print(f"  vertex data: {result.save_npz(args.vertex_data)}")
     if args.mesh_out:
