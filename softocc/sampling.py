@@ -217,10 +217,11 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
     bar = _progress(progress, method)
     tick = None if bar is None else bar.update
-    run = {"jobs": 0, "queries": 0, "occluder_draws": 0, "hq fallbacks": 0}
+    run = {"jobs": 0, "queries": 0, "queries known without drawing": 0, "occluder_draws": 0,
+           "hq fallbacks": 0}
 
     def add(r: dict) -> None:
-        for key in ("jobs", "queries", "occluder_draws"):
+        for key in ("jobs", "queries", "queries known without drawing", "occluder_draws"):
             run[key] += r[key]
 
     max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))

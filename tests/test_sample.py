@@ -24,7 +24,8 @@ STAGE_KEYS = {
     "3 light frustum": {"objects in", "objects out", "occluders", "seconds"},
     "4 back faces": {"faces in", "faces out", "vertices out", "skipped", "seconds"},
     "5-7 per vertex": {"vertices in", "vertex-light pairs lit", "jobs", "queries",
-                       "occluder_draws", "hq fallbacks", "fragments", "occluders", "c_deg",
+                       "queries known without drawing", "occluder_draws", "hq fallbacks",
+                       "fragments", "occluders", "c_deg",
                        "resolution", "backend", "seconds"},
 }
 
@@ -64,15 +65,18 @@ def test_stats_structure_perspective(results):
         res["lq5"].stats["5-7 per vertex"]
     # hq: one job per lit (vertex, light) pair, two queries per job.
     assert hq["jobs"] == hq["vertex-light pairs lit"]
-    assert hq["queries"] == 2 * hq["jobs"]
+    # Two queries per job, less the second query of jobs no occluder's bounds reach.
+    assert hq["queries"] + hq["queries known without drawing"] == 2 * hq["jobs"]
     assert hq["hq fallbacks"] == 0
     # Fragments counted: every query's result, occluded and unoccluded.
     assert hq["fragments"] == int(res["hq"].counts.sum() + res["hq"].unoccluded.sum()) > 0
     # lq: one job per vertex that sees any light, two queries per job.
     lit_any = (res["hq"].unshadowed[..., 0] > 0).any(axis=1).sum()
-    assert lq["jobs"] == lit_any and lq["queries"] == 2 * lq["jobs"]
+    assert lq["jobs"] == lit_any
+    assert lq["queries"] + lq["queries known without drawing"] == 2 * lq["jobs"]
     # lq5: a query pair per light per camera job, plus the hq fallbacks' pairs.
-    assert lq5["queries"] == 2 * (lq5["jobs"] - lq5["hq fallbacks"]) * 2 \
+    assert lq5["queries"] + lq5["queries known without drawing"] == \
+        2 * (lq5["jobs"] - lq5["hq fallbacks"]) * 2 \
         + 2 * lq5["hq fallbacks"]
 
 
@@ -81,7 +85,8 @@ def test_stats_structure_global():
     assert r.mode == "global"
     assert list(r.stats) == ["3 light frustum", "4 back faces", "5-7 per vertex"]
     assert r.stats["4 back faces"]["skipped"] is True
-    assert r.stats["5-7 per vertex"]["queries"] == 2 * r.stats["5-7 per vertex"]["jobs"]
+    s = r.stats["5-7 per vertex"]
+    assert s["queries"] + s["queries known without drawing"] == 2 * s["jobs"]
     # Every unique vertex is sampled: 25 floor + 24 box.
     assert r.sampled.all() and len(r.positions) == 49
     np.testing.assert_array_equal(r.culled_by, [0, 0])

@@ -57,10 +57,15 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     occluded = np.zeros((J, G), dtype=np.int64)
     unoccluded = np.zeros((J, G), dtype=np.int64)
     drawn = 0
+    known = 0
     for j0 in range(0, J, chunk):
         j1 = min(J, j0 + chunk)
         mvps = p.mvps[j0:j1].astype(np.float32)
-        enabled = boxes_in_frusta(p.mvps[j0:j1], occ_bounds) if len(occluders) else None
+        enabled = (boxes_in_frusta(p.mvps[j0:j1], occ_bounds) if len(occluders)
+                   else np.zeros((j1 - j0, 0), dtype=bool))
+        # A job whose frustum no occluder enters needs no second query: the occluded count
+        # is the unoccluded one (the same light, the same cleared depth).
+        occluded_job = enabled.any(axis=1)
         b = ctx.batch(j1 - j0)
         b.color_mask = (False, False, False, False)
         b.depth_test = True
@@ -69,7 +74,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         b.depth_mask = True
         b.clear(depth=1.0)
         b.depth_mask = False
-        qu = [_count_lights(b, grp, j0, j1, mvps, lights) for grp in p.groups]
+        qu = [_count_lights(b, grp, j0, j1, mvps, lights, None) for grp in p.groups]
         b.cull_face = None
         b.depth_mask = True
         for k, mesh in enumerate(occluders):
@@ -78,21 +83,26 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
                 b.draw(mesh, mvp=mvps, enabled=np.ascontiguousarray(on))
                 drawn += int(on.sum())
         b.depth_mask = False
-        qo = [_count_lights(b, grp, j0, j1, mvps, lights) for grp in p.groups]
+        qo = [_count_lights(b, grp, j0, j1, mvps, lights, occluded_job) for grp in p.groups]
         b.run()
         for g in range(G):
             unoccluded[j0:j1, g] = qu[g].result
-            occluded[j0:j1, g] = qo[g].result
+            occluded[j0:j1, g] = np.where(occluded_job, qo[g].result, qu[g].result)
+        known += int((~occluded_job).sum()) * G
         if progress is not None:
             progress(j1 - j0)
-    return occluded, unoccluded, {"jobs": J, "queries": 2 * J * G, "occluder_draws": drawn}
+    return occluded, unoccluded, {"jobs": J, "queries": 2 * J * G - known,
+                                  "queries known without drawing": known,
+                                  "occluder_draws": drawn}
 
 
-def _count_lights(b, group, j0: int, j1: int, mvps: np.ndarray, lights: list):  # noqa: ANN001, ANN202
+def _count_lights(b, group, j0: int, j1: int, mvps: np.ndarray, lights: list,  # noqa: ANN001, ANN202
+                  only: np.ndarray | None):
     q = b.query("samples_passed")
     with q:
         for light, side, enabled in group:
-            on = np.ascontiguousarray(enabled[j0:j1])
+            on = enabled[j0:j1] if only is None else enabled[j0:j1] & only
+            on = np.ascontiguousarray(on)
             if on.any():
                 b.cull_face = CULL_FOR_SIDE[side]
                 b.draw(lights[light], mvp=mvps, enabled=on)

@@ -212,7 +212,7 @@ def test_lq5_selection_each_light_counted_by_exactly_one_camera():
     # Through sample(): 4 vertices x 2 cameras, plus the 4 hq fallbacks of "diag".
     s = r.stats["5-7 per vertex"]
     assert (s["hq fallbacks"], s["jobs"]) == (4, 12)
-    assert s["queries"] == 2 * 8 * 3 + 2 * 4
+    assert s["queries"] + s["queries known without drawing"] == 2 * 8 * 3 + 2 * 4
     np.testing.assert_array_equal(r.visibility, 1.0)
     hq = sample(scn, resolution=64)
     np.testing.assert_array_equal(r.unoccluded[:, 1], hq.unoccluded[:, 1])  # the fallback
