@@ -74,6 +74,21 @@ def _barycentrics(eye: np.ndarray, dirs: np.ndarray, tri: np.ndarray) -> np.ndar
     return np.stack([1 - u - v, u, v], axis=1)
 
 
+def object_pixels(scene, ids: np.ndarray, eye: np.ndarray, dirs: np.ndarray):  # noqa: ANN001, ANN201
+    """For each object seen in the ID buffer ``ids``, yield (object index, object, pixel
+    mask (H, W), the seen triangles' vertex indices (P, 3), their barycentrics (P, 3) at
+    the pixel centres' rays)."""
+    base = 1
+    for k, o in enumerate(scene.objects):
+        tri = np.asarray(o.triangles)
+        mask = (ids >= base) & (ids < base + len(tri))
+        base += len(tri)
+        if mask.any():
+            corners = tri[ids[mask] - (base - len(tri))]
+            yield k, o, mask, corners, _barycentrics(eye, dirs[mask],
+                                                     np.asarray(o.positions)[corners])
+
+
 def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa: ANN001
            specular: bool = True) -> np.ndarray:
     """The shaded camera view (H, W, 3) uint8 sRGB, row 0 at the top (ready to save)."""
@@ -84,27 +99,18 @@ def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa:
     eye, dirs = pixel_rays(cam)
     hdr = np.zeros(ids.shape + (3,))
     irr = result.irradiance.sum(axis=1)  # (V, 3)
-    base = 1
-    for k, o in enumerate(scene.objects):
-        tri = np.asarray(o.triangles)
-        mask = (ids >= base) & (ids < base + len(tri))
-        if mask.any():
-            t = ids[mask] - base
-            corners = tri[t]  # (P, 3) vertex indices
-            bary = _barycentrics(eye, dirs[mask], np.asarray(o.positions)[corners])
-            rows = result.object_vertices[k][corners]  # result rows of the 3 vertices
-            e = np.einsum("pk,pkc->pc", bary, irr[rows])
-            albedo = _albedo(o, corners, bary)
-            color = albedo * e / np.pi
-            if specular:
-                color += _phong(o, scene, result, corners, rows, bary, dirs[mask])
-            hdr[mask] = color
-        base += len(tri)
+    for k, o, mask, corners, bary in object_pixels(scene, ids, eye, dirs):
+        rows = result.object_vertices[k][corners]  # result rows of the 3 vertices
+        e = np.einsum("pk,pkc->pc", bary, irr[rows])
+        color = _albedo(o, corners, bary) * e / np.pi
+        if specular:
+            color += _phong(o, scene, result, corners, rows, bary, dirs[mask])
+        hdr[mask] = color
+    base = 1 + sum(len(o.triangles) for o in scene.objects)
     for light in scene.lights:
-        tri = np.asarray(light.triangles)
-        mask = (ids >= base) & (ids < base + len(tri))
+        mask = (ids >= base) & (ids < base + len(light.triangles))
         hdr[mask] = np.asarray(light.color) * light.intensity
-        base += len(tri)
+        base += len(light.triangles)
     return to_srgb8(reinhard(hdr, exposure))[::-1]
 
 
@@ -150,15 +156,9 @@ def _interpolated(scene, values: np.ndarray, result, backend: str) -> tuple:  # 
     ids = id_buffer(scene, backend)
     eye, dirs = pixel_rays(scene.camera)
     out = np.full(ids.shape, np.nan)
-    base = 1
-    for k, o in enumerate(scene.objects):
-        tri = np.asarray(o.triangles)
-        mask = (ids >= base) & (ids < base + len(tri))
-        if mask.any():
-            corners = tri[ids[mask] - base]
-            bary = _barycentrics(eye, dirs[mask], np.asarray(o.positions)[corners])
-            out[mask] = np.einsum("pk,pk->p", bary, values[result.object_vertices[k][corners]])
-        base += len(tri)
+    for k, _, mask, corners, bary in object_pixels(scene, ids, eye, dirs):
+        out[mask] = np.einsum("pk,pk->p", bary, values[result.object_vertices[k][corners]])
+    base = 1 + sum(len(o.triangles) for o in scene.objects)
     return out, ids >= base
 
 

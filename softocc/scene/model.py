@@ -231,6 +231,18 @@ def _check_number(value: object, what: str, lo: float = -math.inf, hi: float = m
     return v
 
 
+def _validate_mesh(item: object, kind: str) -> tuple[str, np.ndarray, np.ndarray]:
+    """Check an Object's or Light's name, positions and triangles and store the validated
+    arrays on it; returns (its description for messages, positions, triangles)."""
+    _check_name(item.name, kind)  # type: ignore[attr-defined]
+    w = f"{kind} {item.name!r}"  # type: ignore[attr-defined]
+    pos = as_positions(item.positions, f"{w} positions")  # type: ignore[attr-defined]
+    tri = as_triangles(item.triangles, len(pos), f"{w} triangles")  # type: ignore[attr-defined]
+    object.__setattr__(item, "positions", pos)
+    object.__setattr__(item, "triangles", tri)
+    return w, pos, tri
+
+
 def _check_color(value: object, what: str, hi: float = 1.0) -> np.ndarray:
     c = as_vector(value, what)
     if (c < 0).any() or (c > hi).any():
@@ -318,12 +330,7 @@ class Object:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        _check_name(self.name, "object")
-        w = f"object {self.name!r}"
-        pos = as_positions(self.positions, f"{w} positions")
-        tri = as_triangles(self.triangles, len(pos), f"{w} triangles")
-        set_(self, "positions", pos)
-        set_(self, "triangles", tri)
+        w, pos, tri = _validate_mesh(self, "object")
         area = float(triangle_areas(pos, tri).sum())
         if not (area > 0 and math.isfinite(area)):
             raise SceneError(f"{w} has no area (every triangle is degenerate), or its "
@@ -391,12 +398,7 @@ class Light:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        _check_name(self.name, "light")
-        w = f"light {self.name!r}"
-        pos = as_positions(self.positions, f"{w} positions")
-        tri = as_triangles(self.triangles, len(pos), f"{w} triangles")
-        set_(self, "positions", pos)
-        set_(self, "triangles", tri)
+        w, pos, tri = _validate_mesh(self, "light")
         if self.kind not in LIGHT_KINDS:
             raise SceneError(f"{w} kind must be one of {LIGHT_KINDS}, got {self.kind!r}")
         if not isinstance(self.two_sided, (bool, np.bool_)):
