@@ -5,7 +5,9 @@ the software backend) and turns each accepted command into GL calls:
 
 - a framebuffer of RGBA8 color, DEPTH32F_STENCIL8 depth/stencil (attached with raw GL via
   PyOpenGL) and an R32F attachment that counts, with additive blending, the fragments that
-  pass inside a ``record=True`` query (exact up to 2**24 fragments per pixel);
+  pass inside a ``record=True`` query (exact up to 2**24 fragments per pixel) or, for a
+  weighted query, sums the weight image's texel at each passing fragment (an R32F texture
+  read with texelFetch at gl_FragCoord), read back and reduced in float64;
 - one vertex and index buffer per mesh; a program ``gl_Position = mvp * p`` (or clip-space
   pass-through when mvp is None) with a flat color uniform or a perspective-correct
   per-vertex color attribute;
@@ -101,9 +103,10 @@ layout(location = 0) out vec4 frag_color;
 layout(location = 1) out float frag_count;
 void main() {{
     frag_color = {color};
-    frag_count = 1.0;
+    frag_count = {count};
 }}
 """
+_WEIGHT = "texelFetch(weights, ivec2(gl_FragCoord.xy), 0).r"
 
 
 def _load_gl(force_egl: bool) -> tuple[Any, Any]:
@@ -151,7 +154,7 @@ class _Shared:
     """Per moderngl context: compiled programs and the adapter whose GL state is bound."""
 
     def __init__(self) -> None:
-        self.programs: dict[tuple[bool, bool], _Program] = {}
+        self.programs: dict[tuple[bool, bool, bool], _Program] = {}
         self.user: weakref.ref | None = None
 
 
@@ -161,7 +164,7 @@ _SHARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 class _QState:
     """The GL side of one softocc query."""
 
-    __slots__ = ("target", "ids", "cpu_count", "rec", "count", "frags")
+    __slots__ = ("target", "ids", "cpu_count", "rec", "count", "frags", "wsum")
 
     def __init__(self, target: int) -> None:
         self.target = target
@@ -170,6 +173,7 @@ class _QState:
         self.rec: list[Any] = []  # pixel-pack buffers of recorded counts, summed
         self.count: int | None = None
         self.frags: np.ndarray | None = None
+        self.wsum: float | None = None
 
 
 class ModernGLContext(BaseContext):
@@ -278,7 +282,9 @@ class ModernGLContext(BaseContext):
         self._garbage: list[Any] = []  # GL objects of collected meshes/queries, freed later
         self._gl_meshes: dict[int, dict] = {}
         self._queries: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        self._recording: Query | None = None
+        self._recording: Query | None = None  # the query whose fragments attachment 1 sums
+        self._weighting = False  # attachment 1 sums weights (the weighted program variant)
+        self._wtex: Any = None  # the weight image texture, made at the first weighted query
         self._cond_mode: str | None = None  # None, "gl" (glBeginConditionalRender) or "cpu"
         self._cond_id = 0  # GL query object of the "gl" conditional render
         self._cond_pass: bool | None = None  # known outcome of the active condition
@@ -314,16 +320,18 @@ class ModernGLContext(BaseContext):
         self._draw_buffers(False)
         self._log_query = int(np.atleast_1d(GL.glGenQueries(1))[0])
 
-    def _program(self, mvp: bool, vcol: bool) -> _Program:
-        key = (mvp, vcol)
+    def _program(self, mvp: bool, vcol: bool, weighted: bool) -> _Program:
+        key = (mvp, vcol, weighted)
         prog = self._shared.programs.get(key)
         if prog is None:
             vs = _VS.format(uniform="uniform mat4 mvp;" if mvp else "",
                             pos="mvp * p" if mvp else "p",
                             cin="in vec4 c; out vec4 v_c;" if vcol else "",
                             cout="v_c = c;" if vcol else "")
-            fs = _FS.format(cin="in vec4 v_c;" if vcol else "uniform vec4 color;",
-                            color="v_c" if vcol else "color")
+            cin = "in vec4 v_c;" if vcol else "uniform vec4 color;"
+            fs = _FS.format(cin=cin + ("\nuniform sampler2D weights;" if weighted else ""),
+                            color="v_c" if vcol else "color",
+                            count=_WEIGHT if weighted else "1.0")
             prog = self._shared.programs[key] = _Program(
                 self._mgl.program(vertex_shader=vs, fragment_shader=fs))
         return prog
@@ -386,6 +394,8 @@ class ModernGLContext(BaseContext):
         GL.glPolygonMode(GL.GL_FRONT_AND_BACK, GL.GL_FILL)
         GL.glDepthRange(0.0, 1.0)
         self._draw_buffers(self._recording is not None)
+        if self._weighting:
+            self._wtex.use(0)  # texture bindings belong to the GL context, not to us
         self.invalidate_gl_state(rebind=False)
 
     def invalidate_gl_state(self, rebind: bool = True) -> None:
@@ -502,7 +512,7 @@ class ModernGLContext(BaseContext):
     def _vao(self, mesh: Mesh, has_mvp: bool, vcol: np.ndarray | None) -> tuple:
         """(vertex array, program record) for drawing ``mesh``; uploads ``vcol``."""
         rec = self._gl_meshes[mesh.id]
-        key = (has_mvp, vcol is not None)
+        key = (has_mvp, vcol is not None, self._weighting)
         entry = rec["vaos"].get(key)
         if entry is None:
             prog = self._program(*key)
@@ -639,19 +649,31 @@ class ModernGLContext(BaseContext):
         self._clear(self._state.pack(), rgba, depth, stencil)
 
     # ---- queries -----------------------------------------------------------------------
-    def _begin_recording(self) -> None:
+    def _begin_recording(self, weights: np.ndarray | None = None) -> None:
+        """Clear attachment 1 and let it sum passing fragments: 1 each, or with ``weights``
+        (H, W) float32 the image's value at the fragment's pixel."""
         GL = self._GL
+        if weights is not None:
+            if self._wtex is None:
+                self._wtex = self._mgl.texture((self.width, self.height), 1, dtype="f4")
+            self._wtex.write(weights.tobytes())
+            self._wtex.use(0)
+        self._weighting = weights is not None
         self._draw_buffers(True)
         self._scissor_off()
         with self._unconditional():
             GL.glClearBufferfv(GL.GL_COLOR, 1, np.zeros(4, dtype=np.float32))
+
+    def _stop_recording(self) -> None:
+        self._draw_buffers(False)
+        self._weighting = False
 
     def _end_recording(self, st: _QState) -> None:
         """Copy the fragment counts into a pixel-pack buffer of ``st`` (read when asked)."""
         buf = self._mgl.buffer(reserve=self.width * self.height * 4)
         self._read_counts_into(buf, 0)
         st.rec.append(buf)
-        self._draw_buffers(False)
+        self._stop_recording()
 
     def _read_counts_into(self, buf: Any, offset: int) -> None:
         GL = self._GL
@@ -669,6 +691,7 @@ class ModernGLContext(BaseContext):
         if begin:
             st.count = None
             st.frags = None
+            st.wsum = None
             st.cpu_count = 0
             self._garbage.extend(st.rec)
             st.rec = []
@@ -683,13 +706,13 @@ class ModernGLContext(BaseContext):
                     self._garbage.append(("queries", st.ids[1:]))
                     st.ids = st.ids[:1]
                 GL.glBeginQuery(st.target, st.ids[0])
-            if q.record:
+            if q.record or q.weights is not None:
                 self._recording = q
-                self._begin_recording()
+                self._begin_recording(q.weights)
         else:
             if not self.log_queries:
                 GL.glEndQuery(st.target)
-            if q.record:
+            if q.record or q.weights is not None:
                 self._end_recording(st)
                 self._recording = None
 
@@ -717,14 +740,17 @@ class ModernGLContext(BaseContext):
         if st.count is None:
             self._enter()
             st.count = st.cpu_count + sum(self._query_result(i) for i in st.ids)
+        if (q.record or q.weights is not None) and st.frags is None:
+            self._enter()
+            total = np.zeros(self.width * self.height, dtype=np.float64)
+            for buf in st.rec:
+                total += np.frombuffer(buf.read(), dtype=np.float32)
+            st.frags = total.reshape(self.height, self.width)
+            st.wsum = float(total.sum())
         if q.record:
-            if st.frags is None:
-                self._enter()
-                total = np.zeros(self.width * self.height, dtype=np.float64)
-                for buf in st.rec:
-                    total += np.frombuffer(buf.read(), dtype=np.float32)
-                st.frags = total.astype(np.uint32).reshape(self.height, self.width)
-            q._fragments = st.frags
+            q._fragments = st.frags.astype(np.uint32)
+        if q.weights is not None:
+            q._wsum = st.wsum
         return st.count
 
     def _query_available(self, q: Query) -> bool:
@@ -775,12 +801,13 @@ class ModernGLContext(BaseContext):
                 st.ids.append(self._new_query_id())
                 GL.glBeginQuery(st.target, st.ids[-1])
             if self._recording is not None:
-                self._begin_recording()
+                self._begin_recording(self._recording.weights)
 
-    def _run_batch(self, batch: Any) -> tuple[np.ndarray, dict]:
+    def _run_batch(self, batch: Any) -> tuple[np.ndarray, dict, np.ndarray]:
         """Replay a batch's commands once per job on a copy of the framebuffer; returns
-        (counts (J, slots) int64, {slot: (J, H, W) uint32 fragments}), one slot per begin.
-        For the any-samples targets a count is 0 or 1.  The framebuffer is unchanged."""
+        (counts (J, slots) int64, {slot: (J, H, W) uint32 fragments}, weighted sums (J,
+        slots) float64), one slot per begin.  For the any-samples targets a count is 0 or
+        1.  The framebuffer is unchanged."""
         self._enter()
         GL = self._GL
         J = batch.jobs
@@ -793,7 +820,7 @@ class ModernGLContext(BaseContext):
             ids = (np.atleast_1d(GL.glGenQueries(J * S)).astype(np.int64).reshape(J, S)
                    if S else np.zeros((J, 0), np.int64))
             pbos = {k: self._mgl.buffer(reserve=J * frame) for k, q in enumerate(slots)
-                    if q.record}
+                    if q.record or q.weights is not None}
             self._scissor_off()
             self._blit(self._fbo, self._save_fbo)
             try:
@@ -807,15 +834,19 @@ class ModernGLContext(BaseContext):
                 for j in range(J):
                     for k in range(S):
                         counts[j, k] = self._query_result(int(ids[j, k]))
-                frags = {k: np.frombuffer(buf.read(), dtype=np.float32)
-                         .reshape(J, self.height, self.width).astype(np.uint32)
-                         for k, buf in pbos.items()}
+                images = {k: np.frombuffer(buf.read(), dtype=np.float32)
+                          .reshape(J, self.height, self.width) for k, buf in pbos.items()}
+                frags = {k: images[k].astype(np.uint32) for k in images if slots[k].record}
+                wsums = np.zeros(counts.shape, dtype=np.float64)
+                for k in images:
+                    if slots[k].weights is not None:
+                        wsums[:, k] = images[k].astype(np.float64).sum(axis=(1, 2))
             finally:
                 if ids.size:
                     GL.glDeleteQueries(ids.size, ids.astype(np.uint32).ravel())
                 for buf in pbos.values():
                     buf.release()
-        return counts, frags
+        return counts, frags, wsums
 
     def _replay(self, commands: list, j: int, ids: np.ndarray, targets: list, pbos: dict,
                 frame: int) -> None:
@@ -836,14 +867,15 @@ class ModernGLContext(BaseContext):
             elif kind == "begin":
                 _, q, k = cmd
                 GL.glBeginQuery(targets[k], int(ids[k]))
-                if q.record:
-                    self._begin_recording()
+                if q.record or q.weights is not None:
+                    w = q.weights
+                    self._begin_recording(None if w is None else w[j] if w.ndim == 3 else w)
             elif kind == "end":
                 _, q, k = cmd
                 GL.glEndQuery(targets[k])
-                if q.record:
+                if q.record or q.weights is not None:
                     self._read_counts_into(pbos[k], j * frame)
-                    self._draw_buffers(False)
+                    self._stop_recording()
             else:
                 _, q, k = cmd
                 if self._cond_mode == "gl":
@@ -911,8 +943,9 @@ class ModernGLContext(BaseContext):
                     buf.release()
             GL.glDeleteRenderbuffers(2, np.array(self._ds_rbs, dtype=np.uint32))
             for obj in (self._fbo, self._save_fbo, self._color_rb, self._count_rb,
-                        self._save_color_rb):
-                obj.release()
+                        self._save_color_rb, self._wtex):
+                if obj is not None:
+                    obj.release()
             if self._shared.user is not None and self._shared.user() is self:
                 self._shared.user = None
         self._released = True

@@ -99,6 +99,12 @@ class Batch(BaseContext):
                     stencil: int | None) -> None:
         self.commands.append(("clear", self._state.pack(), rgba, depth, stencil))
 
+    def _check_weights(self, weights: object) -> np.ndarray:
+        a = np.asarray(weights)
+        if a.ndim == 3:
+            return as_float_array(a, "weights", (self.jobs, self.height, self.width))
+        return super()._check_weights(weights)
+
     def _begin_query(self, q: Query) -> None:
         self._check_open()
         super()._begin_query(q)
@@ -120,26 +126,30 @@ class Batch(BaseContext):
     def run(self) -> None:
         """Execute every job (once); results become readable.  The backend's
         ``_run_batch(batch)`` returns (counts (J, len(slots)) int64, {slot: (J, H, W)
-        uint32 fragments of recording queries})."""
+        uint32 fragments of recording queries}, weighted sums (J, len(slots)) float64)."""
         if self._ran:
             return
         if self._active is not None:
             raise ValueError("cannot run a batch while one of its queries is active")
-        counts, frags = self._parent._run_batch(self)
+        counts, frags, wsums = self._parent._run_batch(self)
         self._ran = True
         for q, slot in self._slot.items():  # each query's latest begin
             q._count = counts[:, slot]
+            q._wsum = wsums[:, slot]
             if q.record:
                 q._fragments = frags[slot]
         for q, slot, draws in self._ended:
             res = counts[:, slot] if q.target == "samples_passed" else counts[:, slot] > 0
-            self._parent.query_log.entries.append({
+            entry = {
                 "index": len(self._parent.query_log),
                 "target": q.target,
                 "jobs": self.jobs,
                 "result": res.tolist(),
                 "draws": draws,
-            })
+            }
+            if q.weights is not None:
+                entry["weighted"] = wsums[:, slot].tolist()
+            self._parent.query_log.entries.append(entry)
 
     def _query_count(self, q: Query) -> Any:
         self.run()

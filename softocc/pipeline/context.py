@@ -59,6 +59,9 @@ def to_unorm8(rgba: np.ndarray) -> np.ndarray:
 
 
 _UNORM8: dict[bytes, np.ndarray] = {}
+# Validated clear depths: Python float -> the clamped float32 value (as a float).  Keyed
+# by float; zeros are not cached (-0.0 == 0.0 as keys, but they clamp to different bits).
+_CLEAR_DEPTH: dict[float, float] = {}
 
 
 class Query:
@@ -66,12 +69,18 @@ class Query:
     ``any_samples_passed_conservative`` (bool).  Use ``with q:`` or ``begin()``/``end()``.
 
     In a batch, ``result`` is an array with one value per job.
+
+    A *weighted* query (``weights=``, beyond GL's counter) also sums, over the fragments
+    that pass, the weight image's value at each fragment's pixel: ``weighted``.
     """
 
-    def __init__(self, owner: BaseContext, target: str, record: bool) -> None:
+    def __init__(self, owner: BaseContext, target: str, record: bool,
+                 weights: np.ndarray | None = None) -> None:
         self._owner = owner
         self.target = target
         self.record = bool(record)
+        self.weights = weights
+        self._wsum: Any = 0.0
         self.status = "new"  # "new" -> "active" -> "ended" (-> "active" again on re-begin)
         self.draws = 0
         self._count: Any = 0
@@ -114,6 +123,18 @@ class Query:
         if self.target == "samples_passed":
             return count if isinstance(count, np.ndarray) else int(count)
         return count > 0 if isinstance(count, np.ndarray) else bool(count > 0)
+
+    @property
+    def weighted(self) -> Any:
+        """With ``weights=``: the sum of the weight image over every fragment that passed
+        (a pixel counts once per fragment), float64 (a batch gives (J,) float64), in the
+        weights' units."""
+        if self.weights is None:
+            raise ValueError("weighted sums exist only for queries made with weights=")
+        self._check_readable("weighted")
+        self._owner._query_count(self)
+        w = self._wsum
+        return w if isinstance(w, np.ndarray) else float(w)
 
     @property
     def fragments(self) -> np.ndarray:
@@ -340,12 +361,27 @@ class BaseContext:
     def _adopt_mesh(self, mesh: Mesh) -> None:
         mesh._owner = self  # type: ignore[attr-defined]
 
-    def query(self, target: str = "samples_passed", record: bool = False) -> Query:
+    def query(self, target: str = "samples_passed", record: bool = False,
+              weights: object = None) -> Query:
         """Make an occlusion query of ``target``; ``record=True`` also keeps the per-pixel
-        image of passing fragments (``Query.fragments``)."""
+        image of passing fragments (``Query.fragments``).  ``weights``: an (H, W) image of
+        finite floats (rows bottom-up; a batch also takes (J, H, W), one per job) makes a
+        weighted ``samples_passed`` query: ``Query.weighted`` sums the image over the
+        passing fragments."""
         if target not in QUERY_TARGETS:
             raise ValueError(f"unknown query target {target!r}; expected one of {QUERY_TARGETS}")
-        return Query(self, target, record)
+        w = None
+        if weights is not None:
+            if target != "samples_passed":
+                raise ValueError(f"weights need the samples_passed target, not {target!r}")
+            if record:
+                raise ValueError("a query is either weighted or recording, not both")
+            w = self._check_weights(weights)
+        return Query(self, target, record, w)
+
+    def _check_weights(self, weights: object) -> np.ndarray:
+        """The (H, W) float32 weight image, or a ValueError naming what is wrong."""
+        return as_float_array(weights, "weights", (self.height, self.width))
 
     # ---- commands ----------------------------------------------------------------------
     def _check_mesh(self, mesh: object) -> Mesh:
@@ -389,11 +425,15 @@ class BaseContext:
         rgba = None if color is None else as_rgba(color, "clear color")
         z = None
         if depth is not None:
-            if isinstance(depth, bool) or not isinstance(depth, (int, float, np.number)):
-                raise ValueError(f"clear depth must be a number, got {depth!r}")
-            if not np.isfinite(depth):
-                raise ValueError(f"clear depth must be finite, got {depth!r}")
-            z = float(np.float32(min(max(float(depth), 0.0), 1.0)))  # glClearDepth clamps
+            z = _CLEAR_DEPTH.get(depth) if type(depth) is float else None
+            if z is None:
+                if isinstance(depth, bool) or not isinstance(depth, (int, float, np.number)):
+                    raise ValueError(f"clear depth must be a number, got {depth!r}")
+                if not np.isfinite(depth):
+                    raise ValueError(f"clear depth must be finite, got {depth!r}")
+                z = float(np.float32(min(max(float(depth), 0.0), 1.0)))  # glClearDepth clamps
+                if type(depth) is float and depth != 0.0 and len(_CLEAR_DEPTH) < 4096:
+                    _CLEAR_DEPTH[depth] = z
         # glClearStencil keeps the low bits that fit the stencil buffer.
         s = None if stencil is None else self._check_int(stencil, "clear stencil") & 0xFF
         self._exec_clear(rgba, z, s)
@@ -429,12 +469,16 @@ class BaseContext:
 
     def _log(self, q: Query) -> None:
         result = q.result
-        self.query_log.entries.append({
+        entry = {
             "index": len(self.query_log),
             "target": q.target,
             "result": result.tolist() if isinstance(result, np.ndarray) else result,
             "draws": q._log_draws,
-        })
+        }
+        if q.weights is not None:
+            w = q.weighted
+            entry["weighted"] = w.tolist() if isinstance(w, np.ndarray) else w
+        self.query_log.entries.append(entry)
 
     def _note_draw(self, mesh: Mesh, passed: Any) -> None:
         """Bookkeeping after a draw inside the active query (count of draws, the log)."""

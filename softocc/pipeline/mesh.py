@@ -36,14 +36,23 @@ def as_float_array(value: object, what: str, shape: tuple) -> np.ndarray:
 
 def as_matrix(value: object, what: str = "mvp") -> np.ndarray:
     """Validate a 4x4 matrix (clip = M @ [x, y, z, 1]) and return it as float32."""
-    if (type(value) is np.ndarray and value.dtype == np.float32 and value.shape == (4, 4)
+    if (type(value) is np.ndarray and value.dtype is _F32 and value.shape == (4, 4)
             and value.flags.c_contiguous):
         # The per-query hot path: only finiteness to check (a float64 sum cannot overflow
         # for float32 entries, and NaN or infinity propagate into it; Python floats are
-        # several times quicker than a numpy reduction for 16 values).
+        # several times quicker than a numpy reduction for 16 values).  The bits of the
+        # last finite matrix are remembered: a query draws twice with the same matrix.
+        bits = value.tobytes()
+        if bits == _LAST_FINITE[0]:
+            return value
         if math.isfinite(sum(value.ravel().tolist())):
+            _LAST_FINITE[0] = bits
             return value
     return as_float_array(value, what, (4, 4))
+
+
+_F32 = np.dtype(np.float32)
+_LAST_FINITE = [b""]
 
 
 @functools.lru_cache(maxsize=256)

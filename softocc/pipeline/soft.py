@@ -13,6 +13,42 @@ _NO_MVP = np.eye(4, dtype=np.float32)
 _NO_COLORS = np.zeros((1, 4), dtype=np.float32)
 _NO_RECORD = np.zeros((1, 1), dtype=np.uint32)
 _NO_RGBA = np.zeros(4, dtype=np.uint8)
+_NO_WEIGHTS = np.zeros((1, 1), dtype=np.float32)
+
+
+class _Kernel:
+    """A compiled kernel called through its native entry point once it is compiled.
+
+    Numba's dispatcher resolves the argument types on every call (about 1.5 us for the
+    16 arguments of ``draw_mesh``), which is most of what a small query costs.  The
+    commands below pass arrays made or validated by this package, whose dtype, number of
+    dimensions and C layout never vary (readonly-ness and alignment do not change how the
+    native code reads them), so the first call goes through the dispatcher, which
+    compiles or loads the kernel, and later calls go straight to its entry point.
+    """
+
+    __slots__ = ("disp", "entry")
+
+    def __init__(self, disp) -> None:  # noqa: ANN001 - a numba dispatcher
+        self.disp = disp
+        self.entry = None
+
+    def __call__(self, *args):  # noqa: ANN002, ANN204
+        entry = self.entry
+        if entry is not None:
+            return entry(*args)
+        out = self.disp(*args)
+        sig = tuple(self.disp.typeof_pyval(a) for a in args)
+        cres = self.disp.overloads.get(sig)
+        if cres is not None:
+            self.entry = cres.entry_point
+        return out
+
+
+# Clear depths (float32-exact Python floats, or None) -> np.float32.
+_F32: dict = {}
+_draw_mesh = _Kernel(draw_mesh)
+_clear_buffers = _Kernel(clear_buffers)
 
 
 class SoftContext(BaseContext):
@@ -42,45 +78,67 @@ class SoftContext(BaseContext):
 
     def _exec_draw(self, mesh: Mesh, mvp: np.ndarray | None, rgba: np.ndarray,
                    vcol: np.ndarray | None) -> None:
-        if self._discarded():
+        cond = self._condition
+        if cond is not None and cond._count == 0:
             return
         q = self._active
-        rec = q is not None and q.record
-        if self._ws[0].shape[0] < mesh.n_vertices:
-            self._ws = workspace(mesh.n_vertices)
-        passed = draw_mesh(
-            mesh.positions, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
+        pos = mesh.positions
+        ws = self._ws
+        if ws[0].shape[0] < pos.shape[0]:
+            ws = self._ws = workspace(pos.shape[0])
+        if q is None:
+            _draw_mesh(pos, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
+                       _NO_COLORS if vcol is None else vcol, vcol is not None,
+                       to_unorm8(rgba), self._state.pack(), self._depth, self._stencil,
+                       self._color, _NO_RECORD, False, _NO_WEIGHTS, False, ws)
+            return
+        rec = q.record
+        weighted = q.weights is not None
+        passed, wsum = _draw_mesh(
+            pos, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
             _NO_COLORS if vcol is None else vcol, vcol is not None, to_unorm8(rgba),
             self._state.pack(), self._depth, self._stencil, self._color,
-            q._fragments if rec else _NO_RECORD, rec, self._ws,
+            q._fragments if rec else _NO_RECORD, rec,
+            q.weights if weighted else _NO_WEIGHTS, weighted, ws,
         )
-        if q is not None:
-            q._count += passed
+        q._count += passed
+        q._wsum += wsum
+        if self.log_queries:
             self._note_draw(mesh, int(passed))
+        else:
+            q.draws += 1
 
     def _exec_clear(self, rgba: np.ndarray | None, depth: float | None,
                     stencil: int | None) -> None:
-        if self._discarded():
+        cond = self._condition
+        if cond is not None and cond._count == 0:
             return
-        which = (rgba is not None) | ((depth is not None and self._state.depth_mask) << 1)
+        state = self._state
+        which = (rgba is not None) | ((depth is not None and state.depth_mask) << 1)
         which |= (stencil is not None) << 2
         if which:
-            clear_buffers(self._state.pack(), which, _NO_RGBA if rgba is None else to_unorm8(rgba),
-                          np.float32(depth or 0.0), stencil or 0, self._depth, self._stencil,
-                          self._color)
+            z = _F32.get(depth)
+            if z is None:
+                z = np.float32(depth or 0.0)
+                if depth and len(_F32) < 4096:  # not zeros: -0.0 == 0.0 as keys
+                    _F32[depth] = z
+            _clear_buffers(state.pack(), which, _NO_RGBA if rgba is None else to_unorm8(rgba),
+                           z, stencil or 0, self._depth, self._stencil, self._color)
 
     def _exec_query(self, q: Query, begin: bool) -> None:
         if begin:
             q._count = 0
+            q._wsum = 0.0
             if q.record:
                 q._fragments = np.zeros((self.height, self.width), dtype=np.uint32)
 
     def _exec_condition(self, q: Query | None) -> None:
         pass
 
-    def _run_batch(self, batch) -> tuple[np.ndarray, dict]:  # noqa: ANN001 - Batch
+    def _run_batch(self, batch) -> tuple[np.ndarray, dict, np.ndarray]:  # noqa: ANN001 - Batch
         """Encode a batch's commands as arrays and run all its jobs in one compiled call;
-        returns (counts (J, slots) int64, {slot: (J, H, W) uint32 fragments})."""
+        returns (counts (J, slots) int64, {slot: (J, H, W) uint32 fragments}, weighted sums
+        (J, slots) float64)."""
         import numba
 
         from ..raster import execute as ex
@@ -98,6 +156,7 @@ class SoftContext(BaseContext):
         nv = nt = nc = ne = 0
         nm = 1
         rec_slots: dict[int, int] = {}
+        wimgs, nw = [], 0
         cmds = []
 
         def state_index(packed: np.ndarray) -> int:
@@ -154,9 +213,14 @@ class SoftContext(BaseContext):
                 _, q, slot = cmd
                 row[0] = ex.OP_BEGIN if kind == "begin" else ex.OP_END
                 row[1] = slot
-                row[2] = -1
+                row[2] = row[3] = -1
                 if kind == "begin" and q.record:
                     row[2] = rec_slots.setdefault(slot, len(rec_slots))
+                if kind == "begin" and q.weights is not None:
+                    w = q.weights if q.weights.ndim == 3 else q.weights[None]
+                    row[3], row[4] = nw, int(q.weights.ndim == 3)
+                    wimgs.append(w)
+                    nw += w.shape[0]
             else:
                 _, q, slot = cmd
                 row[0] = ex.OP_COND_END if q is None else ex.OP_COND_BEGIN
@@ -167,6 +231,7 @@ class SoftContext(BaseContext):
             return np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(shape, dtype)
 
         results = np.zeros((J, max(1, len(batch.slots))), dtype=np.int64)
+        wresults = np.zeros(results.shape, dtype=np.float64)
         frags = np.zeros((J, len(rec_slots), self.height, self.width) if rec_slots
                          else (1, 1, 1, 1), dtype=np.uint32)
         copy_depth, copy_stencil = self._buffers_read(batch.commands)
@@ -180,9 +245,10 @@ class SoftContext(BaseContext):
                 -1, len(self._state.pack())),
             np.array(rgbas, dtype=np.uint8), np.array(zvals, dtype=np.float32),
             cat(enables, (1,), np.uint8), self._depth, self._stencil, self._color,
-            results, frags, copy_depth, copy_stencil,
+            results, frags, cat(wimgs, (1, 1, 1), np.float32), wresults, copy_depth,
+            copy_stencil,
         )
-        return results, {slot: frags[:, k] for slot, k in rec_slots.items()}
+        return results, {slot: frags[:, k] for slot, k in rec_slots.items()}, wresults
 
     @staticmethod
     def _buffers_read(commands: list) -> tuple[bool, bool]:

@@ -177,8 +177,9 @@ class GLState:
         # A change invalidates the packed vector; toggling between states already seen (depth
         # writes on for occluders, off for the light, per query) follows a remembered
         # transition between cached vectors instead of packing again.
-        old = self.__dict__.get("_packed")
-        object.__setattr__(self, name, value)
+        d = self.__dict__
+        old = d.get("_packed")
+        d[name] = value  # a plain dataclass: the same as object.__setattr__, quicker
         if name in ("_packed", "_pending"):
             return
         nxt = None
@@ -189,8 +190,8 @@ class GLState:
                 nxt = _TRANSITIONS.get(pending)
             except TypeError:  # an unhashable value: no shortcut
                 pending = None
-        object.__setattr__(self, "_packed", nxt)
-        object.__setattr__(self, "_pending", None if nxt is not None else pending)
+        d["_packed"] = nxt
+        d["_pending"] = None if nxt is not None else pending
 
     def copy(self) -> GLState:
         """Return an independent copy (the packed-vector cache is shared, never written)."""

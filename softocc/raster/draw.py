@@ -71,9 +71,11 @@ def drawable_rect(st: np.ndarray, fbw: int, fbh: int) -> tuple:
 def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
               vcol: np.ndarray, interp: bool, rgba: np.ndarray, st: np.ndarray,
               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
-              record: np.ndarray, rec_on: bool, ws: tuple) -> int:
+              record: np.ndarray, rec_on: bool, weights: np.ndarray, w_on: bool,
+              ws: tuple) -> tuple:
     """Draw triangles ``tris`` (M, 3) int32 of vertices ``pos`` (N, 4) float32 under the
-    packed state ``st``; returns the number of fragments that passed every test.
+    packed state ``st``; returns (the number of fragments that passed every test, the
+    float64 sum of their ``weights`` (H, W) float32 pixel values when ``w_on``, else 0).
 
     ``mvp`` (4, 4) float32 maps positions to clip space when ``has_mvp``; ``vcol`` (N, 4)
     float32 are per-vertex colors when ``interp``, else ``rgba`` (4,) uint8 is the color.
@@ -86,7 +88,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     vh = st[S_VP + 3]
     rect = drawable_rect(st, fbw, fbh)
     if vw <= 0 or vh <= 0 or tris.shape[0] == 0 or rect[0] > rect[2] or rect[1] > rect[3]:
-        return 0
+        return 0, 0.0
     hw = np.float32(vw * 0.5)
     hh = np.float32(vh * 0.5)
     cx = np.float32(st[S_VP] + vw * 0.5)
@@ -125,6 +127,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     fsetup = ws[6]
     nset = 0
     count = 0
+    wsum = 0.0
     for t in range(tris.shape[0]):
         a = tris[t, 0]
         b = tris[t, 1]
@@ -175,13 +178,17 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
                 set_color_planes(fsetup, nset, win, pcol, a, b, c)
             nset += 1
         if nset > chunk - (MAX_POLY - 2):
-            count += raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color,
-                                      rgba, record, rec_on)
+            c, s = raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color,
+                                    rgba, record, rec_on, weights, w_on)
+            count += c
+            wsum += s
             nset = 0
     if nset:
-        count += raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
-                                  record, rec_on)
-    return count
+        c, s = raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
+                                record, rec_on, weights, w_on)
+        count += c
+        wsum += s
+    return count, wsum
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -228,15 +235,22 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
     if (which & 2) and (partial or ((which & 4) and wm8 != 0 and wm8 != 0xFF)):
         zn = np.float32(np.float32(np.float32(2.0) * zval) - np.float32(1.0))
         zval = np.float32(zn * np.float32(0.5) + np.float32(0.5))
-    # One loop per buffer, so that each is a plain vectorised fill.
+    # One loop per buffer, so that each is a plain vectorised fill (unsigned indices into
+    # the rows: no negative-index wrap-around to test per element).
+    if x1 <= x0:
+        which = 0
     if which & 2:
         for y in range(y0, y1):
-            for x in range(x0, x1):
-                depth[y, x] = zval
+            row = depth[y]
+            for x in range(np.uint64(x0), np.uint64(x1)):
+                row[x] = zval
     if which & 4:
+        keep = np.uint8(~wmask & 0xFF)
+        put = np.uint8(sv & wmask)
         for y in range(y0, y1):
-            for x in range(x0, x1):
-                stencil[y, x] = np.uint8((int(stencil[y, x]) & ~wmask) | (sv & wmask))
+            srow = stencil[y]
+            for x in range(np.uint64(x0), np.uint64(x1)):
+                srow[x] = (srow[x] & keep) | put
     if which & 1:
         for y in range(y0, y1):
             for x in range(x0, x1):

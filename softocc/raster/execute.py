@@ -18,7 +18,8 @@ from .draw import clear_buffers, draw_mesh, workspace
 OP_DRAW = 0  # mesh, state, mvp base, mvp stride (0 shared / 1 per job), has mvp, rgba,
 #              colors (-1 none), enable base (-1 always)
 OP_CLEAR = 1  # state, which, rgba, depth value index, stencil value
-OP_BEGIN = 2  # query slot, record slot (-1 none)
+OP_BEGIN = 2  # query slot, record slot (-1 none), weight image base (-1 none), weight
+#               stride (0 shared / 1 per job)
 OP_END = 3  # query slot
 OP_COND_BEGIN = 4  # query slot
 OP_COND_END = 5
@@ -30,12 +31,16 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             colspans: np.ndarray, cols: np.ndarray, mvps: np.ndarray, states: np.ndarray,
             rgbas: np.ndarray, zvals: np.ndarray, enables: np.ndarray, depth: np.ndarray,
             stencil: np.ndarray, color: np.ndarray, counts: np.ndarray,
-            record: np.ndarray, results: np.ndarray, frags: np.ndarray, ws: tuple) -> None:
+            record: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
+            wresults: np.ndarray, ws: tuple) -> None:
     """Run the command list for job ``j`` on the given framebuffer; each query's count goes
-    to ``results[j, slot]`` and a recording query's image to ``frags[j, record slot]``
-    when it ends.  ``counts`` and ``record`` are the worker's own scratch."""
+    to ``results[j, slot]``, a weighted query's sum to ``wresults[j, slot]`` and a
+    recording query's image to ``frags[j, record slot]`` when it ends.  ``counts`` and
+    ``record`` are the worker's own scratch; ``wimgs`` (K, H, W) the weight images."""
     active = -1
     rec = -1
+    wimg = -1
+    wsum = 0.0
     skip = False
     dummy_col = cols[:1]
     h, w = depth.shape
@@ -52,11 +57,13 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             interp = ci >= 0
             vcol = cols[colspans[ci, 0]:colspans[ci, 1]] if interp else dummy_col
             m = mvps[cmds[c, 3] + cmds[c, 4] * j]
-            passed = draw_mesh(pos[v0:v1], tris[t0:t1], m, cmds[c, 5] != 0, vcol, interp,
-                               rgbas[cmds[c, 6]], states[cmds[c, 2]], depth, stencil, color,
-                               record, rec >= 0, ws)
+            passed, wpassed = draw_mesh(pos[v0:v1], tris[t0:t1], m, cmds[c, 5] != 0, vcol,
+                                        interp, rgbas[cmds[c, 6]], states[cmds[c, 2]], depth,
+                                        stencil, color, record, rec >= 0,
+                                        wimgs[max(wimg, 0)], wimg >= 0, ws)
             if active >= 0:
                 counts[active] += passed
+                wsum += wpassed
         elif op == OP_CLEAR:
             if skip:
                 continue
@@ -65,6 +72,8 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
         elif op == OP_BEGIN:
             active = cmds[c, 1]
             rec = cmds[c, 2]
+            wimg = -1 if cmds[c, 3] < 0 else cmds[c, 3] + cmds[c, 4] * j
+            wsum = 0.0
             counts[active] = 0
             if rec >= 0:
                 for y in range(h):
@@ -72,12 +81,14 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
                         record[y, x] = 0
         elif op == OP_END:
             results[j, active] = counts[active]
+            wresults[j, active] = wsum
             if rec >= 0:
                 for y in range(h):
                     for x in range(w):
                         frags[j, rec, y, x] = record[y, x]
             active = -1
             rec = -1
+            wimg = -1
         elif op == OP_COND_BEGIN:
             skip = counts[cmds[c, 1]] == 0
         else:
@@ -89,10 +100,12 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              pos: np.ndarray, tris: np.ndarray, colspans: np.ndarray, cols: np.ndarray,
              mvps: np.ndarray, states: np.ndarray, rgbas: np.ndarray, zvals: np.ndarray,
              enables: np.ndarray, depth0: np.ndarray, stencil0: np.ndarray,
-             color0: np.ndarray, results: np.ndarray, frags: np.ndarray,
-             copy_depth: bool, copy_stencil: bool) -> None:
+             color0: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
+             wresults: np.ndarray, copy_depth: bool, copy_stencil: bool) -> None:
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
-    a contiguous block of jobs.  The split changes nothing but speed.
+    a contiguous block of jobs.  The split changes nothing but speed.  ``wimgs`` (K, H, W)
+    float32 are the weight images of weighted queries (read-only, shared: copying per-job
+    images per worker would cost more than the reference counting it avoids).
 
     A job's color buffer is never read (there is no blending) and is discarded, so it is
     not copied; depth and stencil are copied only when the command list may read them
@@ -142,4 +155,4 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                     sf[i] = s0[i]
             run_job(j, l_cmds, l_meshes, l_pos, l_tris, l_colspans, l_cols, l_mvps, l_states,
                     l_rgbas, l_zvals, l_enables, depth, stencil, color, counts, record,
-                    results, frags, ws)
+                    results, frags, wimgs, wresults, ws)

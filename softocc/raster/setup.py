@@ -232,18 +232,20 @@ def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64)
 def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                      st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
                      color: np.ndarray, rgba: np.ndarray, record: np.ndarray,
-                     rec_on: bool) -> int:
+                     rec_on: bool, weights: np.ndarray, w_on: bool) -> tuple:
     """Rasterize set-up triangles 0..n-1 in order, row by row, span by span, and run every
-    fragment through ``fragment_tests`` and the writes GL makes after it; returns the
-    number of fragments that passed every test."""
+    fragment through ``fragment_tests`` and the writes GL makes after it; returns (the
+    number of fragments that passed every test, the float64 sum of ``weights[y, x]`` over
+    them when ``w_on``, else 0)."""
     stencil_on = st[S_STENCIL_TEST] != 0
     depth_on = st[S_DEPTH_TEST] != 0
     depth_write = depth_on and st[S_DEPTH_MASK] != 0
     dfunc = st[S_DEPTH_FUNC]
     cmask = st[S_COLOR_MASK]
     # The occlusion-query case: depth test only.  Same fragment_tests, constant flags.
-    depth_only = depth_on and not stencil_on and cmask == 0 and not rec_on
+    depth_only = depth_on and not stencil_on and cmask == 0 and not rec_on and not w_on
     count = 0
+    wsum = 0.0
     for k in range(n):
         zr0 = np.float32(fsetup[k, F_A0])
         dzdx = np.float32(fsetup[k, F_DZDX])
@@ -309,5 +311,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                             color[y, x, c] = v
                 if rec_on:
                     record[y, x] += 1
+                if w_on:
+                    wsum += float(weights[y, x])
                 count += 1
-    return count
+    return count, wsum

@@ -1,0 +1,128 @@
+"""Weighted queries (beyond GL's counter): each passing fragment adds the weight image's
+value at its pixel.  Checked against the recorded fragment image (an independent path:
+record=True counts fragments per pixel), exactly with integer weights; batches against
+one-by-one calls; and the argument checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import softocc
+from softocc import GLError
+
+W, H = 24, 16
+
+
+def _scene(ctx, seed: int):  # noqa: ANN001, ANN202
+    rng = np.random.default_rng(seed)
+    pos = np.concatenate([rng.uniform(-1.2, 1.2, (12, 2)), rng.uniform(0, 1, (12, 1)),
+                          np.ones((12, 1))], axis=1).astype(np.float32)
+    tris = rng.integers(0, 12, (8, 3)).astype(np.int32)
+    return ctx.mesh(pos, tris)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), depth=st.booleans())
+def test_weighted_sum_is_the_recorded_fragments_times_the_weights(seed: int,
+                                                                  depth: bool) -> None:
+    """Integer weights: every partial sum is exact, so the weighted result must equal
+    sum(fragments * weights) exactly, with overlapping fragments counted once each."""
+    ctx = softocc.create_context(W, H)
+    ctx.depth_test = depth
+    mesh = _scene(ctx, seed)
+    weights = np.random.default_rng(seed + 1).integers(0, 50, (H, W)).astype(np.float32)
+    rec = ctx.query(record=True)
+    with rec:
+        ctx.draw(mesh)
+    ctx.clear()
+    q = ctx.query(weights=weights)
+    with q:
+        ctx.draw(mesh)
+    assert q.result == rec.result
+    assert q.weighted == float((rec.fragments.astype(np.float64) * weights).sum())
+
+
+def test_weighted_counts_only_fragments_that_pass() -> None:
+    """A full-screen quad behind a nearer half-screen one: only the uncovered half adds."""
+    ctx = softocc.create_context(8, 4)
+    ctx.depth_test = True
+    quad = [[-1, -1], [1, -1], [1, 1], [-1, 1]]
+    near = ctx.mesh([[-1, -1, 0.0, 1], [0, -1, 0.0, 1], [0, 1, 0.0, 1], [-1, 1, 0.0, 1]],
+                    [[0, 1, 2], [0, 2, 3]])
+    far = ctx.mesh([[x, y, 0.5, 1] for x, y in quad], [[0, 1, 2], [0, 2, 3]])
+    weights = np.arange(32, dtype=np.float32).reshape(4, 8)
+    ctx.draw(near)
+    q = ctx.query(weights=weights)
+    with q:
+        ctx.draw(far)
+    assert q.result == 16
+    assert q.weighted == float(weights[:, 4:].sum())
+
+
+def test_batch_weights_per_job_equal_one_by_one_calls() -> None:
+    rng = np.random.default_rng(3)
+    J = 5
+    weights = rng.random((J, H, W)).astype(np.float32)
+    mvps = np.stack([np.diag([s, s, 1, 1]) for s in np.linspace(0.4, 1.3, J)]).astype(np.float32)
+    ctx = softocc.create_context(W, H)
+    mesh = _scene(ctx, 11)
+    b = ctx.batch(J)
+    b.depth_test = True
+    q = b.query(weights=weights)
+    with q:
+        b.draw(mesh, mvp=mvps)
+    shared = b.query(weights=weights[0])
+    with shared:
+        b.draw(mesh, mvp=mvps)
+    for j in range(J):
+        one = softocc.create_context(W, H)
+        one.depth_test = True
+        m = _scene(one, 11)
+        a = one.query(weights=weights[j])
+        with a:
+            one.draw(m, mvp=mvps[j])
+        c = one.query(weights=weights[0])
+        with c:
+            one.draw(m, mvp=mvps[j])
+        assert (q.result[j], q.weighted[j]) == (a.result, a.weighted)
+        assert (shared.result[j], shared.weighted[j]) == (c.result, c.weighted)
+    assert q.weighted.dtype == np.float64 and q.weighted.shape == (J,)
+
+
+def test_weighted_query_errors() -> None:
+    ctx = softocc.create_context(W, H)
+    ok = np.ones((H, W), np.float32)
+    with pytest.raises(ValueError, match="samples_passed"):
+        ctx.query("any_samples_passed", weights=ok)
+    with pytest.raises(ValueError, match="either weighted or recording"):
+        ctx.query(record=True, weights=ok)
+    with pytest.raises(ValueError, match=r"weights must have shape \(16, 24\)"):
+        ctx.query(weights=np.ones((W, H)))
+    bad = ok.copy()
+    bad[3, 4] = np.nan
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        ctx.query(weights=bad)
+    with pytest.raises(ValueError, match=r"weights must have shape \(4, 16, 24\)"):
+        ctx.batch(4).query(weights=np.ones((3, H, W)))
+    with pytest.raises(ValueError, match="only for queries made with weights"):
+        _ = ctx.query().weighted
+    q = ctx.query(weights=ok)
+    with pytest.raises(GLError, match="never begun"):
+        _ = q.weighted
+    q.begin()
+    with pytest.raises(GLError, match="still active"):
+        _ = q.weighted
+    q.end()
+    assert q.weighted == 0.0
+
+
+def test_weighted_sum_is_logged() -> None:
+    ctx = softocc.create_context(W, H, log_queries=True)
+    mesh = _scene(ctx, 5)
+    q = ctx.query(weights=np.full((H, W), 0.5, np.float32))
+    with q:
+        ctx.draw(mesh)
+    assert ctx.query_log[0]["weighted"] == q.weighted == 0.5 * q.result
