@@ -7,6 +7,7 @@ unchanged on the software backend and on the moderngl adapter.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from .stages import view
 from .stages.frusta import boxes_in_frusta, clusters
 
 METHODS = ("hq", "lq", "lq5")
+ESTIMATORS = ("ratio", "weighted", "weighted_ratio")
 
 
 @dataclass
@@ -27,14 +29,24 @@ class SampleResult:
     L = lights (one combined column for ``lq``).
 
     ``counts`` / ``unoccluded`` (V, L) int64: light fragments that passed with occluders /
-    without them, at ``resolution``; ``visibility`` = counts / unoccluded (0 where nothing
-    was counted): the fraction of the light's *image-plane footprint* that is unoccluded,
-    which weighs each piece of the light by its projected size in the query frustum (not
-    the area-uniform visibility, not irradiance); ``irradiance`` (V, L, 3): Lambert's
-    analytic unshadowed irradiance of the light's polygons (radiance x color) times that
-    visibility, in the scene's radiance units times steradians; ``unshadowed`` (V, L, 3)
-    the analytic irradiance alone.  ``object_vertices[k]`` maps object k's vertices to
-    rows; ``culled_by[k]`` is the stage (1, 2 or 3) that removed object k, 0 if kept.
+    without them, at ``pair_resolution`` (V, L) (the R x R viewport of each pair's query,
+    0 where none ran); ``visibility`` = counts / unoccluded (0 where nothing was counted):
+    the fraction of the light's *image-plane footprint* that is unoccluded, which weighs
+    each piece of the light by its projected size in the query frustum (not the
+    area-uniform visibility, not irradiance); ``unshadowed`` (V, L, 3): Lambert's analytic
+    unshadowed irradiance of the light's polygons (radiance x color), in the scene's
+    radiance units times steradians; ``irradiance`` (V, L, 3), same units, estimates the
+    physical (shadowed) irradiance: with ``estimator="ratio"`` unshadowed x visibility
+    (biased where the footprint weighting differs from cos / r^2), with ``"weighted"``
+    radiance x color x ``weighted``, where ``weighted`` / ``weighted_unoccluded`` (V, L)
+    are the weighted queries' sums of pixel solid angle x receiver cosine over the
+    visible / all light pixels (steradians; None for "ratio"), which converge to the
+    physical values as R grows; with ``"weighted_ratio"`` unshadowed x weighted /
+    weighted_unoccluded (the analytic light, the weighted queries' shadow fraction: no
+    footprint bias, and the light's own pixel quantisation cancels).  ``known`` (V, L)
+    bool marks pairs decided without drawing (``resolution="auto"``: no occluder in the
+    frustum, visibility 1, counts 0).  ``object_vertices[k]`` maps object k's vertices to rows;
+    ``culled_by[k]`` is the stage (1, 2 or 3) that removed object k, 0 if kept.
     """
 
     positions: np.ndarray
@@ -47,11 +59,16 @@ class SampleResult:
     unshadowed: np.ndarray
     light_names: list[str]
     method: str
-    resolution: int
+    resolution: int | str
     mode: str
     object_vertices: list[np.ndarray]
     culled_by: np.ndarray
     stats: dict = field(default_factory=dict)
+    estimator: str = "ratio"
+    pair_resolution: np.ndarray | None = None
+    weighted: np.ndarray | None = None
+    weighted_unoccluded: np.ndarray | None = None
+    known: np.ndarray | None = None
 
     def save_npz(self, path: str | Path) -> Path:
         """Write the result arrays (positions, normals, sampled, counts, unoccluded,
@@ -83,15 +100,24 @@ def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray
     return uniq[:, :3], uniq[:, 3:], sampled, per_object
 
 
-def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft",  # noqa: ANN001 - softocc.scene.Scene
+def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str = "soft",  # noqa: ANN001 - softocc.scene.Scene
            mode: str | None = None, occluders: str = "all", c_deg: float = 10.0,
            progress: bool = False, chunk: int = 8192, cluster: int = 1024,
-           reuse: tuple | None = None) -> SampleResult:
+           reuse: tuple | None = None, estimator: str = "ratio",
+           tolerance: float = 1e-3) -> SampleResult:
     """Run stages 1-7 on ``scene`` and return the per-vertex ``SampleResult``.
 
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
-    viewport; ``mode``: "perspective" (needs a camera) or "global" (every vertex, stages 1,
-    2 and 4 skipped), default by whether the scene has a camera; ``occluders``: "all"
+    viewport, or "auto": each job's R (4 ... 256) chosen from the unshadowed irradiance its
+    lights give the vertex, for a mean relative irradiance error of about ``tolerance``
+    (the error model ``AUTO_MODEL``, calibrated on the benchmark scene); ``estimator``:
+    "ratio" (analytic unshadowed irradiance x counts / unoccluded: the seed's counts made
+    physical) or "weighted" (weighted queries summing each visible light pixel's solid
+    angle x receiver cosine: unbiased as R grows) or "weighted_ratio" (the analytic
+    unshadowed irradiance x the weighted queries' visible fraction; the most accurate per
+    pixel); ``mode``: "perspective" (needs a
+    camera) or "global" (every vertex, stages 1, 2 and 4 skipped), default by whether
+    the scene has a camera; ``occluders``: "all"
     (every object that survives stage 3 casts shadows) or "receivers" (the seed's
     behaviour: only the objects left in the array, so objects the camera culled cast no
     shadows); ``c_deg``: the constant C of the 180 - C fields of view; ``cluster``: the
@@ -108,9 +134,16 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
     if occluders not in ("all", "receivers"):
         raise ValueError(f"occluders must be 'all' or 'receivers', got {occluders!r}")
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) \
-            or not 1 <= resolution <= 4096:
-        raise ValueError(f"resolution must be an integer in [1, 4096], got {resolution!r}")
+    if resolution != "auto" and (
+            isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer))
+            or not 1 <= resolution <= 4096):
+        raise ValueError(f"resolution must be an integer in [1, 4096] or 'auto', got "
+                         f"{resolution!r}")
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {estimator!r}; expected one of {ESTIMATORS}")
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.floating)) \
+            or not 0 < tolerance < 1:
+        raise ValueError(f"tolerance must be a relative error in (0, 1), got {tolerance!r}")
     mode = mode or scene.mode
     if mode not in ("perspective", "global"):
         raise ValueError(f"mode must be 'perspective' or 'global', got {mode!r}")
@@ -120,9 +153,19 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
         raise ValueError(f"cluster must be a positive integer, got {cluster!r}")
     if not 0.0 < c_deg < 90.0:
         raise ValueError(f"c_deg must lie in (0, 90) degrees, got {c_deg}")
-    if reuse is not None and (method != "hq" or occluders != "all"):
-        raise ValueError("reuse (minimal recomputation) works with method='hq' and "
-                         "occluders='all' only")
+    if reuse is not None and (method != "hq" or occluders != "all" or resolution == "auto"):
+        raise ValueError("reuse (minimal recomputation) works with method='hq', "
+                         "occluders='all' and a fixed resolution only")
+    if resolution == "auto" and estimator == "ratio" and tolerance < AUTO_RATIO_FLOOR:
+        warnings.warn(f"tolerance {tolerance:g} is below the ratio estimator's footprint bias "
+                      f"(about {AUTO_RATIO_FLOOR:g} on the benchmark scene), which no "
+                      "resolution removes; estimator='weighted_ratio' converges",
+                      stacklevel=2)
+    if method == "lq" and estimator == "weighted" and len({
+            (lt.intensity, *np.asarray(lt.color, dtype=float).tolist())
+            for lt in scene.lights}) > 1:
+        raise ValueError("estimator='weighted' with method='lq' needs lights of one radiance "
+                         "and color: lq counts every light in one query")
 
     from . import create_context
 
@@ -201,47 +244,43 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
     for i, light in enumerate(lights):
         if light_on[i]:
             sides[:, i] = light_stage.lit_sides(light, rec.points, rec.normals)
+    # The analytic unshadowed irradiance first: the ratio estimator scales it, and the
+    # automatic resolution spends pixels where it is large.
+    e_un = np.zeros((len(sv), L))
+    for i, light in enumerate(lights):
+        lit = sides[:, i] >= 0
+        if lit.any():
+            e_un[lit, i] = polygon_irradiance(rec.points[lit], rec.normals[lit],
+                                              light.positions, light.triangles,
+                                              light.intensity, two_sided=light.two_sided)
+    colors = np.array([np.asarray(lt.color, dtype=np.float64) for lt in lights]).reshape(L, 3)
     ncol = 1 if method == "lq" else L
-    counts = np.zeros((V, ncol), dtype=np.int64)
-    unocc = np.zeros((V, ncol), dtype=np.int64)
-    ctx = create_context(resolution, resolution, backend=backend)
+    out = _Counts(V, ncol, estimator != "ratio")
     # Occluders as clusters: a frustum skips the parts of a large mesh it cannot see.
-    occ_meshes, occ_bounds = [], []
+    occ_parts, occ_bounds = [], []
     for k, o in enumerate(objects):
         if occluder_obj[k]:
             for i, (pos, tri, bb) in enumerate(clusters(o.positions, o.triangles, cluster)):
-                occ_meshes.append(ctx.mesh(pos, tri, name=f"{o.name}#{i}"))
+                occ_parts.append((pos, tri, f"{o.name}#{i}"))
                 occ_bounds.append(bb)
     occ_bounds = np.array(occ_bounds).reshape(-1, 2, 3)
-    light_meshes = [ctx.mesh(lt.positions, lt.triangles, name=lt.name) for lt in lights]
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
     bar = _progress(progress, method)
-    tick = None if bar is None else bar.update
-    run = {"jobs": 0, "queries": 0, "queries known without drawing": 0, "occluder_draws": 0,
-           "hq fallbacks": 0}
-
-    def add(r: dict) -> None:
-        for key in ("jobs", "queries", "queries known without drawing", "occluder_draws"):
-            run[key] += r[key]
+    runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk,
+                     None if bar is None else bar.update, rec, corners,
+                     e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator)
 
     max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))
     if method == "hq":
         p, jv, jl = vx.hq_pass(rec, sides, corners, centers, max_half_tan)
-        keep = np.zeros(len(jv), dtype=bool)
         if reuse is not None:
-            keep, old_counts, old_unocc = _reusable(reuse, scene, method, resolution, mode,
-                                                    occluders, c_deg, points[sv[jv]],
-                                                    normals[sv[jv]], jl, p.mvps)
-            counts[sv[jv[keep]], jl[keep]] = old_counts[keep]
-            unocc[sv[jv[keep]], jl[keep]] = old_unocc[keep]
-            run["reused"] = int(keep.sum())
-            p = vx.Pass(p.mvps[~keep], p.vertex[~keep],
-                        [[(li, s, m[~keep]) for li, s, m in g] for g in p.groups])
-            jv, jl = jv[~keep], jl[~keep]
-        o, u, r = vx.run_pass(ctx, p, occ_meshes, occ_bounds, light_meshes, chunk, tick)
-        counts[sv[jv], jl] = o[:, 0]
-        unocc[sv[jv], jl] = u[:, 0]
-        add(r)
+            keep, old = _reusable(reuse, scene, method, resolution, mode, occluders, c_deg,
+                                  estimator, points[sv[jv]], normals[sv[jv]], jl, p.mvps)
+            out.put(sv[jv[keep]], jl[keep], *(a[keep] for a in old),
+                    np.full(int(keep.sum()), resolution))
+            runner.run["reused"] = int(keep.sum())
+            p, jv, jl = p.subset(~keep), jv[~keep], jl[~keep]
+        runner.scatter(p, [(0, np.arange(len(jv)), jl)], out, sv)
     else:
         far = np.zeros(len(sv))
         for i in range(L):
@@ -250,60 +289,180 @@ def sample(scene, method: str = "hq", resolution: int = 32, backend: str = "soft
         far = np.maximum(far, 2 * rec.near)
         if method == "lq":
             p = vx.lq_pass(rec, sides, far, c_deg)
-            o, u, r = vx.run_pass(ctx, p, occ_meshes, occ_bounds, light_meshes, chunk, tick)
-            counts[sv[p.vertex], 0] = o[:, 0]
-            unocc[sv[p.vertex], 0] = u[:, 0]
-            add(r)
+            runner.scatter(p, [(0, np.arange(len(p.vertex)), np.zeros(len(p.vertex), int))],
+                           out, sv)
         else:
             camera, cam_mvps = vx.lq5_assign(rec, sides, corners, centers, far)
             p, jc = vx.lq5_pass(rec, sides, camera, cam_mvps)
-            o, u, r = vx.run_pass(ctx, p, occ_meshes, occ_bounds, light_meshes, chunk, tick)
-            add(r)
+            assign = []
             for i in range(L):
-                mine = camera[p.vertex, i] == jc
-                counts[sv[p.vertex[mine]], i] = o[mine, i]
-                unocc[sv[p.vertex[mine]], i] = u[mine, i]
+                (mine,) = np.nonzero(camera[p.vertex, i] == jc)
+                assign.append((i, mine, np.full(len(mine), i)))
+            runner.scatter(p, assign, out, sv)
             fallback = (camera < 0) & (sides >= 0)
-            run["hq fallbacks"] = int(fallback.sum())
+            runner.run["hq fallbacks"] = int(fallback.sum())
             if fallback.any():
-                fb_sides = np.where(fallback, sides, -1)
-                p, jv, jl = vx.hq_pass(rec, fb_sides, corners, centers, max_half_tan)
-                o, u, r = vx.run_pass(ctx, p, occ_meshes, occ_bounds, light_meshes, chunk, tick)
-                counts[sv[jv], jl] = o[:, 0]
-                unocc[sv[jv], jl] = u[:, 0]
-                add(r)
+                p, jv, jl = vx.hq_pass(rec, np.where(fallback, sides, -1), corners, centers,
+                                       max_half_tan)
+                runner.scatter(p, [(0, np.arange(len(jv)), jl)], out, sv)
     if bar is not None:
         bar.close()
+    counts, unocc = out.counts, out.unoccluded
+    lit_pairs = int((sides >= 0).sum())
     stats["5-7 per vertex"] = {"vertices in": int(len(sv)),
-                               "vertex-light pairs lit": int((sides >= 0).sum()),
-                               **run, "fragments": int(counts.sum() + unocc.sum()),
+                               "vertex-light pairs lit": lit_pairs,
+                               "vertex-light pairs unlit":
+                                   int(light_on.sum()) * len(sv) - lit_pairs,
+                               **runner.run, "fragments": int(counts.sum() + unocc.sum()),
                                "occluders": occluders, "c_deg": c_deg,
-                               "resolution": resolution, "backend": backend,
-                               "seconds": time.perf_counter() - t}
+                               "resolution": resolution, "estimator": estimator,
+                               "backend": backend, "seconds": time.perf_counter() - t}
 
-    # Visibility and irradiance.
-    with np.errstate(invalid="ignore", divide="ignore"):
-        visibility = np.where(unocc > 0, counts / np.maximum(unocc, 1), 0.0)
+    # Visibility and irradiance; a pair known without drawing (no occluder in its frustum,
+    # resolution="auto") is fully visible.
+    known = out.known
+    visibility = np.where(known, 1.0, counts / np.maximum(unocc, 1))
     unshadowed = np.zeros((V, L, 3))
-    for i, light in enumerate(lights):
-        if not light_on[i] or not len(sv):
-            continue
-        lit = sides[:, i] >= 0
-        e = np.zeros(len(sv))
-        if lit.any():
-            e[lit] = polygon_irradiance(rec.points[lit], rec.normals[lit], light.positions,
-                                        light.triangles, light.intensity,
-                                        two_sided=light.two_sided)
-        unshadowed[sv, i] = e[:, None] * np.asarray(light.color, dtype=np.float64)[None]
-    if method == "lq":
-        irradiance = unshadowed.sum(axis=1, keepdims=True) * visibility[:, :, None]
-        names = ["+".join(lt.name for lt in lights)]
+    unshadowed[sv] = e_un[:, :, None] * colors[None]
+    base = unshadowed.sum(axis=1, keepdims=True) if method == "lq" else unshadowed
+    if estimator == "weighted":
+        # L * (cosine-weighted solid angle of the visible light pixels) per light; lq's
+        # one query mixes the lights, which therefore share one radiance (checked above).
+        radiance = (np.array([lt.intensity for lt in lights])[:, None] * colors)[:ncol]
+        irradiance = np.where(known[:, :, None], base,
+                              out.w_occluded[:, :, None] * radiance[None])
+    elif estimator == "weighted_ratio":
+        fraction = np.where(known, 1.0, out.w_occluded / np.where(out.w_unoccluded > 0,
+                                                                   out.w_unoccluded, 1.0))
+        irradiance = base * fraction[:, :, None]
     else:
-        irradiance = unshadowed * visibility[:, :, None]
-        names = [lt.name for lt in lights]
+        irradiance = base * visibility[:, :, None]
+    names = ["+".join(lt.name for lt in lights)] if method == "lq" else [lt.name for lt in lights]
     return SampleResult(points, normals, sampled, counts, unocc, visibility, irradiance,
-                        unshadowed, names, method, int(resolution), mode, per_object, culled_by,
-                        stats)
+                        unshadowed, names, method, resolution, mode, per_object, culled_by,
+                        stats, estimator, out.resolution, out.w_occluded, out.w_unoccluded,
+                        known)
+
+
+class _Counts:
+    """The per-(vertex, column) outputs of stages 5-7, filled pass by pass."""
+
+    def __init__(self, V: int, ncol: int, weighted: bool) -> None:
+        self.counts = np.zeros((V, ncol), dtype=np.int64)
+        self.unoccluded = np.zeros((V, ncol), dtype=np.int64)
+        self.resolution = np.zeros((V, ncol), dtype=np.int64)
+        self.w_occluded = np.zeros((V, ncol)) if weighted else None
+        self.w_unoccluded = np.zeros((V, ncol)) if weighted else None
+        self.known = np.zeros((V, ncol), dtype=bool)
+
+    def put(self, rows: np.ndarray, cols: np.ndarray, occ: np.ndarray, unocc: np.ndarray,
+            w_occ: np.ndarray | None, w_unocc: np.ndarray | None, res: np.ndarray) -> None:
+        self.counts[rows, cols] = occ
+        self.unoccluded[rows, cols] = unocc
+        self.resolution[rows, cols] = res
+        if self.w_occluded is not None:
+            self.w_occluded[rows, cols] = w_occ
+            self.w_unoccluded[rows, cols] = w_unocc
+
+
+class _Runner:
+    """Runs passes at their resolution(s): one context (and its meshes) per R, jobs split
+    by the R that ``resolution="auto"`` picks for them; collects the statistics."""
+
+    def __init__(self, create_context, backend: str, occ_parts: list,  # noqa: ANN001
+                 occ_bounds: np.ndarray, lights: list, chunk: int, tick,  # noqa: ANN001
+                 rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
+                 resolution: int | str, tolerance: float | None, estimator: str) -> None:
+        self.create_context, self.backend = create_context, backend
+        self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
+        self.chunk, self.tick, self.rec, self.e_un = chunk, tick, rec, e_un
+        self.corners = corners
+        self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
+        self.contexts: dict[int, tuple] = {}
+        self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
+                    "occluder_draws": 0, "hq fallbacks": 0}
+        if resolution == "auto":
+            self.run["jobs per resolution"] = {}
+
+    def context(self, R: int) -> tuple:
+        """(context, occluder meshes, light meshes) of an R x R viewport."""
+        if R not in self.contexts:
+            ctx = self.create_context(R, R, backend=self.backend)
+            occ = [ctx.mesh(pos, tri, name=name) for pos, tri, name in self.occ_parts]
+            lights = [ctx.mesh(lt.positions, lt.triangles, name=lt.name) for lt in self.lights]
+            self.contexts[R] = ctx, occ, lights
+        return self.contexts[R]
+
+    def scatter(self, p: vx.Pass, assign: list, out: _Counts, sv: np.ndarray) -> None:
+        """Run pass ``p`` and store group g's result of jobs ``jobs`` in column ``cols``
+        of the receivers' rows, for each (g, jobs, cols) of ``assign``."""
+        J = len(p.vertex)
+        G = len(p.groups)
+        # Half the eye's offset: the receiver's own plane is culled, the eye is above.
+        planes = vx.receiver_planes(p, self.rec, self.corners, self.rec.near * 0.05)
+        if self.resolution == "auto":
+            # The unshadowed irradiance each job's queries cover (all its enabled lights).
+            e_job = np.zeros(J)
+            for group in p.groups:
+                for light, _, on in group:
+                    e_job += on * self.e_un[p.vertex, light]
+            res = auto_resolution(e_job, self.tolerance, self.estimator)
+            # No occluder reaches the frustum: visibility 1 without drawing anything.
+            free = ~(boxes_in_frusta(p.mvps, self.occ_bounds, planes).any(axis=1)
+                     if len(self.occ_bounds) else np.zeros(J, dtype=bool))
+            res[free] = 0
+            self.run["queries known without drawing"] += 2 * G * int(free.sum())
+        else:
+            res = np.full(J, self.resolution)
+        occ, unocc = np.zeros((J, G), np.int64), np.zeros((J, G), np.int64)
+        w_occ, w_unocc = np.zeros((J, G)), np.zeros((J, G))
+        for R in np.unique(res[res > 0]):
+            sel = np.flatnonzero(res == R)
+            ctx, occ_meshes, light_meshes = self.context(int(R))
+            sub = p.subset(sel)
+            r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
+                            self.tick, self.rec.normals[sub.vertex]
+                            if self.estimator != "ratio" else None, planes[sel])
+            occ[sel], unocc[sel] = r.occluded, r.unoccluded
+            if r.w_occluded is not None:
+                w_occ[sel], w_unocc[sel] = r.w_occluded, r.w_unoccluded
+            for key in ("jobs", "queries", "queries known without drawing", "occluder_draws"):
+                self.run[key] += r.stats[key]
+            if self.resolution == "auto":
+                per = self.run["jobs per resolution"]
+                per[int(R)] = per.get(int(R), 0) + len(sel)
+        for g, jobs, cols in assign:
+            out.put(sv[p.vertex[jobs]], cols, occ[jobs, g], unocc[jobs, g], w_occ[jobs, g],
+                    w_unocc[jobs, g], res[jobs])
+            out.known[sv[p.vertex[jobs]], cols] = res[jobs] == 0
+
+
+# The automatic resolution's error model: the mean irradiance error of a query at R is
+# about k R^-p of the irradiance it covers (fitted on scenes/boxes.toml against the
+# ray-traced reference by tools/bench.py; see docs/bench.md).
+AUTO_LEVELS = (4, 8, 16, 32, 64, 128, 256)
+AUTO_RATIO_FLOOR = 8e-4
+AUTO_MODEL = {"ratio": (0.030, 0.96), "weighted": (1.18, 1.52),
+              "weighted_ratio": (0.033, 1.02)}
+
+
+def auto_resolution(e_job: np.ndarray, tolerance: float, estimator: str) -> np.ndarray:
+    """Per job, the side R of its viewport (one of AUTO_LEVELS) for a target mean relative
+    irradiance error ``tolerance``, given the unshadowed irradiance ``e_job`` (J,) each job
+    covers.  With per-job error e_j k R_j^-p and cost R_j^2, the cheapest R_j meeting the
+    mean error sum_j e_j k R_j^-p = tolerance sum_j e_j is R_j = c e_j^(1 / (p + 2)):
+    bright, near lights get pixels, dim and distant ones few.  Rounded to the nearest
+    level in log2."""
+    k, p = AUTO_MODEL[estimator]
+    e = np.maximum(np.asarray(e_job, dtype=np.float64), 0.0)
+    if not len(e) or e.sum() <= 0:
+        return np.full(len(e), AUTO_LEVELS[0])
+    share = e ** (1.0 / (p + 2.0))
+    c = (k * np.sum(e ** (2.0 / (p + 2.0))) / (tolerance * e.sum())) ** (1.0 / p)
+    R = c * share
+    levels = np.log2(AUTO_LEVELS)
+    idx = np.clip(np.rint(np.log2(np.maximum(R, 1e-300))) - levels[0], 0, len(levels) - 1)
+    return np.asarray(AUTO_LEVELS)[idx.astype(int)]
 
 
 def _same_mesh(a, b) -> bool:  # noqa: ANN001 - scene objects or lights
@@ -312,19 +471,21 @@ def _same_mesh(a, b) -> bool:  # noqa: ANN001 - scene objects or lights
 
 
 def _reusable(reuse: tuple, scene, method: str, resolution: int, mode: str,  # noqa: ANN001
-              occluders: str, c_deg: float, pts: np.ndarray, nrm: np.ndarray,
-              light: np.ndarray, mvps: np.ndarray) -> tuple[np.ndarray, ...]:
+              occluders: str, c_deg: float, estimator: str, pts: np.ndarray, nrm: np.ndarray,
+              light: np.ndarray, mvps: np.ndarray) -> tuple[np.ndarray, tuple]:
     """Which hq jobs (vertex ``pts``/``nrm``, ``light``, frustum ``mvps``) can keep their
-    counts from ``reuse = (old_scene, old_result)``; returns (keep, old counts, old
-    unoccluded) per job."""
+    results from ``reuse = (old_scene, old_result)``; returns (keep, (old counts, old
+    unoccluded, old weighted, old weighted unoccluded)) per job."""
     old_scene, old = reuse
     J = len(light)
-    none = np.zeros(J, dtype=bool), np.zeros(J, np.int64), np.zeros(J, np.int64)
+    zeros = np.zeros(J, np.int64), np.zeros(J, np.int64), np.zeros(J), np.zeros(J)
+    none = np.zeros(J, dtype=bool), zeros
     # With occluders="receivers" a change can alter which *unchanged* objects occlude
     # (stage 2), so only "all" is safe.
     old_run = old.stats.get("5-7 per vertex", {})
     same_settings = (old.method == method and old.resolution == resolution
                      and old.mode == mode and occluders == "all"
+                     and old.estimator == estimator
                      and old_run.get("occluders") == "all" and old_run.get("c_deg") == c_deg)
     lights_same = len(old_scene.lights) == len(scene.lights) and all(
         _same_mesh(a, b) and a.kind == b.kind and a.two_sided == b.two_sided
@@ -348,7 +509,9 @@ def _reusable(reuse: tuple, scene, method: str, resolution: int, mode: str,  # n
     if changed:
         keep &= ~boxes_in_frusta(mvps, np.array(changed)).any(axis=1)
     r = np.maximum(rows, 0)
-    return keep, old.counts[r, light], old.unoccluded[r, light]
+    weighted = (zeros[2:] if old.weighted is None
+                else (old.weighted[r, light], old.weighted_unoccluded[r, light]))
+    return keep, (old.counts[r, light], old.unoccluded[r, light], *weighted)
 
 
 def _progress(enabled: bool, method: str):  # noqa: ANN202 - a tqdm update or None

@@ -125,35 +125,44 @@ def box_corners(bounds: np.ndarray) -> np.ndarray:
     return np.stack([b[..., idx[:, a], a] for a in range(3)], axis=-1)
 
 
-def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray,
+                    planes: np.ndarray | None = None) -> np.ndarray:
     """(J, K) bool: whether box k (``bounds`` (K, 2, 3)) may intersect frustum j (``mvps``
     (J, 4, 4)).  Conservative: False only when the whole box lies outside one clip plane
     (the plane test of the box's nearest corner, in compiled code: thousands of frusta
-    against hundreds of clusters)."""
+    against hundreds of clusters).  ``planes`` (J, 4) adds one world plane per frustum,
+    a x + b y + c z + d >= 0 kept (0, 0, 0, 1 keeps everything)."""
     mvps = np.ascontiguousarray(mvps, dtype=np.float64)
     b = np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3)
     centre = np.ascontiguousarray((b[:, 0] + b[:, 1]) / 2)
     half = np.ascontiguousarray((b[:, 1] - b[:, 0]) / 2)
+    if planes is None:
+        planes = np.zeros((len(mvps), 4))
+        planes[:, 3] = 1.0
     out = np.empty((len(mvps), len(b)), dtype=np.bool_)
-    _boxes_in_frusta(mvps, centre, half, out)
+    _boxes_in_frusta(mvps, np.ascontiguousarray(planes, dtype=np.float64), centre, half, out)
     return out
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def _boxes_in_frusta(mvps: np.ndarray, centre: np.ndarray, half: np.ndarray,
-                     out: np.ndarray) -> None:
+def _boxes_in_frusta(mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
+                     half: np.ndarray, out: np.ndarray) -> None:
     for j in nb.prange(mvps.shape[0]):
         m = mvps[j]
         for k in range(centre.shape[0]):
             inside = True
-            # The six clip planes are row 3 +- rows 0, 1, 2 of the matrix.
-            for p in range(6):
-                sign = 1.0 if p % 2 == 0 else -1.0
-                r = p // 2
-                d = m[3, 3] + sign * m[r, 3]
+            # The six clip planes are row 3 +- rows 0, 1, 2 of the matrix; the 7th is
+            # the job's own world plane.
+            for p in range(7):
+                if p < 6:
+                    sign = 1.0 if p % 2 == 0 else -1.0
+                    r = p // 2
+                    d = m[3, 3] + sign * m[r, 3]
+                else:
+                    d = planes[j, 3]
                 e = 0.0
                 for a in range(3):
-                    n = m[3, a] + sign * m[r, a]
+                    n = m[3, a] + sign * m[r, a] if p < 6 else planes[j, a]
                     d += n * centre[k, a]
                     e += abs(n) * half[k, a]
                 if d + e < 0.0:

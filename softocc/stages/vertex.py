@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 
 from .frusta import box_corners, boxes_in_frusta, fit_frusta, look_at, perspective, robust_up
@@ -47,21 +48,84 @@ class Pass:
     groups: list[list[tuple[int, int, np.ndarray]]] = field(default_factory=list)
     # groups[g] = [(light index, side, enabled (J,) bool), ...]: one query pair per group
 
+    def subset(self, sel: np.ndarray) -> Pass:
+        """The pass of the jobs ``sel`` (a (J,) bool mask or job indices), in order."""
+        return Pass(self.mvps[sel], self.vertex[sel],
+                    [[(li, s, np.ascontiguousarray(m[sel])) for li, s, m in g]
+                     for g in self.groups])
+
+
+@dataclass
+class PassResult:
+    """Per job and query group (J, G): light fragments counted with occluders and without
+    (int64), and for a weighted pass the sums of the weights over them (float64, the
+    cosine-weighted solid angle in steradians; None otherwise)."""
+
+    occluded: np.ndarray
+    unoccluded: np.ndarray
+    w_occluded: np.ndarray | None
+    w_unoccluded: np.ndarray | None
+    stats: dict
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int) -> np.ndarray:
+    """Per-pixel weights (J, R, R) float32, rows bottom-up, of the R x R viewports of the
+    symmetric perspective frusta ``mvps`` (J, 4, 4) (``perspective() @ look_at()``): pixel
+    solid angle times the cosine at the receiver of unit normal ``normals`` (J, 3) (world),
+    clamped at 0 below the receiver's plane -- the hemicube's delta form factor times pi
+    for this image plane, so a light of radiance L whose visible pixels sum to S gives
+    irradiance L * S.  In steradians."""
+    J = mvps.shape[0]
+    out = np.empty((J, R, R), dtype=np.float32)
+    for j in nb.prange(J):
+        # P @ V with P = diag(1/t, 1/t, ., .), row 3 = -(view z): recover the view basis.
+        t = 1.0 / np.sqrt(mvps[j, 1, 0] ** 2 + mvps[j, 1, 1] ** 2 + mvps[j, 1, 2] ** 2)
+        nx = ny = nz = 0.0
+        for k in range(3):
+            nx += t * mvps[j, 0, k] * normals[j, k]
+            ny += t * mvps[j, 1, k] * normals[j, k]
+            nz -= mvps[j, 3, k] * normals[j, k]
+        da = (2.0 * t / R) ** 2
+        for y in range(R):
+            v = t * (2.0 * (y + 0.5) / R - 1.0)
+            for x in range(R):
+                u = t * (2.0 * (x + 0.5) / R - 1.0)
+                r2 = 1.0 + u * u + v * v
+                # direction (u, v, -1) in view space: cos * |d| = n . d
+                out[j, y, x] = np.float32(max(0.0, nx * u + ny * v - nz) * da / (r2 * r2))
+    return out
+
 
 def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,  # noqa: ANN001
-             chunk: int = 8192, progress=None) -> tuple[np.ndarray, np.ndarray, dict]:  # noqa: ANN001
+             chunk: int = 8192, progress=None,  # noqa: ANN001 - a callable or None
+             normals: np.ndarray | None = None, planes: np.ndarray | None = None) -> PassResult:
     """Run a pass's jobs in batches of ``chunk`` on ``ctx`` (meshes made on it); returns
-    (occluded (J, G), unoccluded (J, G)) int64 counts per query group and stats."""
+    the counts per job and query group.  With receiver ``normals`` (J, 3) the light
+    queries are weighted by ``form_factor_weights`` (the R x R viewport is ctx's size).
+    ``planes`` (J, 4): per job a world plane (``receiver_planes``) whose negative side
+    holds nothing that can occlude the job's lights; occluders wholly there are skipped."""
     J = len(p.vertex)
     G = len(p.groups)
     occluded = np.zeros((J, G), dtype=np.int64)
     unoccluded = np.zeros((J, G), dtype=np.int64)
+    weighted = normals is not None
+    w_occ = np.zeros((J, G)) if weighted else None
+    w_unocc = np.zeros((J, G)) if weighted else None
+    if weighted:
+        # Weight images are J x R x R floats: keep a chunk's to about 16 MB.
+        chunk = max(16, min(chunk, 2 ** 22 // (ctx.width * ctx.height)))
     drawn = 0
     known = 0
     for j0 in range(0, J, chunk):
         j1 = min(J, j0 + chunk)
         mvps = p.mvps[j0:j1].astype(np.float32)
-        enabled = (boxes_in_frusta(p.mvps[j0:j1], occ_bounds) if len(occluders)
+        wts = (form_factor_weights(np.ascontiguousarray(p.mvps[j0:j1]),
+                                   np.ascontiguousarray(normals[j0:j1], dtype=np.float64),
+                                   ctx.width) if weighted else None)
+        enabled = (boxes_in_frusta(p.mvps[j0:j1], occ_bounds,
+                                   None if planes is None else planes[j0:j1])
+                   if len(occluders)
                    else np.zeros((j1 - j0, 0), dtype=bool))
         # A job whose frustum no occluder enters needs no second query: the occluded count
         # is the unoccluded one (the same light, the same cleared depth).
@@ -74,7 +138,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         b.depth_mask = True
         b.clear(depth=1.0)
         b.depth_mask = False
-        qu = [_count_lights(b, grp, j0, j1, mvps, lights, None) for grp in p.groups]
+        qu = [_count_lights(b, grp, j0, j1, mvps, lights, None, wts) for grp in p.groups]
         b.cull_face = None
         b.depth_mask = True
         for k, mesh in enumerate(occluders):
@@ -83,22 +147,48 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
                 b.draw(mesh, mvp=mvps, enabled=np.ascontiguousarray(on))
                 drawn += int(on.sum())
         b.depth_mask = False
-        qo = [_count_lights(b, grp, j0, j1, mvps, lights, occluded_job) for grp in p.groups]
+        qo = [_count_lights(b, grp, j0, j1, mvps, lights, occluded_job, wts)
+              for grp in p.groups]
         b.run()
         for g in range(G):
             unoccluded[j0:j1, g] = qu[g].result
             occluded[j0:j1, g] = np.where(occluded_job, qo[g].result, qu[g].result)
+            if weighted:
+                w_unocc[j0:j1, g] = qu[g].weighted
+                w_occ[j0:j1, g] = np.where(occluded_job, qo[g].weighted, qu[g].weighted)
         known += int((~occluded_job).sum()) * G
         if progress is not None:
             progress(j1 - j0)
-    return occluded, unoccluded, {"jobs": J, "queries": 2 * J * G - known,
-                                  "queries known without drawing": known,
-                                  "occluder_draws": drawn}
+    return PassResult(occluded, unoccluded, w_occ, w_unocc,
+                      {"jobs": J, "queries": 2 * J * G - known,
+                       "queries known without drawing": known, "occluder_draws": drawn})
+
+
+def receiver_planes(p: Pass, rec: Receivers, light_corners: np.ndarray,
+                    margin: np.ndarray) -> np.ndarray:
+    """Per job (J, 4) the receiver's tangent plane, raised by ``margin`` (V,) along the
+    normal (below the frustum's eye), when every light the job counts lies wholly above
+    it; else a plane that keeps everything.  Why: a segment from the eye to a point of the
+    light then stays above the plane, so geometry on or below it (the receiver's own flat
+    surroundings, the far side of a convex receiver) cannot occlude the light."""
+    J = len(p.vertex)
+    n = rec.normals[p.vertex]
+    d = -np.einsum("jk,jk->j", n, rec.points[p.vertex]) - margin[p.vertex]
+    above = np.ones(J, dtype=bool)
+    for group in p.groups:
+        for light, _, on in group:
+            lowest = (np.einsum("jk,ck->jc", n, light_corners[light]).min(axis=1) + d)
+            above &= ~on | (lowest > 0)
+    planes = np.zeros((J, 4))
+    planes[:, 3] = 1.0
+    planes[above, :3] = n[above]
+    planes[above, 3] = d[above]
+    return planes
 
 
 def _count_lights(b, group, j0: int, j1: int, mvps: np.ndarray, lights: list,  # noqa: ANN001, ANN202
-                  only: np.ndarray | None):
-    q = b.query("samples_passed")
+                  only: np.ndarray | None, weights: np.ndarray | None):
+    q = b.query("samples_passed", weights=weights)
     with q:
         for light, side, enabled in group:
             on = enabled[j0:j1] if only is None else enabled[j0:j1] & only

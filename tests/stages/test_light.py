@@ -114,8 +114,10 @@ def test_a_vertex_behind_the_light_plane_gets_no_query():
     scn = scene([wall], [quad_light("light", (0.5, 0.5), center=(0, 0, 1))])
     r = sample(scn, resolution=8)
     s = r.stats["5-7 per vertex"]
-    assert (s["vertices in"], s["vertex-light pairs lit"], s["jobs"], s["queries"]) == \
-        (4, 2, 2, 4)
+    # The two lit jobs draw only the unoccluded query: the wall, their only occluder, lies
+    # in their own plane with the light wholly in front of it (the receiver-plane cull).
+    assert (s["vertices in"], s["vertex-light pairs lit"], s["vertex-light pairs unlit"],
+            s["jobs"], s["queries"], s["queries known without drawing"]) == (4, 2, 2, 2, 2, 2)
     top = r.positions[:, 2] == 2.0
     assert top.sum() == 2
     np.testing.assert_array_equal(r.counts[top, 0], 0)

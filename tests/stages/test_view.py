@@ -128,10 +128,11 @@ def test_stage4_removes_the_back_faces_of_a_box():
     seen = {tuple(n) for n in r.normals[r.sampled]}
     assert seen == {(1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0)}
     assert r.positions.shape == (24, 3) and r.sampled.sum() == 12
-    # Only the top face's 4 vertices see the light's centre: 4 jobs, 8 queries.
+    # Only the top face's 4 vertices see the light's centre: 4 jobs; the box lies wholly
+    # below their plane, the light above, so only the 4 unoccluded queries are drawn.
     s = r.stats["5-7 per vertex"]
-    assert (s["vertices in"], s["vertex-light pairs lit"], s["jobs"], s["queries"]) == \
-        (12, 4, 4, 8)
+    assert (s["vertices in"], s["vertex-light pairs lit"], s["jobs"], s["queries"],
+            s["queries known without drawing"]) == (12, 4, 4, 4, 4)
     top = r.normals[:, 2] == 1.0
     assert (r.unoccluded[top, 0] > 0).all() and (r.unoccluded[~top, 0] == 0).all()
     # Global mode skips stage 4: every face is kept.

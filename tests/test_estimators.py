@@ -1,0 +1,133 @@
+"""sample()'s estimators (ratio, weighted, weighted_ratio) against analytic cases, and
+resolution="auto": the per-job resolutions it picks, the pairs it decides without
+drawing, and equality with fixed-resolution runs where it draws."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from softocc.sampling import AUTO_LEVELS, AUTO_MODEL, auto_resolution, sample
+from tests.stages import box, plane, quad_light, row, scene
+
+
+def half_covered(R_light: float = 1.0):  # noqa: ANN201
+    """A receiver vertex at the origin under a 2 x 2 light at height 2; a slab at height 1
+    covers x > 0, and its edge plane x = 0 holds the vertex: exactly half of the light is
+    hidden, so the shadowed irradiance is half the unshadowed one (by symmetry)."""
+    floor = plane("floor", (0.2, 0.2), subdivisions=2)
+    slab = box("slab", (3, 6, 0.05), center=(1.5, 0, 1.0))
+    return scene([floor, slab], [quad_light("light", (2, 2), center=(0, 0, 2),
+                                            intensity=R_light)])
+
+
+@pytest.mark.parametrize("estimator", ["ratio", "weighted_ratio"])
+def test_a_half_covered_light_gives_half_the_irradiance(estimator: str) -> None:
+    scn = half_covered()
+    r = sample(scn, resolution=16, estimator=estimator)
+    i = row(r, (0, 0, 0))
+    assert r.counts[i, 0] * 2 == r.unoccluded[i, 0] > 0
+    np.testing.assert_allclose(r.irradiance[i, 0], 0.5 * r.unshadowed[i, 0], rtol=1e-6)
+
+
+def test_the_weighted_estimator_converges_to_the_analytic_values() -> None:
+    """Pure weighted queries: L x the summed solid angle x cosine of the visible light
+    pixels; against Lambert's formula (unshadowed) and half of it (half covered)."""
+    scn = half_covered(R_light=3.0)
+    errors = []
+    for R in (8, 32, 128):
+        r = sample(scn, resolution=R, estimator="weighted")
+        i = row(r, (0, 0, 0))
+        exact = r.unshadowed[i, 0, 0]
+        assert r.weighted_unoccluded[i, 0] * 3.0 == pytest.approx(r.irradiance[i, 0, 0] * 2,
+                                                                   rel=0.02)
+        errors.append(abs(r.irradiance[i, 0, 0] - exact / 2) / (exact / 2))
+    assert errors[2] < errors[1] < errors[0] and errors[2] < 2e-3, errors
+
+
+def test_weighted_ratio_of_an_unoccluded_vertex_is_the_analytic_irradiance() -> None:
+    floor = plane("floor", (3, 3), subdivisions=3)
+    scn = scene([floor], [quad_light("light", (1, 1), center=(0.4, 0, 2),
+                                     normal=(-0.3, 0, -1))])
+    r = sample(scn, resolution=8, estimator="weighted_ratio")
+    lit = r.unshadowed[:, 0, 0] > 0
+    assert lit.sum() == 16
+    np.testing.assert_allclose(r.irradiance[lit], r.unshadowed[lit], rtol=1e-12)
+    np.testing.assert_array_equal(r.weighted[lit], r.weighted_unoccluded[lit])
+    assert (r.weighted[lit] > 0).all() and r.estimator == "weighted_ratio"
+
+
+def test_auto_resolution_model() -> None:
+    k, p = AUTO_MODEL["weighted_ratio"]
+    e = np.full(50, 2.0)
+    for tol in (3e-3, 1e-3, 3e-4):
+        R = auto_resolution(e, tol, "weighted_ratio")
+        want = (k / tol) ** (1 / p)
+        assert set(R) == {AUTO_LEVELS[int(np.argmin(np.abs(np.log2(AUTO_LEVELS)
+                                                           - np.log2(want))))]}
+    rng = np.random.default_rng(0)
+    e = rng.lognormal(0, 1.5, 300)
+    R = auto_resolution(e, 1e-3, "ratio")
+    order = np.argsort(e)
+    assert (np.diff(R[order]) >= 0).all() and R[order[-1]] > R[order[0]]
+    assert set(R) <= set(AUTO_LEVELS)
+    assert (auto_resolution(e, 3e-4, "ratio") >= R).all()
+    assert list(auto_resolution(np.zeros(3), 1e-3, "ratio")) == [AUTO_LEVELS[0]] * 3
+
+
+def test_auto_draws_like_fixed_runs_and_decides_free_pairs_without_drawing() -> None:
+    floor = plane("floor", (6, 6), subdivisions=6)
+    occ = box("occ", (1, 1, 0.3), center=(0.5, 0.3, 1.2))
+    lights = [quad_light("near", (1, 1), center=(0, 0, 2.5), intensity=4.0),
+              quad_light("far", (1, 1), center=(-1, 1, 8))]
+    scn = scene([floor, occ], lights)
+    a = sample(scn, resolution="auto", tolerance=2e-3, estimator="weighted_ratio")
+    s = a.stats["5-7 per vertex"]
+    assert a.resolution == "auto" and a.known.any() and (~a.known & (a.pair_resolution > 0)).any()
+    assert sum(s["jobs per resolution"].values()) == s["jobs"]
+    assert s["queries known without drawing"] >= 2 * int(a.known.sum())
+    np.testing.assert_array_equal(a.visibility[a.known], 1.0)
+    np.testing.assert_array_equal(a.counts[a.known], 0)
+    np.testing.assert_array_equal(a.irradiance[a.known], a.unshadowed[a.known])
+    # The near, bright light gets more pixels than the far one.
+    drawn = a.pair_resolution > 0
+    assert a.pair_resolution[drawn[:, 0], 0].mean() > a.pair_resolution[drawn[:, 1], 1].mean()
+    for R in np.unique(a.pair_resolution[drawn]):
+        f = sample(scn, resolution=int(R), estimator="weighted_ratio")
+        at = drawn & (a.pair_resolution == R)
+        np.testing.assert_array_equal(a.counts[at], f.counts[at])
+        np.testing.assert_array_equal(a.unoccluded[at], f.unoccluded[at])
+        np.testing.assert_array_equal(a.weighted[at], f.weighted[at])
+        np.testing.assert_allclose(a.irradiance[at], f.irradiance[at], rtol=1e-12)
+
+
+def test_estimator_and_auto_argument_errors() -> None:
+    scn = half_covered()
+    for kwargs, msg in [({"estimator": "mean"}, "unknown estimator"),
+                        ({"tolerance": 0}, "tolerance"), ({"tolerance": 1.5}, "tolerance"),
+                        ({"resolution": "fast"}, "resolution"),
+                        ({"resolution": "auto", "reuse": (scn, None)}, "fixed resolution")]:
+        with pytest.raises(ValueError, match=msg):
+            sample(scn, **kwargs)
+    two = scene(list(scn.objects), [quad_light("a", center=(0, 0, 2)),
+                                    quad_light("b", center=(1, 0, 2), intensity=2.0)])
+    with pytest.raises(ValueError, match="one radiance"):
+        sample(two, method="lq", estimator="weighted")
+    lq = sample(two, method="lq", estimator="weighted_ratio", resolution=256)
+    assert lq.irradiance.shape[1] == 1 and (lq.irradiance > 0).any()
+    with pytest.warns(UserWarning, match="footprint bias"):
+        sample(scn, resolution="auto", tolerance=1e-4, estimator="ratio")
+
+
+def test_reuse_keeps_the_weighted_sums() -> None:
+    scn = half_covered()
+    # A new box beside the light's frusta: every old pair is kept, the new box's own
+    # vertices are sampled afresh.
+    moved = scene([*scn.objects, box("aside", (0.2, 0.2, 0.2), center=(0.6, 0, 0.1))],
+                  scn.lights)
+    old = sample(scn, resolution=16, estimator="weighted_ratio")
+    fast = sample(moved, resolution=16, estimator="weighted_ratio", reuse=(scn, old))
+    full = sample(moved, resolution=16, estimator="weighted_ratio")
+    assert 0 < fast.stats["5-7 per vertex"]["reused"] < full.stats["5-7 per vertex"]["jobs"]
+    np.testing.assert_array_equal(fast.weighted, full.weighted)
+    np.testing.assert_array_equal(fast.irradiance, full.irradiance)
