@@ -13,6 +13,8 @@ standard error (the reference's own noise):
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,10 +70,13 @@ def _light_samples(light, n: int, rng: np.random.Generator) -> tuple[np.ndarray,
 
 
 def reference(scene, points: np.ndarray, normals: np.ndarray, samples: int = 256,  # noqa: ANN001
-              passes: int = 4, seed: int = 0, chunk: int = 2048) -> Reference:
+              passes: int = 4, seed: int = 0, chunk: int = 2048,
+              threads: int | None = None) -> Reference:
     """Shadow-ray reference at ``points`` (V, 3) with unit ``normals`` (V, 3) toward every
     light of ``scene`` (occluders: all its objects), with about ``samples`` stratified
-    light samples per light and pass; see the module docstring for the quantities."""
+    light samples per light and pass; see the module docstring for the quantities.
+    Chunks of ``chunk`` vertices run on ``threads`` threads (default: every core; Embree
+    and numpy release the GIL); the result does not depend on the thread count."""
     points = np.asarray(points, np.float64)
     normals = np.asarray(normals, np.float64)
     if samples < 1 or passes < 1:
@@ -82,36 +87,45 @@ def reference(scene, points: np.ndarray, normals: np.ndarray, samples: int = 256
     vis = np.zeros((passes, V, L))
     irr = np.zeros((passes, V, L, 3))
     origins = points + normals * (1e-5 * scale)
-    for p in range(passes):
-        rng = np.random.default_rng([seed, p])
-        for li, light in enumerate(scene.lights):
-            y, ny, w = _light_samples(light, samples, rng)
-            for v0 in range(0, V, chunk):
-                o = origins[v0:v0 + chunk]
-                d = y[None] - o[:, None]  # (C, S, 3)
-                r = np.linalg.norm(d, axis=2)
-                d /= np.maximum(r, 1e-300)[..., None]
-                cos_r = np.einsum("csk,ck->cs", d, normals[v0:v0 + chunk])
-                cos_l = -np.einsum("csk,sk->cs", d, ny)
-                if light.two_sided:
-                    cos_l = np.abs(cos_l)
-                elif light.kind == "omni":
-                    cos_l = np.maximum(cos_l, 0.0)
-                front = (cos_r > 0) & (cos_l > 0)
-                seen = front.copy()
-                if any_occluder and front.any():
-                    ci, si = np.nonzero(front)
-                    hit = embree.run(o[ci].astype(np.float32), d[ci, si].astype(np.float32),
-                                     query="OCCLUDED",
-                                     dists=(r[ci, si] * (1 - 1e-6)).astype(np.float32))
-                    seen[ci[hit >= 0], si[hit >= 0]] = False
-                wf = w[None] * front
-                total = wf.sum(axis=1)
-                vis[p, v0:v0 + chunk, li] = np.where(
-                    total > 0, (w[None] * seen).sum(axis=1) / np.maximum(total, 1e-300), 0.0)
-                e = (w[None] * seen * cos_r * cos_l / np.maximum(r, 1e-300) ** 2).sum(axis=1)
-                irr[p, v0:v0 + chunk, li] = (e * light.intensity)[:, None] * np.asarray(
-                    light.color, np.float64)[None]
+    threads = threads or os.cpu_count() or 1
+    # (chunk, samples, 3) float64 arrays per thread: keep each near 50 MB.
+    chunk = max(1, min(chunk, 2 ** 21 // samples))
+
+    def run_chunk(p: int, li: int, light, y: np.ndarray, ny: np.ndarray,  # noqa: ANN001
+                  w: np.ndarray, v0: int) -> None:
+        o = origins[v0:v0 + chunk]
+        d = y[None] - o[:, None]  # (C, S, 3)
+        r = np.linalg.norm(d, axis=2)
+        d /= np.maximum(r, 1e-300)[..., None]
+        cos_r = np.einsum("csk,ck->cs", d, normals[v0:v0 + chunk])
+        cos_l = -np.einsum("csk,sk->cs", d, ny)
+        if light.two_sided:
+            cos_l = np.abs(cos_l)
+        elif light.kind == "omni":
+            cos_l = np.maximum(cos_l, 0.0)
+        front = (cos_r > 0) & (cos_l > 0)
+        seen = front.copy()
+        if any_occluder and front.any():
+            ci, si = np.nonzero(front)
+            hit = embree.run(o[ci].astype(np.float32), d[ci, si].astype(np.float32),
+                             query="OCCLUDED",
+                             dists=(r[ci, si] * (1 - 1e-6)).astype(np.float32))
+            seen[ci[hit >= 0], si[hit >= 0]] = False
+        total = (w[None] * front).sum(axis=1)
+        vis[p, v0:v0 + chunk, li] = np.where(
+            total > 0, (w[None] * seen).sum(axis=1) / np.maximum(total, 1e-300), 0.0)
+        e = (w[None] * seen * cos_r * cos_l / np.maximum(r, 1e-300) ** 2).sum(axis=1)
+        irr[p, v0:v0 + chunk, li] = (e * light.intensity)[:, None] * np.asarray(
+            light.color, np.float64)[None]
+
+    with ThreadPoolExecutor(threads) as pool:
+        for p in range(passes):
+            rng = np.random.default_rng([seed, p])
+            for li, light in enumerate(scene.lights):
+                y, ny, w = _light_samples(light, samples, rng)
+                list(pool.map(lambda v0: run_chunk(p, li, light, y, ny, w, v0),  # noqa: B023 - used at once
+                              range(0, V, chunk)))
+
     def stderr(a: np.ndarray) -> np.ndarray:
         return a.std(axis=0, ddof=1) / np.sqrt(passes) if passes > 1 else np.zeros(a.shape[1:])
 

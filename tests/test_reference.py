@@ -7,7 +7,7 @@ import pytest
 
 from softocc.lighting import polygon_irradiance
 
-from .stages import plane, quad_light, scene
+from .stages import box, plane, quad_light, scene
 
 try:
     import embreex  # noqa: F401
@@ -69,3 +69,15 @@ def test_light_behind_the_receiver_contributes_nothing():
     scn = light_scene()
     ref = reference(scn, P, -N, samples=256, passes=2)
     assert ref.visibility[0, 0] == 0.0 and ref.irradiance[0, 0, 0] == 0.0
+
+
+def test_threads_and_chunks_do_not_change_the_reference():
+    scn = light_scene([box("b", (0.5, 0.5, 0.5), center=(0.2, 0, 1))])
+    rng = np.random.default_rng(4)
+    pts = np.column_stack([rng.uniform(-1, 1, (37, 2)), np.zeros(37)])
+    nrm = np.tile([0.0, 0.0, 1.0], (37, 1))
+    one = reference(scn, pts, nrm, samples=256, passes=2, seed=3, threads=1, chunk=37)
+    two = reference(scn, pts, nrm, samples=256, passes=2, seed=3, threads=2, chunk=5)
+    np.testing.assert_array_equal(one.visibility, two.visibility)
+    np.testing.assert_array_equal(one.irradiance, two.irradiance)
+    assert one.visibility.min() < 0.5 < one.visibility.max()  # shadowed and lit vertices
