@@ -16,20 +16,28 @@ from __future__ import annotations
 import numpy as np
 
 from .stages.frusta import look_at, perspective
-from .stages.vertex import cube_axes
+from .stages.vertex import cube_axes, form_factor_weights
 
 
-def hemicube_weights(resolution: int) -> tuple[np.ndarray, np.ndarray]:
-    """Delta form factors of an R x R face of the unit hemicube: (top (R, R), side (R, R))
-    indexed [row, col] with row 0 at the bottom; a side face's rows run from the horizon
-    (z = -1, below it, weight 0) to the top (z = 1)."""
-    c = (np.arange(resolution) + 0.5) / resolution * 2 - 1
-    X, Y = np.meshgrid(c, c)
-    dA = (2.0 / resolution) ** 2
-    top = dA / (np.pi * (X * X + Y * Y + 1) ** 2)
-    # On a side face the image's y is the height above the surface.
-    side = np.where(Y > 0, Y * dA / (np.pi * (X * X + Y * Y + 1) ** 2), 0.0)
-    return top, side
+def hemicube_frusta(point: np.ndarray, normal: np.ndarray, near: float, far: float,
+                    offset: float) -> np.ndarray:
+    """(5, 4, 4) float64 MVPs of the hemicube at ``point`` with unit ``normal``: the face
+    along the normal, then the four side faces with the normal as their up vector (their
+    lower half lies below the surface; the weights are 0 there)."""
+    eye = point + normal * offset
+    axes = cube_axes(normal[None])[0]
+    proj = perspective(1.0, near, far)
+    views = [look_at(eye, axes[0], axes[1])] + [look_at(eye, axes[f], normal)
+                                                for f in range(1, 5)]
+    return np.stack([proj @ v for v in views])
+
+
+def hemicube_weights(mvps: np.ndarray, normal: np.ndarray, resolution: int) -> np.ndarray:
+    """(5, R, R) delta form factors of the hemicube faces ``mvps`` (Cohen & Greenberg's
+    dA / (pi (x^2 + y^2 + 1)^2) on the top face, z dA / (pi (x^2 + z^2 + 1)^2) on a side):
+    the weighted queries' solid angle x cosine weights divided by pi."""
+    return form_factor_weights(mvps, np.repeat(normal[None], len(mvps), axis=0),
+                               resolution) / np.float32(np.pi)
 
 
 def form_factors(scene, result, resolution: int = 32, backend: str = "soft") -> np.ndarray:  # noqa: ANN001
@@ -49,27 +57,18 @@ def form_factors(scene, result, resolution: int = 32, backend: str = "soft") -> 
     ctx = create_context(resolution, resolution, backend=backend)
     mesh = ctx.mesh(pos, np.arange(len(pos)).reshape(-1, 3))
     ctx.depth_test = True
-    top, side = hemicube_weights(resolution)
     rows = np.flatnonzero(result.sampled)
     scale = float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
     F = np.zeros((len(result.positions), T))
-    near = 1e-4 * scale
-    far = 2.0 * scale
-    proj = perspective(1.0, near, far)
     for r in rows:
-        p = result.positions[r]
         n = result.normals[r]
-        eye = p + n * (1e-5 * scale)
-        axes = cube_axes(n[None])[0]
+        mvps = hemicube_frusta(result.positions[r], n, 1e-4 * scale, 2.0 * scale,
+                               1e-5 * scale)
+        weights = hemicube_weights(mvps, n, resolution)
         for face in range(5):
-            if face == 0:
-                view = look_at(eye, axes[0], axes[1])
-                w = top
-            else:
-                view = look_at(eye, axes[face], n)  # up = the normal: row 0 = below
-                w = side
+            w = weights[face]
             ctx.clear(color=(0, 0, 0, 0), depth=1.0)
-            ctx.draw(mesh, mvp=(proj @ view).astype(np.float32), colors=rgb)
+            ctx.draw(mesh, mvp=mvps[face].astype(np.float32), colors=rgb)
             c = ctx.read_color().astype(np.int64)
             hit = (c[..., 0] << 16) | (c[..., 1] << 8) | c[..., 2]
             seen = hit > 0

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from softocc.radiosity import form_factors, gather, hemicube_weights
+from softocc.radiosity import form_factors, gather, hemicube_frusta, hemicube_weights
 from softocc.sampling import sample
 
 from .stages import plane, quad_light, scene
@@ -39,10 +39,18 @@ def interior(r) -> np.ndarray:
     return np.flatnonzero(r.sampled & (planes_through(r) == 1))
 
 
-def test_hemicube_weights_sum_to_one():
-    top, side = hemicube_weights(64)
-    total = top.sum() + 4 * side.sum()
-    assert abs(total - 1.0) < 2e-3  # the whole hemisphere, up to pixel discretisation
+@pytest.mark.parametrize("normal", [(0, 0, 1), (0.6, 0, 0.8), (-0.3, 0.5, -0.8)])
+def test_hemicube_weights_sum_to_one(normal):
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    w = hemicube_weights(hemicube_frusta(np.zeros(3), n, 0.01, 10.0, 0.0), n, 64)
+    assert abs(w.astype(np.float64).sum() - 1.0) < 2e-3  # the hemisphere, up to pixels
+    # Cohen & Greenberg's closed forms on the top face and a side face (rows bottom-up).
+    c = (np.arange(64) + 0.5) / 64 * 2 - 1
+    X, Y = np.meshgrid(c, c)
+    dA = (2.0 / 64) ** 2
+    np.testing.assert_allclose(w[0], dA / (np.pi * (X * X + Y * Y + 1) ** 2), rtol=1e-5)
+    side = np.where(Y > 0, Y * dA / (np.pi * (X * X + Y * Y + 1) ** 2), 0.0)
+    np.testing.assert_allclose(w[1], side, rtol=1e-5, atol=1e-12)
 
 
 def test_form_factors_of_a_closed_room_sum_to_one():
