@@ -104,7 +104,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
            mode: str | None = None, occluders: str = "all", c_deg: float = 10.0,
            progress: bool = False, chunk: int = 8192, cluster: int = 1024,
            reuse: tuple | None = None, estimator: str = "ratio",
-           tolerance: float = 1e-3) -> SampleResult:
+           tolerance: float = 1e-3, receivers: list[str] | None = None) -> SampleResult:
     """Run stages 1-7 on ``scene`` and return the per-vertex ``SampleResult``.
 
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
@@ -123,6 +123,9 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     shadows); ``c_deg``: the constant C of the 180 - C fields of view; ``cluster``: the
     largest occluder cluster, in triangles (large meshes are split so that each query
     frustum draws only the clusters it can see); ``chunk``: jobs per batch.
+
+    ``receivers``: names of the only objects whose vertices are sampled (default every
+    object); the others still cast shadows.
 
     ``reuse=(old_scene, old_result)`` is the seed's unfinished "minimal recomputation"
     for a scene that changed (``hq`` only, same settings and lights): a (vertex, light)
@@ -217,6 +220,13 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                                 "objects out": int(receivers_obj.sum()),
                                 "occluders": int(occluder_obj.sum()),
                                 "seconds": time.perf_counter() - t}
+
+    if receivers is not None:
+        names = [o.name for o in objects]
+        unknown = sorted(set(receivers) - set(names))
+        if unknown:
+            raise ValueError(f"receivers names no object of the scene: {unknown}")
+        receivers_obj = receivers_obj & np.isin(names, list(receivers))
 
     # Stage 4: back faces of the receivers (perspective only).
     t = time.perf_counter()

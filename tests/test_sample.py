@@ -250,3 +250,16 @@ def test_moderngl_backend_gives_identical_counts(results):
         np.testing.assert_array_equal(gl.unoccluded, soft.unoccluded)
         assert gl.stats["5-7 per vertex"]["backend"] == "moderngl"
         assert gl.stats["5-7 per vertex"]["jobs"] == soft.stats["5-7 per vertex"]["jobs"]
+
+
+def test_receivers_samples_only_the_named_objects_and_the_others_still_shadow():
+    scn = small_scene(with_camera=False)
+    full = sample(scn, resolution=12)
+    part = sample(scn, resolution=12, receivers=["floor"])
+    floor_rows = np.unique(full.object_vertices[0])
+    assert part.sampled.sum() == len(floor_rows) < full.sampled.sum()
+    np.testing.assert_array_equal(np.flatnonzero(part.sampled), floor_rows)
+    np.testing.assert_array_equal(part.counts[floor_rows], full.counts[floor_rows])
+    assert (part.counts[floor_rows] < part.unoccluded[floor_rows]).any()  # occ shadows
+    with pytest.raises(ValueError, match=r"receivers names no object of the scene: \['wall'\]"):
+        sample(scn, receivers=["floor", "wall"])

@@ -1,22 +1,41 @@
-"""Speed against accuracy on a scene: softocc's methods and Embree shadow rays, one run.
+"""Speed against accuracy: softocc's methods, the same algorithm on llvmpipe through the
+moderngl adapter, and Embree shadow rays, side by side in one process and one run.
 
-    python tools/bench.py [--scene scenes/boxes.toml] [--out out/bench] [--quick]
+    python tools/bench.py [--scene scenes/boxes.toml] [--out out/bench] [--quick] [--docs]
+                          [--others] [--no-adapter]
 
-For every method it measures wall time per sampled vertex and the mean error against a
-high-sample ray-traced reference (softocc.reference, several passes), for two quantities:
-the area-uniform visibility, and the irradiance (mean |E - E_ref| / mean E_ref).  Writes
-``bench.csv``, ``bench.md`` (a markdown table) and ``bench.png`` (time per vertex against
-error, log-log, the Pareto front marked) into ``--out``.  softocc's ``hq`` visibility is
-the image-plane-weighted fraction (what a samples-passed count measures), so against the
-area-uniform reference it stops improving at some R; its irradiance uses the analytic
-unshadowed irradiance times that fraction (the ratio estimator).
+On the main scene (default the plane-and-boxes benchmark) every method is timed (wall
+time of a whole ``softocc.sample`` call per sampled vertex, median of ``--repeat`` runs
+after a warm-up) and compared with a high-sample ray-traced reference
+(``softocc.reference``, several passes, both cores) for two quantities: the area-uniform
+visibility, and the irradiance (mean |E - E_ref| / mean E_ref).  softocc's ``visibility``
+is the image-plane-weighted visible fraction (what a samples-passed count measures) for
+every estimator, so against the area-uniform reference it stops improving at some R.
+
+Rows: softocc ``hq`` at R = 8 ... 128 with the ``ratio``, ``weighted`` and
+``weighted_ratio`` estimators, ``lq``, ``lq5``, ``resolution="auto"`` at several
+tolerances; the adapter on llvmpipe (``hq`` R = 32, in subprocesses with llvmpipe's default
+threads and with ``LP_NUM_THREADS=0``; their counts are checked equal to softocc's);
+Embree rays with N = 16 ... 4096 per vertex (both cores).  ``--others`` adds a smaller
+table for every other scene in ``scenes/`` (errors on at most 3,000 vertices).
+
+Writes ``bench.csv``, ``bench.md`` (tables, the targets, the fitted error model of
+``resolution="auto"``) and ``bench.png`` (time per vertex against error, log-log, Pareto
+fronts marked) into ``--out``; ``--docs`` also copies the table and chart to ``docs/``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +43,12 @@ import numpy as np
 import softocc
 from softocc.reference import reference
 from softocc.sampling import sample
+
+ROOT = Path(__file__).resolve().parents[1]
+HQ_RS = (8, 16, 32, 64, 128)
+ESTIMATORS = ("ratio", "weighted", "weighted_ratio")
+TOLERANCES = (3e-3, 1e-3, 3e-4)
+RAYS = (16, 64, 256, 1024, 4096)
 
 
 def pareto(times: np.ndarray, errors: np.ndarray) -> np.ndarray:
@@ -37,94 +62,302 @@ def pareto(times: np.ndarray, errors: np.ndarray) -> np.ndarray:
     return np.array(front, dtype=int)
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Run the benchmark and write its CSV, markdown table and chart."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene", default="scenes/boxes.toml")
-    ap.add_argument("--out", default="out/bench")
-    ap.add_argument("--quick", action="store_true", help="fewer settings (a smoke run)")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    scene = softocc.load_scene(args.scene)
+def time_at(times: np.ndarray, errors: np.ndarray, target: float) -> float:
+    """Time (same units as ``times``) the Pareto front of (times, errors) needs to reach
+    mean error ``target``, interpolated log-log between the front's points; inf when no
+    point reaches it."""
+    f = pareto(times, errors)
+    t, e = times[f], errors[f]
+    if not len(e) or e.min() > target:
+        return float("inf")
+    if e[0] <= target:
+        return float(t[0])
+    k = int(np.argmax(e <= target))
+    a = (np.log(target) - np.log(e[k - 1])) / (np.log(e[k]) - np.log(e[k - 1]))
+    return float(np.exp(np.log(t[k - 1]) + a * (np.log(t[k]) - np.log(t[k - 1]))))
 
-    rows = []
-    base = sample(scene, method="hq", resolution=8)  # compiles, and fixes the vertex set
-    sel = np.flatnonzero(base.sampled)
-    pts, nrm = base.positions[sel], base.normals[sel]
-    t = time.perf_counter()
-    ref = reference(scene, pts, nrm, samples=1024 if args.quick else 4096, passes=4, seed=7)
-    ref_time = time.perf_counter() - t
-    e_ref = ref.irradiance[..., 0].sum(axis=1)
-    lit = e_ref > 0
 
-    def errors(vis: np.ndarray, irr: np.ndarray) -> tuple[float, float]:
-        dv = np.abs(vis - ref.visibility)[lit].mean()
-        de = np.abs(irr - e_ref)[lit].mean() / e_ref[lit].mean()
+def fit_power(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares fit y = k x^-p in log-log; returns (k, p)."""
+    slope, icpt = np.polyfit(np.log(x), np.log(y), 1)
+    return float(np.exp(icpt)), float(-slope)
+
+
+def softocc_configs(quick: bool) -> list[tuple[str, dict]]:
+    """(label, sample() keyword arguments) of every softocc row."""
+    rs = (8, 32) if quick else HQ_RS
+    out = [(f"hq R={r} {est}", {"method": "hq", "resolution": r, "estimator": est})
+           for est in ESTIMATORS for r in rs]
+    out += [(f"lq5 R=32 {est}", {"method": "lq5", "resolution": 32, "estimator": est})
+            for est in ("ratio", "weighted_ratio")]
+    lq_r = 128 if quick else 512
+    out += [(f"lq R={lq_r} {est}", {"method": "lq", "resolution": lq_r, "estimator": est})
+            for est in ("ratio", "weighted_ratio")]
+    for tol in (TOLERANCES[:1] if quick else TOLERANCES):
+        out += [(f"hq auto tol={tol:g} {est}", {"method": "hq", "resolution": "auto",
+                                                "tolerance": tol, "estimator": est})
+                for est in ("ratio", "weighted_ratio")]
+    return out
+
+
+def timed(fn, repeat: int) -> tuple[float, object]:  # noqa: ANN001 - a callable
+    """(median wall seconds over ``repeat`` calls after one warm-up, the last result)."""
+    fn()
+    times, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), out
+
+
+class Errors:
+    """Mean errors against the reference at the sampled vertices ``rows``."""
+
+    def __init__(self, ref, rows: np.ndarray) -> None:  # noqa: ANN001 - a Reference
+        self.ref, self.rows = ref, rows
+        self.e_ref = ref.irradiance[..., 0].sum(axis=1)
+        self.lit = self.e_ref > 0
+
+    def __call__(self, vis: np.ndarray, irr: np.ndarray) -> tuple[float, float]:
+        if vis.shape[1] != self.ref.visibility.shape[1]:  # lq: one combined column
+            vis = np.repeat(vis, self.ref.visibility.shape[1], axis=1)
+        dv = np.abs(vis - self.ref.visibility)[self.lit].mean()
+        de = np.abs(irr - self.e_ref)[self.lit].mean() / self.e_ref[self.lit].mean()
         return float(dv), float(de)
 
-    settings = [("hq", r) for r in ((8, 32) if args.quick else (8, 16, 32, 64, 128))]
-    settings += [("lq5", 32), ("lq", 256 if args.quick else 512)]
-    for method, res in settings:
-        sample(scene, method=method, resolution=res)  # warm
-        t = time.perf_counter()
-        r = sample(scene, method=method, resolution=res)
-        dt = (time.perf_counter() - t) / len(sel)
-        if method == "lq":
-            vis = np.repeat(r.visibility[sel], ref.visibility.shape[1], axis=1)
-        else:
-            vis = r.visibility[sel]
-        irr = r.irradiance[sel][..., 0].sum(axis=1)
-        dv, de = errors(vis, irr)
-        rows.append({"method": f"softocc {method} R={res}", "us_per_vertex": dt * 1e6,
-                     "visibility_error": dv, "irradiance_error": de})
-    for n in ((16, 64, 256) if args.quick else (16, 64, 256, 1024, 4096)):
+    def of(self, r) -> tuple[float, float]:  # noqa: ANN001 - a SampleResult
+        return self(r.visibility[self.rows], r.irradiance[self.rows][..., 0].sum(axis=1))
+
+
+def adapter_run(scene_path: str, resolution: int, lp_threads: str | None,
+                out: Path) -> dict:
+    """Run ``hq`` at ``resolution`` through the moderngl adapter in a fresh process
+    (LP_NUM_THREADS is read when llvmpipe loads); returns its time per vertex, counts
+    file and renderer, or {"error": ...} when GL is unavailable."""
+    env = dict(os.environ)
+    env.pop("LP_NUM_THREADS", None)
+    if lp_threads is not None:
+        env["LP_NUM_THREADS"] = lp_threads
+    npz = out / f"adapter_{lp_threads or 'default'}.npz"
+    proc = subprocess.run([sys.executable, __file__, "--adapter-worker", scene_path,
+                           str(resolution), str(npz)], env=env, capture_output=True,
+                          text=True, check=False)
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or ["failed"])[-1]}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def adapter_worker(scene_path: str, resolution: int, npz: str) -> None:
+    """The adapter subprocess: one warm-up, one timed run; prints a JSON line."""
+    scene = softocc.load_scene(scene_path)
+    sample(scene, method="hq", resolution=resolution, backend="moderngl")
+    t = time.perf_counter()
+    r = sample(scene, method="hq", resolution=resolution, backend="moderngl")
+    dt = time.perf_counter() - t
+    np.savez(npz, counts=r.counts, unoccluded=r.unoccluded)
+    from softocc.adapters.moderngl import ModernGLContext
+
+    with ModernGLContext(4, 4) as ctx:
+        renderer = ctx.renderer
+    print(json.dumps({"seconds": dt, "vertices": int(r.sampled.sum()), "npz": npz,
+                      "renderer": renderer}))
+
+
+def bench_scene(scene_path: str, configs: list, ref_samples: int, repeat: int,
+                rays: tuple, max_vertices: int | None = None) -> tuple[list[dict], dict]:
+    """Rows (method, us_per_vertex, visibility_error, irradiance_error) of one scene, and
+    facts about it (vertices, reference cost and noise, the soft results by label)."""
+    scene = softocc.load_scene(scene_path)
+    base = sample(scene, method="hq", resolution=8)  # compiles, and fixes the vertex set
+    sel = np.flatnonzero(base.sampled)
+    n_vertices = len(sel)
+    rows_eval = sel
+    if max_vertices is not None and len(sel) > max_vertices:
+        rows_eval = np.sort(np.random.default_rng(1).choice(sel, max_vertices, replace=False))
+    pts, nrm = base.positions[rows_eval], base.normals[rows_eval]
+    t = time.perf_counter()
+    ref = reference(scene, pts, nrm, samples=ref_samples, passes=4, seed=7)
+    info = {"vertices": n_vertices, "evaluated": len(rows_eval),
+            "reference_seconds": time.perf_counter() - t, "reference": ref, "results": {}}
+    err = Errors(ref, rows_eval)
+    info["reference_noise"] = float(ref.irradiance_stderr[..., 0].sum(axis=1)[err.lit].mean()
+                                    / err.e_ref[err.lit].mean())
+    rows = []
+    for label, kwargs in configs:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the ratio-with-auto floor warning
+            dt, r = timed(lambda kw=kwargs: sample(scene, **kw), repeat)
+        info["results"][label] = r
+        dv, de = err.of(r)
+        rows.append({"scene": scene_path, "method": f"softocc {label}",
+                     "us_per_vertex": dt / n_vertices * 1e6, "visibility_error": dv,
+                     "irradiance_error": de})
+    for n in rays:
         t = time.perf_counter()
         rr = reference(scene, pts, nrm, samples=n, passes=1, seed=11)
-        dt = (time.perf_counter() - t) / len(sel)
-        dv, de = errors(rr.visibility, rr.irradiance[..., 0].sum(axis=1))
-        rows.append({"method": f"embree rays N={n}", "us_per_vertex": dt * 1e6,
-                     "visibility_error": dv, "irradiance_error": de})
+        dt = (time.perf_counter() - t) / len(rows_eval)
+        dv, de = err(rr.visibility, rr.irradiance[..., 0].sum(axis=1))
+        rows.append({"scene": scene_path, "method": f"embree rays N={n}",
+                     "us_per_vertex": dt * 1e6, "visibility_error": dv,
+                     "irradiance_error": de})
+    return rows, info
 
-    with open(out / "bench.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    lines = [f"Scene `{args.scene}`: {len(sel)} vertices; reference: Embree, "
-             f"{ref.samples} stratified samples x {ref.passes} passes ({ref_time:.1f} s), its "
-             f"own visibility noise {ref.visibility_stderr[lit].mean():.1e}.", "",
-             "| method | µs per vertex | visibility error | irradiance error |",
-             "|---|---:|---:|---:|"]
-    lines += [f"| {r['method']} | {r['us_per_vertex']:.1f} | {r['visibility_error']:.2e} | "
-              f"{r['irradiance_error']:.2e} |" for r in rows]
-    (out / "bench.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
 
+def chart(rows: list[dict], path: Path, title: str) -> None:
+    """Time per vertex against error, log-log, for visibility and irradiance."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     times = np.array([r["us_per_vertex"] for r in rows])
-    for ax, key, title in ((axes[0], "visibility_error", "area-uniform visibility"),
-                           (axes[1], "irradiance_error", "irradiance (relative)")):
+    kinds = np.array(["embree" if r["method"].startswith("embree") else
+                      "adapter" if "adapter" in r["method"] else "softocc" for r in rows])
+    colours = {"softocc": "C0", "embree": "C1", "adapter": "C2"}
+    for ax, key, sub in ((axes[0], "visibility_error", "area-uniform visibility"),
+                         (axes[1], "irradiance_error", "irradiance (relative)")):
         err = np.array([r[key] for r in rows])
-        for r, x, y in zip(rows, times, err, strict=True):
-            ax.scatter(x, y, c="C0" if r["method"].startswith("softocc") else "C1")
+        for r, x, y, k in zip(rows, times, err, kinds, strict=True):
+            ax.scatter(x, y, c=colours[k], s=18)
             ax.annotate(r["method"].replace("softocc ", "").replace("embree rays ", ""),
-                        (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
-        f = pareto(times, err)
-        ax.plot(times[f], err[f], "k--", lw=0.8, label="Pareto front")
+                        (x, y), fontsize=6, xytext=(3, 2), textcoords="offset points")
+        for k, style in (("softocc", "C0--"), ("embree", "C1--")):
+            idx = np.flatnonzero(kinds == k)
+            f = idx[pareto(times[idx], err[idx])]
+            ax.plot(times[f], err[f], style, lw=0.9, label=f"{k} Pareto front")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("time per vertex (µs, this machine)")
+        ax.set_xlabel("time per vertex (µs, this machine, both cores)")
         ax.set_ylabel("mean error")
-        ax.set_title(title)
+        ax.set_title(sub)
         ax.legend(fontsize=8)
-    fig.suptitle("softocc (blue) vs Embree shadow rays (orange)")
+    fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out / "bench.png", dpi=110)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def table(rows: list[dict]) -> list[str]:
+    """Markdown table lines of ``rows``."""
+    lines = ["| method | µs per vertex | visibility error | irradiance error |",
+             "|---|---:|---:|---:|"]
+    lines += [f"| {r['method']} | {r['us_per_vertex']:.1f} | {r['visibility_error']:.2e} | "
+              f"{r['irradiance_error']:.2e} |" for r in rows]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the benchmark and write its CSV, markdown tables and chart."""
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--adapter-worker"]:
+        adapter_worker(argv[1], int(argv[2]), argv[3])
+        return
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="scenes/boxes.toml")
+    ap.add_argument("--out", default="out/bench")
+    ap.add_argument("--quick", action="store_true", help="fewer settings (a smoke run)")
+    ap.add_argument("--repeat", type=int, default=None, help="timed runs per row (median)")
+    ap.add_argument("--others", action="store_true", help="also every other scene in scenes/")
+    ap.add_argument("--no-adapter", action="store_true", help="skip the llvmpipe rows")
+    ap.add_argument("--docs", action="store_true", help="copy bench.md/png to docs/")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    repeat = args.repeat or (1 if args.quick else 3)
+
+    rows, info = bench_scene(args.scene, softocc_configs(args.quick),
+                             1024 if args.quick else 4096, repeat,
+                             RAYS[:3] if args.quick else RAYS)
+    notes = []
+    if not args.no_adapter:
+        soft32 = info["results"].get("hq R=32 ratio")
+        soft_t = next(r["us_per_vertex"] for r in rows if r["method"] == "softocc hq R=32 ratio")
+        for lp, name in ((None, "default threads"), ("0", "LP_NUM_THREADS=0")):
+            a = adapter_run(args.scene, 32, lp, out)
+            if "error" in a:
+                notes.append(f"- adapter ({name}): not run: {a['error']}")
+                continue
+            counts = np.load(a["npz"])
+            same = bool(np.array_equal(counts["counts"], soft32.counts)
+                        and np.array_equal(counts["unoccluded"], soft32.unoccluded))
+            us = a["seconds"] / a["vertices"] * 1e6
+            dv, de = Errors(info["reference"], np.flatnonzero(soft32.sampled)).of(soft32)
+            rows.append({"scene": args.scene, "method": f"adapter llvmpipe {name} hq R=32",
+                         "us_per_vertex": us, "visibility_error": dv, "irradiance_error": de})
+            want = 40 if lp is None else 5
+            notes.append(f"- softocc `hq` R=32 vs the adapter on {a['renderer']} ({name}): "
+                         f"{us / soft_t:.1f}x faster (target >= {want}x: "
+                         f"{'met' if us / soft_t >= want else 'MISSED'}); counts identical: "
+                         f"{'yes' if same else 'NO'}")
+
+    soft = [r for r in rows if r["method"].startswith("softocc")]
+    rays = [r for r in rows if r["method"].startswith("embree")]
+    st = np.array([r["us_per_vertex"] for r in soft])
+    se = np.array([r["irradiance_error"] for r in soft])
+    rt = np.array([r["us_per_vertex"] for r in rays])
+    re_ = np.array([r["irradiance_error"] for r in rays])
+    for target in (1e-3, 3e-4):
+        a, b = time_at(st, se, target), time_at(rt, re_, target)
+        verdict = "met" if b >= 3 * a else "MISSED"
+        notes.append(f"- irradiance error {target:g}: softocc's best needs {a:.1f} µs per "
+                     f"vertex, Embree rays {b:.1f} µs: {b / a:.1f}x (target >= 3x: {verdict})")
+    # The error model of resolution="auto", refitted here.
+    fits = []
+    for est in ESTIMATORS:
+        pts = [(int(r["method"].split("R=")[1].split()[0]), r["irradiance_error"])
+               for r in soft if r["method"].startswith("softocc hq R=")
+               and r["method"].endswith(f" {est}")]
+        if len(pts) >= 2:
+            x, y = np.array(pts, dtype=float).T
+            use = x <= 32 if est == "ratio" else x > 0  # ratio flattens above R = 32
+            k, p = fit_power(x[use], y[use])
+            fits.append(f"`{est}`: k = {k:.3g}, p = {p:.2f}")
+    notes.append("- fitted irradiance error k R^-p of `hq` (the model behind "
+                 "`resolution=\"auto\"`, `softocc.sampling.AUTO_MODEL`): " + "; ".join(fits))
+
+    with open(out / "bench.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    lines = [f"Scene `{args.scene}`: {info['vertices']} vertices; reference: Embree, "
+             f"{info['reference'].samples} stratified samples x {info['reference'].passes} "
+             f"passes on both cores ({info['reference_seconds']:.1f} s), its own irradiance "
+             f"noise {info['reference_noise']:.1e} (relative).", "", *table(rows), "", *notes]
+
+    if args.others:
+        lines += ["", "Other scenes (softocc at R = 32 and auto, Embree N = 256; errors on at "
+                  "most 3,000 vertices, reference 1,024 samples x 4 passes):", "",
+                  "| scene | vertices | method | µs per vertex | irradiance error |",
+                  "|---|---:|---|---:|---:|"]
+        configs = [("hq R=32 ratio", {"resolution": 32}),
+                   ("hq R=32 weighted_ratio", {"resolution": 32, "estimator": "weighted_ratio"}),
+                   ("hq auto tol=0.001 weighted_ratio",
+                    {"resolution": "auto", "tolerance": 1e-3, "estimator": "weighted_ratio"}),
+                   ("lq5 R=32 ratio", {"method": "lq5", "resolution": 32})]
+        for path in sorted((ROOT / "scenes").glob("*.toml")):
+            rel = str(path.relative_to(ROOT))
+            if Path(rel) == Path(args.scene):
+                continue
+            orows, oinfo = bench_scene(str(path), configs, 1024, 1, (256,), 3000)
+            rows += orows
+            lines += [f"| `{rel}` | {oinfo['vertices']} | {r['method']} | "
+                      f"{r['us_per_vertex']:.1f} | {r['irradiance_error']:.2e} |"
+                      for r in orows]
+        with open(out / "bench.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    (out / "bench.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    chart([r for r in rows if r["scene"] == args.scene], out / "bench.png",
+          f"{args.scene}: softocc (blue), Embree shadow rays (orange), llvmpipe adapter (green)")
+    if args.docs:
+        docs = ROOT / "docs"
+        docs.mkdir(exist_ok=True)
+        shutil.copy(out / "bench.md", docs / "bench.md")
+        shutil.copy(out / "bench.png", docs / "bench.png")
     print(f"wrote {out / 'bench.csv'}, {out / 'bench.md'}, {out / 'bench.png'}")
 
 

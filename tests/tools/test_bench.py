@@ -39,18 +39,43 @@ def test_pareto_front():
     assert bench.pareto(t, e).tolist() == [0, 2, 4]
 
 
+def test_time_at_interpolates_the_front_log_log():
+    t = np.array([1.0, 10.0, 100.0, 5.0])
+    e = np.array([1e-2, 1e-3, 1e-4, 5e-2])  # the last point is off the front
+    assert np.isclose(bench.time_at(t, e, 1e-3), 10.0)
+    assert np.isclose(bench.time_at(t, e, np.sqrt(1e-2 * 1e-3)), np.sqrt(10.0))
+    assert bench.time_at(t, e, 2e-2) == 1.0
+    assert bench.time_at(t, e, 1e-5) == np.inf
+
+
+def test_fit_power_recovers_the_exponent():
+    x = np.array([8.0, 16, 32, 64])
+    k, p = bench.fit_power(x, 0.5 * x ** -1.3)
+    assert np.isclose(k, 0.5) and np.isclose(p, 1.3)
+
+
 def test_quick_run_writes_csv_table_and_chart(tmp_path):
     scene = tmp_path / "tiny.toml"
     scene.write_text(TINY)
     bench.main(["--scene", str(scene), "--out", str(tmp_path / "out"), "--quick"])
     rows = list(csv.DictReader(open(tmp_path / "out" / "bench.csv")))
     names = [r["method"] for r in rows]
-    assert names[:2] == ["softocc hq R=8", "softocc hq R=32"] and "embree rays N=256" in names
+    assert names[:2] == ["softocc hq R=8 ratio", "softocc hq R=32 ratio"]
+    assert "softocc hq auto tol=0.003 weighted_ratio" in names and "embree rays N=256" in names
     for r in rows:
         assert float(r["us_per_vertex"]) > 0
         assert 0 <= float(r["visibility_error"]) <= 1
     # More rays, less error (the reference is independent of them).
     rays = {r["method"]: float(r["irradiance_error"]) for r in rows if "embree" in r["method"]}
     assert rays["embree rays N=256"] < rays["embree rays N=16"]
+    # The weighted estimator converges from R = 8 to 32.
+    err = {r["method"]: float(r["irradiance_error"]) for r in rows}
+    assert err["softocc hq R=32 weighted"] < err["softocc hq R=8 weighted"]
     assert (tmp_path / "out" / "bench.png").stat().st_size > 10_000
-    assert "| method |" in (tmp_path / "out" / "bench.md").read_text()
+    md = (tmp_path / "out" / "bench.md").read_text()
+    assert "| method |" in md and "fitted irradiance error" in md
+    from tests.adapters.gl_support import gl_status, on_ci
+
+    if gl_status()[0] is not None or on_ci():
+        assert "adapter llvmpipe LP_NUM_THREADS=0 hq R=32" in names
+        assert md.count("counts identical: yes") == 2
