@@ -13,6 +13,15 @@ from pathlib import Path
 import numpy as np
 
 
+def _resolution(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") from None
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="softocc", description="GL-exact software occlusion "
                                  "queries: per-vertex area-light visibility of scenes.")
@@ -21,7 +30,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scene", help="a .toml scene, or a model file (.3ds, .obj, .ply, .glb...)")
     r.add_argument("-o", "--output", default=None, help="shaded PNG (perspective mode)")
     r.add_argument("--method", choices=("hq", "lq", "lq5"), default="hq")
-    r.add_argument("--resolution", type=int, default=32, help="query viewport side R")
+    r.add_argument("--resolution", type=_resolution, default=32,
+                   help="query viewport side R, or 'auto' (per query, from --tolerance)")
+    r.add_argument("--estimator", choices=("ratio", "weighted", "weighted_ratio"),
+                   default="ratio", help="how counts become irradiance (see softocc.sample)")
+    r.add_argument("--tolerance", type=float, default=1e-3,
+                   help="target mean relative irradiance error of --resolution auto")
     r.add_argument("--backend", choices=("soft", "moderngl"), default="soft")
     r.add_argument("--mode", choices=("perspective", "global"), default=None)
     r.add_argument("--exposure", type=float, default=1.0, help="Reinhard exposure")
@@ -78,14 +92,19 @@ def _render(args: argparse.Namespace) -> None:
     from . import shade
     from .sampling import sample
 
-    if not 1 <= args.resolution <= 4096:
-        raise ValueError(f"--resolution must lie in [1, 4096], got {args.resolution}")
+    if args.resolution != "auto" and not 1 <= args.resolution <= 4096:
+        raise ValueError(f"--resolution must lie in [1, 4096] or be 'auto', got "
+                         f"{args.resolution}")
+    if not 0 < args.tolerance < 1:
+        raise ValueError(f"--tolerance must lie in (0, 1), got {args.tolerance}")
     scene = _load(args.scene, args.light_pattern)
     t = time.perf_counter()
     result = sample(scene, method=args.method, resolution=args.resolution,
-                    backend=args.backend, mode=args.mode, progress=not args.quiet)
+                    backend=args.backend, mode=args.mode, progress=not args.quiet,
+                    estimator=args.estimator, tolerance=args.tolerance)
     print(f"{args.scene}: {result.mode} mode, method {args.method}, R = {args.resolution}, "
-          f"backend {args.backend}, {time.perf_counter() - t:.2f} s")
+          f"estimator {args.estimator}, backend {args.backend}, "
+          f"{time.perf_counter() - t:.2f} s")
     for stage, s in result.stats.items():
         items = ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
                           for k, v in s.items())
@@ -104,7 +123,8 @@ def _render(args: argparse.Namespace) -> None:
         if not 0 < args.bounces <= 64:
             raise ValueError(f"--bounces must lie in [0, 64], got {args.bounces}")
         t = time.perf_counter()
-        total = gather(scene, result, resolution=args.resolution, bounces=args.bounces,
+        hemicube = 32 if args.resolution == "auto" else args.resolution
+        total = gather(scene, result, resolution=hemicube, bounces=args.bounces,
                        backend=args.backend)
         direct = result.irradiance.sum(axis=1)
         # The shaded outputs use the total irradiance as one combined column.

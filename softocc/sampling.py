@@ -72,12 +72,22 @@ class SampleResult:
 
     def save_npz(self, path: str | Path) -> Path:
         """Write the result arrays (positions, normals, sampled, counts, unoccluded,
-        visibility, irradiance, light_names) to ``path`` (.npz); returns the path."""
+        visibility, irradiance, unshadowed, pair_resolution, known, the weighted sums when
+        there are any, light_names, and the method / estimator / resolution as strings)
+        to ``path`` (.npz); returns the path."""
         path = Path(path)
+        extra = {} if self.weighted is None else {
+            "weighted": self.weighted, "weighted_unoccluded": self.weighted_unoccluded}
+        for key in ("pair_resolution", "known"):
+            if getattr(self, key) is not None:
+                extra[key] = getattr(self, key)
         np.savez_compressed(path, positions=self.positions, normals=self.normals,
                             sampled=self.sampled, counts=self.counts,
                             unoccluded=self.unoccluded, visibility=self.visibility,
-                            irradiance=self.irradiance, light_names=np.array(self.light_names))
+                            irradiance=self.irradiance, unshadowed=self.unshadowed,
+                            light_names=np.array(self.light_names),
+                            method=np.array(self.method), estimator=np.array(self.estimator),
+                            resolution=np.array(str(self.resolution)), **extra)
         return path
 
 

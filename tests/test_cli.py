@@ -113,6 +113,19 @@ def test_render_methods_and_global_mode(scene_file, tmp_path, capsys, method):
     assert (tmp_path / "m.glb").stat().st_size > 0
 
 
+def test_render_auto_resolution_weighted_ratio(scene_file, tmp_path, capsys):
+    npz = tmp_path / "auto.npz"
+    rc, stdout, err = _run(["render", scene_file, "--resolution", "auto", "--tolerance",
+                            "0.003", "--estimator", "weighted_ratio", "--mode", "global",
+                            "--vertex-data", npz, "--quiet"], capsys)
+    assert rc == 0, err
+    assert "R = auto, estimator weighted_ratio" in stdout and "jobs per resolution" in stdout
+    with np.load(npz) as z:
+        assert str(z["resolution"]) == "auto" and str(z["estimator"]) == "weighted_ratio"
+        drawn = z["pair_resolution"][z["pair_resolution"] > 0]
+        assert drawn.size and set(drawn.tolist()) <= {4, 8, 16, 32, 64, 128, 256}
+
+
 def test_render_image_with_lq(scene_file, tmp_path, capsys):
     rc, _, err = _run(["render", scene_file, "--method", "lq", "--resolution", 8, "-o",
                        tmp_path / "lq.png", "--quiet", "--exposure", "2"], capsys)
@@ -154,6 +167,8 @@ def test_bad_input_exits_2_with_one_line(scene_file, tmp_path, capsys):
     _bad(["inspect", unknown], capsys, "unknown key 'colour'")
     for res in ("0", "5000", "-3"):
         _bad(["render", scene_file, "--resolution", res, "--quiet"], capsys, "--resolution")
+    _bad(["render", scene_file, "--resolution", "auto", "--tolerance", "2", "--quiet"], capsys,
+         "--tolerance")
     _bad(["render", scene_file, "--resolution", "4", "--quiet", "--debug-vertex", "1000",
           tmp_path / "x.png"], capsys, "out of range")
     _bad(["render", scene_file, "--resolution", "4", "--quiet", "--debug-vertex", "one",

@@ -154,13 +154,21 @@ def test_save_npz_writes_the_named_arrays(results, tmp_path):
         path = r.save_npz(tmp_path / f"{method}.npz")
         assert path == tmp_path / f"{method}.npz" and path.is_file()
         with np.load(path) as z:
-            assert set(z.files) == {"positions", "normals", "sampled", "counts", "unoccluded",
-                                    "visibility", "irradiance", "light_names"}
-            for key in ("positions", "normals", "sampled", "counts", "unoccluded",
-                        "visibility", "irradiance"):
+            arrays = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
+                      "irradiance", "unshadowed", "pair_resolution", "known")
+            assert set(z.files) == {*arrays, "light_names", "method", "estimator",
+                                    "resolution"}
+            for key in arrays:
                 np.testing.assert_array_equal(z[key], getattr(r, key))
                 assert z[key].dtype == getattr(r, key).dtype
             assert z["light_names"].tolist() == r.light_names
+            assert (str(z["method"]), str(z["estimator"]), str(z["resolution"])) == \
+                (method, "ratio", "12")
+    w = sample(small_scene(with_camera=False), resolution=8, estimator="weighted_ratio")
+    with np.load(w.save_npz(tmp_path / "w.npz")) as z:
+        np.testing.assert_array_equal(z["weighted"], w.weighted)
+        np.testing.assert_array_equal(z["weighted_unoccluded"], w.weighted_unoccluded)
+        assert str(z["estimator"]) == "weighted_ratio"
     assert isinstance(res["hq"], SampleResult)
 
 
