@@ -204,12 +204,14 @@ def bench_scene(scene_path: str, configs: list, ref_samples: int, repeat: int,
     return rows, info
 
 
-def chart(rows: list[dict], path: Path, title: str) -> None:
-    """Time per vertex against error, log-log, for visibility and irradiance."""
+def chart(rows: list[dict], path: Path, title: str, notes: list[str] = ()) -> None:
+    """Time per vertex against error, log-log, for visibility and irradiance; ``notes``
+    (the targets, met or missed) printed under the plots."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     times = np.array([r["us_per_vertex"] for r in rows])
@@ -229,12 +231,15 @@ def chart(rows: list[dict], path: Path, title: str) -> None:
             ax.plot(times[f], err[f], style, lw=0.9, label=f"{k} Pareto front")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("time per vertex (µs, this machine, both cores)")
         ax.set_ylabel("mean error")
         ax.set_title(sub)
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.03 * len(notes), 1, 1))
+    for i, note in enumerate(notes):
+        fig.text(0.01, 0.03 * (len(notes) - i) - 0.02, note, fontsize=7)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -300,9 +305,18 @@ def main(argv: list[str] | None = None) -> None:
     re_ = np.array([r["irradiance_error"] for r in rays])
     for target in (1e-3, 3e-4):
         a, b = time_at(st, se, target), time_at(rt, re_, target)
-        verdict = "met" if b >= 3 * a else "MISSED"
-        notes.append(f"- irradiance error {target:g}: softocc's best needs {a:.1f} µs per "
-                     f"vertex, Embree rays {b:.1f} µs: {b / a:.1f}x (target >= 3x: {verdict})")
+        if not np.isfinite(a):
+            notes.append(f"- irradiance error {target:g}: no softocc setting here reaches it "
+                         "(target >= 3x faster than rays: MISSED)")
+        elif not np.isfinite(b):
+            notes.append(f"- irradiance error {target:g}: softocc's best needs {a:.1f} µs per "
+                         f"vertex; no ray count here reaches it (target >= 3x: met, as a "
+                         "lower bound)")
+        else:
+            verdict = "met" if b >= 3 * a else "MISSED"
+            notes.append(f"- irradiance error {target:g}: softocc's best needs {a:.1f} µs per "
+                         f"vertex, Embree rays {b:.1f} µs: {b / a:.1f}x (target >= 3x: "
+                         f"{verdict})")
     # The error model of resolution="auto", refitted here.
     fits = []
     for est in ESTIMATORS:
@@ -352,7 +366,8 @@ def main(argv: list[str] | None = None) -> None:
     (out / "bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     chart([r for r in rows if r["scene"] == args.scene], out / "bench.png",
-          f"{args.scene}: softocc (blue), Embree shadow rays (orange), llvmpipe adapter (green)")
+          f"{args.scene}: softocc (blue), Embree shadow rays (orange), llvmpipe adapter (green)",
+          [n.lstrip("- ").replace("`", "") for n in notes if "target" in n])
     if args.docs:
         docs = ROOT / "docs"
         docs.mkdir(exist_ok=True)
