@@ -277,18 +277,22 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     ncol = 1 if method == "lq" else L
     out = _Counts(V, ncol, estimator != "ratio")
     # Occluders as clusters: a frustum skips the parts of a large mesh it cannot see.
+    # Meshes relative to the scene's centre (float64 before the float32 cast): a scene far
+    # from the world origin keeps its precision.
+    origin = np.asarray(scene.bounds, dtype=np.float64).mean(axis=0)
     occ_parts, occ_bounds = [], []
     for k, o in enumerate(objects):
         if occluder_obj[k]:
             for i, (pos, tri, bb) in enumerate(clusters(o.positions, o.triangles, cluster)):
-                occ_parts.append((pos, tri, f"{o.name}#{i}"))
+                occ_parts.append((pos - origin, tri, f"{o.name}#{i}"))
                 occ_bounds.append(bb)
     occ_bounds = np.array(occ_bounds).reshape(-1, 2, 3)
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
     bar = _progress(progress, method)
     runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk,
                      None if bar is None else bar.update, rec, corners,
-                     e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator)
+                     e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator,
+                     origin, 4.0 * scale)
 
     max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))
     if method == "hq":
@@ -305,7 +309,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         far = np.zeros(len(sv))
         for i in range(L):
             far = np.maximum(far, np.linalg.norm(corners[i][None] - rec.eyes[:, None],
-                                                 axis=2).max(axis=1) * 1.01)
+                                                 axis=2).max(axis=1) * 2.0)
         far = np.maximum(far, 2 * rec.near)
         if method == "lq":
             p = vx.lq_pass(rec, sides, far, c_deg)
@@ -392,11 +396,12 @@ class _Runner:
     def __init__(self, create_context, backend: str, occ_parts: list,  # noqa: ANN001
                  occ_bounds: np.ndarray, lights: list, chunk: int, tick,  # noqa: ANN001
                  rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
-                 resolution: int | str, tolerance: float | None, estimator: str) -> None:
+                 resolution: int | str, tolerance: float | None, estimator: str,
+                 origin: np.ndarray, extent: float) -> None:
         self.create_context, self.backend = create_context, backend
         self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
         self.chunk, self.tick, self.rec, self.e_un = chunk, tick, rec, e_un
-        self.corners = corners
+        self.corners, self.origin, self.extent = corners, origin, extent
         self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
         self.contexts: dict[int, tuple] = {}
         self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
@@ -409,8 +414,9 @@ class _Runner:
         if R not in self.contexts:
             ctx = self.create_context(R, R, backend=self.backend)
             occ = [ctx.mesh(pos, tri, name=name) for pos, tri, name in self.occ_parts]
-            lights = [ctx.mesh(lt.positions, lt.triangles, name=lt.name) for lt in self.lights]
-            self.contexts[R] = ctx, occ, lights
+            lights = [ctx.mesh(np.asarray(lt.positions, np.float64) - self.origin,
+                               lt.triangles, name=lt.name) for lt in self.lights]
+            self.contexts[R] = ctx, occ, lights, ctx.mesh(*vx.HORIZON, name="horizon")
         return self.contexts[R]
 
     def scatter(self, p: vx.Pass, assign: list, out: _Counts, sv: np.ndarray) -> None:
@@ -420,6 +426,7 @@ class _Runner:
         G = len(p.groups)
         # Half the eye's offset: the receiver's own plane is culled, the eye is above.
         planes = vx.receiver_planes(p, self.rec, self.corners, self.rec.near * 0.05)
+        models, straddle = vx.horizon_models(p, self.rec, planes, self.origin, self.extent)
         if self.resolution == "auto":
             # The unshadowed irradiance each job's queries cover (all its enabled lights).
             e_job = np.zeros(J)
@@ -438,11 +445,12 @@ class _Runner:
         w_occ, w_unocc = np.zeros((J, G)), np.zeros((J, G))
         for R in np.unique(res[res > 0]):
             sel = np.flatnonzero(res == R)
-            ctx, occ_meshes, light_meshes = self.context(int(R))
+            ctx, occ_meshes, light_meshes, horizon = self.context(int(R))
             sub = p.subset(sel)
             r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
                             self.tick, self.rec.normals[sub.vertex]
-                            if self.estimator != "ratio" else None, planes[sel])
+                            if self.estimator != "ratio" else None, planes[sel],
+                            self.origin, (horizon, models[sel], straddle[sel]))
             occ[sel], unocc[sel] = r.occluded, r.unoccluded
             if r.w_occluded is not None:
                 w_occ[sel], w_unocc[sel] = r.w_occluded, r.w_unoccluded

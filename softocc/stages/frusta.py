@@ -73,8 +73,8 @@ def fov_from_width(width: np.ndarray, distance: np.ndarray) -> np.ndarray:
 def fit_frusta(eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray,
                near: np.ndarray, max_half_tan: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Frusta from ``eyes`` (J, 3) towards ``targets`` (J, 3), fitted around the bounding
-    boxes given by their ``corners`` (J, 8, 3): near plane at ``near`` (J,), far plane just
-    behind the farthest corner.  Returns (mvp (J, 4, 4) float64, half_tan (J,), clamped
+    boxes given by their ``corners`` (J, 8, 3): near plane at ``near`` (J,), far plane at
+    twice the farthest corner's depth.  Returns (mvp (J, 4, 4) float64, half_tan (J,), clamped
     (J,) bool) where ``clamped`` marks frusta that could not contain the whole box (a corner
     at or behind the near plane, or wider than ``max_half_tan``)."""
     forward = _normalize(targets - eyes)
@@ -87,7 +87,9 @@ def fit_frusta(eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray,
     half_tan = spread * (1.0 + 1e-3) + 1e-9
     clamped = ~ok.all(axis=1) | (half_tan > max_half_tan)
     half_tan = np.where(clamped, max_half_tan, half_tan)
-    far = np.max(depth, axis=1) * 1.01 + near
+    # The far plane well behind the light: depth just in front of it is then resolved
+    # finely in float32 (a far plane at the light squeezes its depths against 1.0).
+    far = np.max(depth, axis=1) * 2.0 + near
     return perspective(half_tan, near, far) @ view, half_tan, clamped
 
 

@@ -99,12 +99,20 @@ def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int) -> np.nda
 
 def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,  # noqa: ANN001
              chunk: int = 8192, progress=None,  # noqa: ANN001 - a callable or None
-             normals: np.ndarray | None = None, planes: np.ndarray | None = None) -> PassResult:
+             normals: np.ndarray | None = None, planes: np.ndarray | None = None,
+             origin: np.ndarray | None = None, horizon: tuple | None = None) -> PassResult:
     """Run a pass's jobs in batches of ``chunk`` on ``ctx`` (meshes made on it); returns
     the counts per job and query group.  With receiver ``normals`` (J, 3) the light
     queries are weighted by ``form_factor_weights`` (the R x R viewport is ctx's size).
     ``planes`` (J, 4): per job a world plane (``receiver_planes``) whose negative side
-    holds nothing that can occlude the job's lights; occluders wholly there are skipped."""
+    holds nothing that can occlude the job's lights; occluders wholly there are skipped.
+    ``origin`` (3,): the world point the meshes' positions are relative to (``p.mvps`` map
+    world coordinates; the draws get ``mvp @ translate(origin)``, made in float64, so a
+    scene far from the world origin keeps float32 precision).  ``horizon`` = (mesh,
+    (J, 4, 4) model matrices, (J,) bool): drawn into depth before both light queries of
+    the jobs marked, it hides the part of a light below the receiver's plane from both
+    counts alike (that part gives no irradiance; without it only the occluded count would
+    lose it, behind the receiver's own surface)."""
     J = len(p.vertex)
     G = len(p.groups)
     occluded = np.zeros((J, G), dtype=np.int64)
@@ -117,9 +125,13 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         chunk = max(16, min(chunk, 2 ** 22 // (ctx.width * ctx.height)))
     drawn = 0
     known = 0
+    to_world = np.eye(4)
+    if origin is not None:
+        to_world[:3, 3] = origin
     for j0 in range(0, J, chunk):
         j1 = min(J, j0 + chunk)
-        mvps = p.mvps[j0:j1].astype(np.float32)
+        local = p.mvps[j0:j1] @ to_world
+        mvps = local.astype(np.float32)
         wts = (form_factor_weights(np.ascontiguousarray(p.mvps[j0:j1]),
                                    np.ascontiguousarray(normals[j0:j1], dtype=np.float64),
                                    ctx.width) if weighted else None)
@@ -137,6 +149,10 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         b.cull_face = None
         b.depth_mask = True
         b.clear(depth=1.0)
+        if horizon is not None and horizon[2][j0:j1].any():
+            mesh, models, on = horizon
+            b.draw(mesh, mvp=(local @ models[j0:j1]).astype(np.float32),
+                   enabled=np.ascontiguousarray(on[j0:j1]))
         b.depth_mask = False
         qu = [_count_lights(b, grp, j0, j1, mvps, lights, None, wts) for grp in p.groups]
         b.cull_face = None
@@ -162,6 +178,28 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     return PassResult(occluded, unoccluded, w_occ, w_unocc,
                       {"jobs": J, "queries": 2 * J * G - known,
                        "queries known without drawing": known, "occluder_draws": drawn})
+
+
+HORIZON = (np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float32),
+           np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32))  # the unit quad of z = 0
+
+
+def horizon_models(p: Pass, rec: Receivers, planes: np.ndarray, origin: np.ndarray,
+                   extent: float) -> tuple[np.ndarray, np.ndarray]:
+    """Model matrices (J, 4, 4) taking ``HORIZON`` (relative to ``origin``) onto a square
+    of half-side ``extent`` in each job's receiver plane, centred on the receiver, and
+    which jobs need it: those whose ``planes`` row keeps everything (a light not wholly
+    above the receiver's plane)."""
+    n = rec.normals[p.vertex]
+    t2 = robust_up(n)
+    t1 = np.cross(t2, n)
+    models = np.zeros((len(p.vertex), 4, 4))
+    models[:, :3, 0] = t1 * extent
+    models[:, :3, 1] = t2 * extent
+    models[:, :3, 2] = n
+    models[:, :3, 3] = rec.points[p.vertex] - origin
+    models[:, 3, 3] = 1.0
+    return models, ~planes[:, :3].any(axis=1)
 
 
 def receiver_planes(p: Pass, rec: Receivers, light_corners: np.ndarray,
