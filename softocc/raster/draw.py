@@ -28,7 +28,7 @@ from .setup import (
     NISETUP,
     NWIN,
     attr_plane,
-    raster_triangles,
+    raster_chunk,
     setup_triangle,
     to_window,
 )
@@ -178,13 +178,13 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
                 set_color_planes(fsetup, nset, win, pcol, a, b, c)
             nset += 1
         if nset > chunk - (MAX_POLY - 2):
-            c, s = raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color,
+            c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
                                     rgba, record, rec_on, weights, w_on)
             count += c
             wsum += s
             nset = 0
     if nset:
-        c, s = raster_triangles(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
+        c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
                                 record, rec_on, weights, w_on)
         count += c
         wsum += s

@@ -56,9 +56,10 @@ def fragment_depth(a0: np.float32, dzdx: np.float32, dzdy: np.float32, x,  # noq
     clamped to the depth range [0, 1].  A NaN depth (a sliver whose float32 area is 0)
     clamps to 1.0, as llvmpipe's min(z, 1) then max(., 0) does."""
     z = plane_at(a0, dzdx, dzdy, x, y)
-    if z != z:
-        return np.float32(1.0)
-    return min(max(z, np.float32(0.0)), np.float32(1.0))
+    # Branch-free (so that span loops vectorise), and the same bits as
+    # min(max(z, 0), 1) with NaN -> 1: ``z < 1`` is false for NaN, and -0.0 stays -0.0.
+    z = z if z < np.float32(1.0) else np.float32(1.0)
+    return np.float32(0.0) if np.float32(0.0) > z else z
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")

@@ -33,7 +33,7 @@ from ..pipeline.state import (
     ST_SFAIL,
     ST_WMASK,
 )
-from .fma import fma32
+from .fma import fma32, select32
 from .fragment import (
     F_A0,
     F_DZDX,
@@ -228,90 +228,217 @@ def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64)
     return q + qs + carry, r - Q * carry
 
 
+# The fast path runs a span in blocks of LANES pixels: one vector of int32 / float32 lanes
+# per block, lanes outside the span masked off, the last block of a row shifted left so
+# that it ends inside the row (every load and store stays in the framebuffer, and no
+# scalar epilogue runs for short spans).  It needs a framebuffer at least LANES wide.
+LANES = 8
+# Tall triangles are rasterized in bands of rows: every triangle of a chunk on the rows of
+# one band, then the next band, so the band's depth rows stay in the cache.  GL's order
+# per pixel is kept (triangle k before k + 1 at every pixel); only the order between
+# different pixels changes, which no result depends on except a float sum of weights,
+# so weighted queries are never banded.
+BAND_BYTES = 32768
+# Variant codes of raster_triangles: the general loop; the depth-only fast path with the
+# depth function read from the state; 0..7: the fast path for that depth function.
+GENERAL = -1
+DEPTH_ONLY = 8
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
+    """The variant of ``raster_triangles`` that runs a chunk under state ``st``: the depth
+    function's code for the occlusion-query case (depth test only), else GENERAL."""
+    if (st[S_DEPTH_TEST] != 0 and st[S_STENCIL_TEST] == 0 and st[S_COLOR_MASK] == 0
+            and not rec_on and not w_on and fbw >= LANES):
+        return st[S_DEPTH_FUNC]
+    return GENERAL
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
+                 st: np.ndarray, depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
+                 rgba: np.ndarray, record: np.ndarray, rec_on: bool, weights: np.ndarray,
+                 w_on: bool) -> tuple:
+    """Rasterize set-up triangles 0..n-1 with the variant of ``raster_triangles`` that
+    fits the state (see ``raster_variant``); returns (count, weight sum)."""
+    v = raster_variant(st, depth.shape[1], rec_on, w_on)
+    n = np.int64(n)  # never a literal: one compiled raster_triangles per variant
+    if v == 0:
+        return 0, 0.0  # depth-only with "never": no fragment passes, nothing is written
+    # Each call passes its variant as a constant: numba compiles raster_triangles once
+    # per variant (``literally``), with the depth function folded into the span loop for
+    # the common functions of occlusion queries ("<", "<=", ">", ">=").
+    if v == 1:
+        return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
+                                record, rec_on, weights, w_on, 1)
+    if v == 3:
+        return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
+                                record, rec_on, weights, w_on, 3)
+    if v == 4:
+        return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
+                                record, rec_on, weights, w_on, 4)
+    if v == 6:
+        return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
+                                record, rec_on, weights, w_on, 6)
+    if v >= 0:
+        return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
+                                record, rec_on, weights, w_on, DEPTH_ONLY)
+    return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
+                            record, rec_on, weights, w_on, GENERAL)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def row_bounds(A: np.int64, B: np.int64, C: np.int64, y0: np.int64, y1: np.int64) -> tuple:
+    """Narrow the rows [y0, y1] by a horizontal edge (A == 0): inside iff
+    B * 256 * y + C >= 1; other edges leave them as they are."""
+    if A != 0:
+        return y0, y1
+    q, _ = floor_divmod(C - 1, abs(B) << 8)
+    if B > 0:
+        return max(y0, -q), y1
+    return y0, min(y1, q)
+
+
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                      st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
                      color: np.ndarray, rgba: np.ndarray, record: np.ndarray,
-                     rec_on: bool, weights: np.ndarray, w_on: bool) -> tuple:
+                     rec_on: bool, weights: np.ndarray, w_on: bool, variant: int) -> tuple:
     """Rasterize set-up triangles 0..n-1 in order, row by row, span by span, and run every
     fragment through ``fragment_tests`` and the writes GL makes after it; returns (the
     number of fragments that passed every test, the float64 sum of ``weights[y, x]`` over
-    them when ``w_on``, else 0)."""
+    them when ``w_on``, else 0).
+
+    ``variant`` is a compile-time constant (see ``raster_chunk``): GENERAL runs every
+    state; DEPTH_ONLY or a depth function's code runs the depth-only case (with that
+    function folded in), LANES fragments at a time.  One body: the variants differ only
+    by the constants folded in.
+    """
+    nb.literally(variant)
+    dfunc = variant if 0 <= variant < DEPTH_ONLY else st[S_DEPTH_FUNC]
     stencil_on = st[S_STENCIL_TEST] != 0
     depth_on = st[S_DEPTH_TEST] != 0
     depth_write = depth_on and st[S_DEPTH_MASK] != 0
-    dfunc = st[S_DEPTH_FUNC]
     cmask = st[S_COLOR_MASK]
-    # The occlusion-query case: depth test only.  Same fragment_tests, constant flags.
-    depth_only = depth_on and not stencil_on and cmask == 0 and not rec_on and not w_on
+    fbw = depth.shape[1]
     count = 0
     wsum = 0.0
+    if n == 0:
+        return count, wsum
+    # Rows of the chunk, and whether its triangles are tall enough to band.
+    ylo = isetup[0, I_Y0]
+    yhi = isetup[0, I_Y1]
+    rows = 0
     for k in range(n):
-        zr0 = np.float32(fsetup[k, F_A0])
-        dzdx = np.float32(fsetup[k, F_DZDX])
-        dzdy = np.float32(fsetup[k, F_DZDY])
-        fb = S_FRONT if isetup[k, I_FACE] else S_BACK
-        face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
-                st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
-        y0 = isetup[k, I_Y0]
-        A0 = isetup[k, I_EDGES]
-        A1 = isetup[k, I_EDGES + 3]
-        A2 = isetup[k, I_EDGES + 6]
-        B0 = isetup[k, I_EDGES + 1]
-        B1 = isetup[k, I_EDGES + 4]
-        B2 = isetup[k, I_EDGES + 7]
-        C0 = isetup[k, I_EDGES + 2]
-        C1 = isetup[k, I_EDGES + 5]
-        C2 = isetup[k, I_EDGES + 8]
-        q0, r0, qs0, rs0, Q0 = edge_walk(A0, B0, C0, y0)
-        q1, r1, qs1, rs1, Q1 = edge_walk(A1, B1, C1, y0)
-        q2, r2, qs2, rs2, Q2 = edge_walk(A2, B2, C2, y0)
-        for y in range(y0, isetup[k, I_Y1] + 1):
-            if y > y0:
+        ylo = min(ylo, isetup[k, I_Y0])
+        yhi = max(yhi, isetup[k, I_Y1])
+        rows += isetup[k, I_Y1] - isetup[k, I_Y0] + 1
+    bh = max(1, BAND_BYTES // (4 * fbw))
+    if w_on or rows <= n * bh:
+        bh = yhi - ylo + 1
+    # A triangle's spans on the rows of a band: (first, last pixel of the span; first
+    # pixel, length of the padded span of the fast path), filled by the edge walk, then
+    # rasterized (two short loops keep their state in registers; one would spill).
+    spans = np.empty((min(bh, yhi - ylo + 1), 4), dtype=np.int64)
+    for b0 in range(ylo, yhi + 1, bh):
+        for k in range(n):
+            ty0 = max(isetup[k, I_Y0], b0)
+            ty1 = min(isetup[k, I_Y1], b0 + bh - 1)
+            if ty0 > ty1:
+                continue
+            A0 = isetup[k, I_EDGES]
+            B0 = isetup[k, I_EDGES + 1]
+            C0 = isetup[k, I_EDGES + 2]
+            A1 = isetup[k, I_EDGES + 3]
+            B1 = isetup[k, I_EDGES + 4]
+            C1 = isetup[k, I_EDGES + 5]
+            A2 = isetup[k, I_EDGES + 6]
+            B2 = isetup[k, I_EDGES + 7]
+            C2 = isetup[k, I_EDGES + 8]
+            ty0, ty1 = row_bounds(A0, B0, C0, ty0, ty1)
+            ty0, ty1 = row_bounds(A1, B1, C1, ty0, ty1)
+            ty0, ty1 = row_bounds(A2, B2, C2, ty0, ty1)
+            if ty0 > ty1:
+                continue
+            x0 = isetup[k, I_X0]
+            x1 = isetup[k, I_X1]
+            zr0 = np.float32(fsetup[k, F_A0])
+            dzdx = np.float32(fsetup[k, F_DZDX])
+            dzdy = np.float32(fsetup[k, F_DZDY])
+            fb = S_FRONT if isetup[k, I_FACE] else S_BACK
+            face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
+                    st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
+            q0, r0, qs0, rs0, Q0 = edge_walk(A0, B0, C0, ty0)
+            q1, r1, qs1, rs1, Q1 = edge_walk(A1, B1, C1, ty0)
+            q2, r2, qs2, rs2, Q2 = edge_walk(A2, B2, C2, ty0)
+            for y in range(ty0, ty1 + 1):
+                # Each sloped edge bounds the row's span on one side (horizontal edges
+                # bounded the rows above); then step the walks to the next row.
+                lo = max(x0, -q0) if A0 > 0 else x0
+                hi = min(x1, q0) if A0 < 0 else x1
+                lo = max(lo, -q1) if A1 > 0 else lo
+                hi = min(hi, q1) if A1 < 0 else hi
+                lo = max(lo, -q2) if A2 > 0 else lo
+                hi = min(hi, q2) if A2 < 0 else hi
                 q0, r0 = edge_step(q0, r0, qs0, rs0, Q0)
                 q1, r1 = edge_step(q1, r1, qs1, rs1, Q1)
                 q2, r2 = edge_step(q2, r2, qs2, rs2, Q2)
-            lo = isetup[k, I_X0]
-            hi = isetup[k, I_X1]
-            py = y << 8
-            lo, hi = edge_bound(A0, B0 * py + C0, q0, lo, hi)
-            lo, hi = edge_bound(A1, B1 * py + C1, q1, lo, hi)
-            lo, hi = edge_bound(A2, B2 * py + C2, q2, lo, hi)
-            if lo > hi:
-                continue
-            # Unsigned pixel indices: no negative-index wrap-around in the loops.
-            if depth_only:
-                passed_row = np.int32(0)  # int32 lanes and an int32 index vectorise best
-                for x in range(np.uint64(lo), np.uint64(hi + 1)):
-                    z = fragment_depth(zr0, dzdx, dzdy, np.int32(x), y)
-                    d = depth[y, x]
-                    passed, _ = fragment_tests(z, d, 0, False, True, dfunc, face)
-                    depth[y, x] = z if passed & depth_write else d
-                    passed_row += np.int32(passed)
-                count += passed_row
-                continue
-            for x in range(np.uint64(lo), np.uint64(hi + 1)):
-                z = fragment_depth(zr0, dzdx, dzdy, np.int32(x), y)
-                d = depth[y, x]
-                s = int(stencil[y, x])
-                passed, s_new = fragment_tests(z, d, s, stencil_on, depth_on, dfunc, face)
-                if stencil_on:
-                    stencil[y, x] = np.uint8(s_new)
-                if not passed:
+                # The fast path's span: padded to a multiple of LANES pixels and moved
+                # left, if need be, to end inside the row; padding lanes are masked off.
+                m = (hi - lo + LANES) & -LANES
+                xs = max(min(lo, fbw - m), 0)
+                i = y - ty0
+                spans[i, 0] = lo
+                spans[i, 1] = hi
+                spans[i, 2] = xs
+                spans[i, 3] = min(m, fbw - xs)
+            for i in range(ty1 - ty0 + 1):
+                y = ty0 + i
+                lo = spans[i, 0]
+                hi = spans[i, 1]
+                if lo > hi:
                     continue
-                if depth_write:
-                    depth[y, x] = z
-                if cmask != 0:
-                    for c in range(4):
-                        if (cmask >> c) & 1:
-                            if interp:
-                                v = to_unorm8(interpolate_color(fsetup, k, x, y, c))
-                            else:
-                                v = rgba[c]
-                            color[y, x, c] = v
-                if rec_on:
-                    record[y, x] += 1
-                if w_on:
-                    wsum += float(weights[y, x])
-                count += 1
+                if variant >= 0:  # pruned at compile time, as is the else branch
+                    xs = spans[i, 2]
+                    m = spans[i, 3]
+                    lo32 = np.int32(lo)
+                    hi32 = np.int32(hi)
+                    passed_row = np.int32(0)
+                    for x in range(np.uint64(xs), np.uint64(xs + m)):
+                        x32 = np.int32(x)
+                        z = fragment_depth(zr0, dzdx, dzdy, x32, y)
+                        d = depth[y, x]
+                        passed, _ = fragment_tests(z, d, 0, False, True, dfunc, face)
+                        passed = passed & (x32 >= lo32) & (x32 <= hi32)
+                        depth[y, x] = select32(passed & depth_write, z, d)
+                        passed_row = np.int32(passed_row + np.int32(passed))
+                    count += passed_row
+                else:
+                    # Unsigned pixel indices: no negative-index wrap-around in the loop.
+                    for x in range(np.uint64(lo), np.uint64(hi + 1)):
+                        z = fragment_depth(zr0, dzdx, dzdy, np.int32(x), y)
+                        d = depth[y, x]
+                        s = int(stencil[y, x])
+                        passed, s_new = fragment_tests(z, d, s, stencil_on, depth_on, dfunc,
+                                                       face)
+                        if stencil_on:
+                            stencil[y, x] = np.uint8(s_new)
+                        if not passed:
+                            continue
+                        if depth_write:
+                            depth[y, x] = z
+                        if cmask != 0:
+                            for c in range(4):
+                                if (cmask >> c) & 1:
+                                    if interp:
+                                        v = to_unorm8(interpolate_color(fsetup, k, x, y, c))
+                                    else:
+                                        v = rgba[c]
+                                    color[y, x, c] = v
+                        if rec_on:
+                            record[y, x] += 1
+                        if w_on:
+                            wsum += float(weights[y, x])
+                        count += 1
     return count, wsum
