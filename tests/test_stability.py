@@ -166,17 +166,16 @@ def test_grazing_light_is_exact_until_culled_or_a_sub_pixel_sliver():
 
 
 def test_light_cutting_through_the_receiver():
-    sw = st.cut_sweep([0.6, 0.2, -0.1], 1)
+    sw = st.cut_sweep([0.6, 0.2, -0.1, -1.0], 1)
+    assert (sw.cases[2].truth > 0).all() and (sw.cases[3].truth == 0).all()
     for c in RATIO:
         r = run(sw, c)
-        assert r.error[0] < 1e-9, c["label"]
-        # Centre under the receivers' plane: the light test skips it although part of
-        # it is above (documented: a light whose centre is behind the vertex's plane).
-        assert r.skips[2] == 1.0 and (r.E[2] == 0).all() and (sw.cases[2].truth > 0).all()
-    assert run(sw, LQ).error[1] < 1e-9  # lq: no receiver surface beyond its near plane
-    # The light straddles the receivers' plane: the horizon quad hides its lower part from
-    # both counts, so hq and lq5 match Lambert's clipped formula (0.07 off before the fix).
-    assert run(sw, HQ32).error[1] < 1e-9 and run(sw, LQ5).error[1] < 1e-9
+        # Straddling the receivers' plane, even with its centre under it, the light is
+        # queried, its lower part hidden from both counts by the horizon quad and clipped
+        # by Lambert's formula: exact (before: 7 % low at 0.2, skipped at -0.1); wholly
+        # under the plane it gives nothing (E = 0, the truth).
+        assert r.error.max() < 1e-9, c["label"]
+        assert r.skips[:3].max() == 0 and (r.E[3] == 0).all()
 
 
 def test_light_lowered_onto_the_receiver():

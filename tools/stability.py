@@ -20,7 +20,7 @@ wide, so that the probes fall differently on the query's pixels).  For each meth
   the answer jumps between neighbouring vertices that should agree;
 - ``missed``: the fraction of lit probes whose query counted no light fragment at all
   (unoccluded = 0, so E = 0); ``skips``: lit probes the light tests of stages 5-7 drop
-  (the light's centre behind the vertex's plane); ``culls``: lit probes whose object
+  (the light's whole box behind the vertex's plane); ``culls``: lit probes whose object
   stage 3 culls (outside the light's 180 - C frustum);
 - ``fallbacks`` (lq5's pairs of the probes sent to hq), ``clamped`` (hq frusta that
   cannot hold the light's box, clamped to 180 - C) and ``warnings`` from ``sample()``;
@@ -371,13 +371,15 @@ def cut_sweep(heights: list[float], n: int = 4, samples: int = 0) -> Sweep:
                  f"Embree ({samples} samples x 4 passes)" if samples else
                  "Lambert clipped to the hemisphere (exact)", cases,
                  [(0.5 * np.sin(np.pi / 4), "touches"), (0.0, "centre in the plane")],
-                 note="Once the light's centre is under the receivers' plane the light "
-                 "test of stages 5-7 drops the pair (E = 0), although part of the light is "
-                 "still above it (until -0.35).  Between 0.35 and 0 every ratio method is "
-                 "exact: hq and lq5 (which falls back to hq here) hide the light's part "
-                 "below the plane from both counts (the double clip of the cone sweep, up to "
-                 "21 % low before the fix); lq's 170-degree view along the normal cannot see "
-                 "below the plane at all.")
+                 note="Every ratio method is exact while any of the light is above the "
+                 "receivers' plane: the light test keeps a pair while any corner of the "
+                 "light's box is in front of the vertex (the seed's test of the centre "
+                 "dropped it from h = 0 although part of the light lit the receivers until "
+                 "-0.35), hq and lq5 (which falls back to hq here) hide the part below the "
+                 "plane from both counts with a horizon quad (the double clip of the cone "
+                 "sweep made them up to 21 % low before), and lq's 170-degree view along the "
+                 "normal cannot see below the plane at all.  Wholly under the plane the pair "
+                 "is skipped: E = 0, the truth.")
 
 
 def touch_sweep(heights: list[float], n: int = 4) -> Sweep:
@@ -792,7 +794,7 @@ def behaviour(sweep: Sweep, run: Run) -> str:
         bits.append("stage 3 culls the receivers (outside the light's 180 - C frustum; "
                     f"E = 0) at {_ranges(xs, run.culls > 0)}")
     if run.skips.any():
-        bits.append("skips the light (its centre behind the vertex's plane; E = 0) at "
+        bits.append("skips the light (its whole box behind the vertex's plane; E = 0) at "
                     f"{_ranges(xs, run.skips > 0)}")
     if run.missed.any():
         bits.append(f"counts no light fragment (E = 0) at {_ranges(xs, run.missed > 0)}")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .frusta import boxes_in_frusta, look_at, perspective
+from .frusta import box_corners, boxes_in_frusta, look_at, perspective
 
 NDC_CORNERS = np.array([[x, y, z, 1.0] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
 
@@ -64,12 +64,15 @@ def light_cull(lights: list, bounds: np.ndarray, depth: float, c_deg: float) -> 
 def lit_sides(light, points: np.ndarray, normals: np.ndarray) -> np.ndarray:  # noqa: ANN001
     """Per-vertex light tests of stages 5-7: (V,) int, the side of ``light`` that lights
     each receiver (0 = its normal side, 1 = its back side of a two-sided light), or -1 when
-    the light's centre is behind the vertex's plane, the vertex is behind the light's plane
-    or outside its angle of influence."""
+    the light's whole bounding box is behind the vertex's plane, the vertex is behind the
+    light's plane or outside its angle of influence.  (The seed tests the light's centre,
+    which drops a light cutting through the receiver's plane although its upper part still
+    lights it; the query hides the lower part, Lambert's formula clips it.)"""
     center = np.asarray(light.center, dtype=np.float64)
-    to_light = center - points
     side = np.full(len(points), -1)
-    front_of_vertex = np.einsum("ij,ij->i", to_light, normals) > 0
+    corners = box_corners(light.bounds)
+    front_of_vertex = (np.einsum("ij,kj->ik", normals, corners)
+                       > np.einsum("ij,ij->i", normals, points)[:, None]).any(axis=1)
     if light.kind == "omni":
         side[front_of_vertex] = 0
         return side

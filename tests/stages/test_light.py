@@ -104,7 +104,14 @@ def test_lit_sides_plane_and_cone_tests():
     np.testing.assert_array_equal(light_stage.lit_sides(area, pts, nrm), [0, 0, -1, -1, -1, -1])
     np.testing.assert_array_equal(light_stage.lit_sides(two, pts, nrm), [0, 0, -1, 1, -1, -1])
     omni = omni_light("omni", center=(0, 0, 2))
-    np.testing.assert_array_equal(light_stage.lit_sides(omni, pts, nrm), [0, 0, -1, 0, -1, -1])
+    # The last point sits at the omni light's centre facing +x: half of the light's box is
+    # in front of it, so the pair is kept (the whole box behind the plane drops it).
+    np.testing.assert_array_equal(light_stage.lit_sides(omni, pts, nrm), [0, 0, -1, 0, -1, 0])
+    # A quad cutting through a receiver's plane, its centre below it: still lit.
+    cut = quad_light("cut", (1.0, 1.0), center=(0, 0, -0.2), normal=(-1, 0, 0))
+    assert light_stage.lit_sides(cut, np.array([[-2.0, 0, 0]]), np.array([[0, 0, 1.0]])) == [0]
+    low = quad_light("low", (1.0, 1.0), center=(0, 0, -0.6), normal=(-1, 0, 0))
+    assert light_stage.lit_sides(low, np.array([[-2.0, 0, 0]]), np.array([[0, 0, 1.0]])) == [-1]
 
 
 def test_a_vertex_behind_the_light_plane_gets_no_query():

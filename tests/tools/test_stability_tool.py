@@ -37,12 +37,13 @@ def test_quick_run_writes_csv_report_and_chart(tmp_path, monkeypatch):
     for r in rows:
         assert r["nonfinite"] == "0", r
         assert np.isfinite(float(r["error"])) and float(r["error"]) >= 0, r
-    # The documented failures show up as failures: lq outside its cone, everything when
-    # the light's centre is under the receivers' plane.
+    # The documented failures show up as failures (lq outside its cone), and what was fixed
+    # does not: a light whose centre is under the receivers' plane while part of it is
+    # above is counted by every ratio method.
     fails = {(r["sweep"], float(r["x"]), r["method"]): r["fails"] == "True" for r in rows}
     lq = next(lab for lab in labels if lab.startswith("lq "))
     assert fails[("cone", 88.0, lq)] and not fails[("cone", 30.0, "hq R=8")]
-    assert all(fails[("cut", -0.1, lab)] for lab in labels)
+    assert not any(fails[("cut", -0.1, lab)] for lab in labels if "weighted" not in lab)
     text = (out / "stability.md").read_text()
     for s in st.sweeps(quick=True):
         assert f"## {s.title}" in text
