@@ -469,9 +469,9 @@ class _Runner:
 # about k R^-p of the irradiance it covers (fitted on scenes/boxes.toml against the
 # ray-traced reference by tools/bench.py; see docs/bench.md).
 AUTO_LEVELS = (4, 8, 16, 32, 64, 128, 256)
-AUTO_RATIO_FLOOR = 8e-4
-AUTO_MODEL = {"ratio": (0.030, 0.96), "weighted": (1.18, 1.52),
-              "weighted_ratio": (0.033, 1.02)}
+AUTO_RATIO_FLOOR = 7e-4
+AUTO_MODEL = {"ratio": (0.031, 1.01), "weighted": (1.77, 1.61),
+              "weighted_ratio": (0.051, 1.24)}
 
 
 def auto_resolution(e_job: np.ndarray, tolerance: float, estimator: str) -> np.ndarray:
