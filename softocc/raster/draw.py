@@ -21,6 +21,7 @@ from ..pipeline.state import (
     S_VP,
     ST_WMASK,
 )
+from .borrow import borrow
 from .clip import MAX_POLY, NATTR, ORIGINAL, clip_polygon
 from .fragment import F_CP, F_QP, NFSETUP
 from .setup import (
@@ -31,24 +32,29 @@ from .setup import (
     raster_chunk,
     setup_triangle,
     to_window,
+    vertex_stage,
 )
-from .transform import OUT_NAN, outcodes, transform_vertices
+from .transform import OUT_NAN
 
 # Set-up triangles per rasterization chunk: small enough to stay in L1/L2 cache.
 CHUNK = 256
+# Rows of the workspace's span scratch (a taller framebuffer allocates its own).
+SPAN_ROWS = 1024
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def workspace(n_vertices: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices: clip
-    coordinates, outcodes, window records, the clipper's two polygons, the setup chunk."""
+    coordinates, outcodes, window records (columns), the clipper's two polygons, the setup
+    chunk, the spans of a triangle on framebuffers up to SPAN_ROWS high."""
     return (np.empty((n_vertices, 4), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
-            np.empty((n_vertices + MAX_POLY, NWIN), dtype=np.float64),
+            np.empty((NWIN, n_vertices + MAX_POLY), dtype=np.float64),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((CHUNK, NISETUP), dtype=np.int64),
-            np.empty((CHUNK, NFSETUP), dtype=np.float64))
+            np.empty((CHUNK, NFSETUP), dtype=np.float64),
+            np.empty((SPAN_ROWS, 4), dtype=np.int64))
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -83,6 +89,13 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     scratch ``workspace`` (reused across draws: no allocation per draw when it is big
     enough for the mesh).
     """
+    # Every array below lives as long as the draw: borrowed views (see borrow.py) spare
+    # the reference counting of the calls that follow.
+    pos, tris, mvp, vcol, rgba = borrow(pos), borrow(tris), borrow(mvp), borrow(vcol), borrow(rgba)
+    st, depth, stencil, color = borrow(st), borrow(depth), borrow(stencil), borrow(color)
+    record, weights = borrow(record), borrow(weights)
+    ws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
+          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]))
     fbh, fbw = depth.shape
     vw = st[S_VP + 2]
     vh = st[S_VP + 3]
@@ -105,14 +118,9 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     else:
         clip = np.empty((n, 4), dtype=np.float32)
         codes = np.empty(n, dtype=np.int32)
-        win = np.empty((n + MAX_POLY, NWIN), dtype=np.float64)
-    transform_vertices(pos, mvp, has_mvp, clip)
-    outcodes(clip, codes)
-    for v in range(n):
-        if codes[v] == 0:
-            r = to_window(clip[v, 0], clip[v, 1], clip[v, 2], clip[v, 3], hw, hh, cx, cy, True)
-            for j in range(NWIN):
-                win[v, j] = r[j]
+        win = np.empty((NWIN, n + MAX_POLY), dtype=np.float64)
+    vertex_stage(pos, mvp, has_mvp, hw, hh, cx, cy, clip, codes, win)
+    spans = ws[7] if ws[7].shape[0] >= fbh else np.empty((fbh, 4), dtype=np.int64)
     poly = ws[3]
     tmp = ws[4]
     pcol = np.empty((n + MAX_POLY, 4), dtype=np.float32) if interp else vcol
@@ -151,7 +159,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
                 r = to_window(poly[i, 0], poly[i, 1], poly[i, 2], poly[i, 3], hw, hh, cx, cy,
                               poly[i, ORIGINAL] != 0)
                 for j in range(NWIN):
-                    win[n + i, j] = r[j]
+                    win[j, n + i] = r[j]
                 if interp:
                     for j in range(4):
                         pcol[n + i, j] = poly[i, 4 + j]
@@ -160,9 +168,9 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
             if (ca | cb | cc) != 0:
                 # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
                 a, b, c = n + i + 1, n + i + 2, n
-            w0 = (win[a, 0], win[a, 1], win[a, 2], win[a, 3], win[a, 4], win[a, 5])
-            w1 = (win[b, 0], win[b, 1], win[b, 2], win[b, 3], win[b, 4], win[b, 5])
-            w2 = (win[c, 0], win[c, 1], win[c, 2], win[c, 3], win[c, 4], win[c, 5])
+            w0 = (win[0, a], win[1, a], win[2, a], win[3, a], win[4, a], win[5, a])
+            w1 = (win[0, b], win[1, b], win[2, b], win[3, b], win[4, b], win[5, b])
+            w2 = (win[0, c], win[1, c], win[2, c], win[3, c], win[4, c], win[5, c])
             ok, swapped, front, ints, floats = setup_triangle(w0, w1, w2, cull, ccw_front, rect)
             if not ok:
                 continue
@@ -179,13 +187,13 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
             nset += 1
         if nset > chunk - (MAX_POLY - 2):
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
-                                    rgba, record, rec_on, weights, w_on)
+                                rgba, record, rec_on, weights, w_on, spans)
             count += c
             wsum += s
             nset = 0
     if nset:
         c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on)
+                            record, rec_on, weights, w_on, spans)
         count += c
         wsum += s
     return count, wsum
@@ -197,10 +205,10 @@ def set_color_planes(fsetup: np.ndarray, k: int, win: np.ndarray, pcol: np.ndarr
     """Store triangle ``k``'s planes of 1/w and of color * (1/w) per channel (llvmpipe's
     perspective-correct interpolation), from window vertices a, b, c in plane order."""
     f32 = np.float32
-    wa = (win[a, 0], win[a, 1], win[a, 2], win[a, 3], win[a, 4], win[a, 5])
-    wb = (win[b, 0], win[b, 1], win[b, 2], win[b, 3], win[b, 4], win[b, 5])
-    wc = (win[c, 0], win[c, 1], win[c, 2], win[c, 3], win[c, 4], win[c, 5])
-    qa, qb, qc = f32(win[a, 5]), f32(win[b, 5]), f32(win[c, 5])
+    wa = (win[0, a], win[1, a], win[2, a], win[3, a], win[4, a], win[5, a])
+    wb = (win[0, b], win[1, b], win[2, b], win[3, b], win[4, b], win[5, b])
+    wc = (win[0, c], win[1, c], win[2, c], win[3, c], win[4, c], win[5, c])
+    qa, qb, qc = f32(win[5, a]), f32(win[5, b]), f32(win[5, c])
     p = attr_plane(wa, wb, wc, qa, qb, qc)
     for j in range(3):
         fsetup[k, F_QP + j] = p[j]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .borrow import borrow
 from .draw import clear_buffers, draw_mesh, workspace
 
 # Command opcodes and their int64 fields.
@@ -146,13 +147,34 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         for i in range(d0.shape[0]):
             df[i] = d0[i]
             sf[i] = s0[i]
+        # Borrowed views of the worker's arrays (see borrow.py) for the calls per job; the
+        # owners stay alive until after the loop (their sizes are read there).
+        b = (borrow(l_cmds), borrow(l_meshes), borrow(l_pos), borrow(l_tris),
+             borrow(l_colspans), borrow(l_cols), borrow(l_mvps), borrow(l_states),
+             borrow(l_rgbas), borrow(l_zvals), borrow(l_enables))
+        bd0, bs0 = borrow(d0), borrow(s0)
+        bdepth, bstencil, bcolor = borrow(depth), borrow(stencil), borrow(color)
+        bdf, bsf = borrow(df), borrow(sf)
+        bcounts, brecord = borrow(counts), borrow(record)
+        bres, bfrags = borrow(results), borrow(frags)
+        bwimgs, bwres = borrow(wimgs), borrow(wresults)
+        bws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
+               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]))
         for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
             if copy_depth:
-                for i in range(d0.shape[0]):
-                    df[i] = d0[i]
+                for i in range(bd0.shape[0]):
+                    bdf[i] = bd0[i]
             if copy_stencil:
-                for i in range(s0.shape[0]):
-                    sf[i] = s0[i]
-            run_job(j, l_cmds, l_meshes, l_pos, l_tris, l_colspans, l_cols, l_mvps, l_states,
-                    l_rgbas, l_zvals, l_enables, depth, stencil, color, counts, record,
-                    results, frags, wimgs, wresults, ws)
+                for i in range(bs0.shape[0]):
+                    bsf[i] = bs0[i]
+            run_job(j, b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10],
+                    bdepth, bstencil, bcolor, bcounts, brecord, bres, bfrags, bwimgs, bwres,
+                    bws)
+        alive = (l_cmds.size + l_meshes.size + l_pos.size + l_tris.size + l_colspans.size
+                 + l_cols.size + l_mvps.size + l_states.size + l_rgbas.size + l_zvals.size
+                 + l_enables.size + d0.size + s0.size + c0.size + depth.size + stencil.size
+                 + color.size + df.size + sf.size + cf.size + counts.size + record.size
+                 + ws[0].size + ws[1].size + ws[2].size + ws[3].size + ws[4].size
+                 + ws[5].size + ws[6].size + ws[7].size)
+        if alive < 0:
+            counts[0] = alive  # never: only keeps the owners alive past the loop

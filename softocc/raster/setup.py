@@ -43,6 +43,7 @@ from .fragment import (
     interpolate_color,
     to_unorm8,
 )
+from .transform import N_PLANES, OUT_NAN
 
 # Window-vertex record: X, Y (subpixels: exact integers stored in float64), then the
 # unsnapped float32 window x, y, z, and 1/w.
@@ -54,9 +55,11 @@ NISETUP = 14
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def snap(v: np.float32) -> np.int64:
-    """Window coordinate (pixels, float32) -> 8-bit subpixel fixed point, centre-relative."""
-    return np.int64(np.rint(np.float32(np.float32(v - np.float32(0.5)) * np.float32(256.0))))
+def snap_f(v: np.float32) -> np.float64:
+    """Window coordinate (pixels, float32) -> 8-bit subpixel fixed point, centre-relative:
+    round_half_even((v - 0.5) * 256), an exact integer held in a float64 (vertices inside
+    the clip volume snap far inside the int64 range; the float form vectorises)."""
+    return np.float64(np.rint(np.float32(np.float32(v - np.float32(0.5)) * np.float32(256.0))))
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -81,7 +84,56 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
         yw = np.float32(np.float32(y * q) * hh) + cy
         zw = np.float32(np.float32(z * q) * half) + half
     f64 = np.float64
-    return f64(snap(xw)), f64(snap(yw)), f64(xw), f64(yw), f64(zw), f64(q)
+    return snap_f(xw), snap_f(yw), f64(xw), f64(yw), f64(zw), f64(q)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32,
+                 hh: np.float32, cx: np.float32, cy: np.float32, clip: np.ndarray,
+                 codes: np.ndarray, win: np.ndarray) -> None:
+    """Transform, outcodes and window records of every vertex in one branch-free loop
+    (it vectorises): ``clip`` (N, 4) float32 clip coordinates (see transform.py),
+    ``codes`` (N,) their outcodes, ``win`` (NWIN, N + ...) the window records (columns)
+    of the vertices inside the clip volume (to_window, fused); the columns of the
+    others hold garbage and are never read."""
+    m00, m01, m02, m03 = mvp[0, 0], mvp[0, 1], mvp[0, 2], mvp[0, 3]
+    m10, m11, m12, m13 = mvp[1, 0], mvp[1, 1], mvp[1, 2], mvp[1, 3]
+    m20, m21, m22, m23 = mvp[2, 0], mvp[2, 1], mvp[2, 2], mvp[2, 3]
+    m30, m31, m32, m33 = mvp[3, 0], mvp[3, 1], mvp[3, 2], mvp[3, 3]
+    for v in range(pos.shape[0]):
+        px = pos[v, 0]
+        py = pos[v, 1]
+        pz = pos[v, 2]
+        pw = pos[v, 3]
+        x = ((m00 * px + m01 * py) + m02 * pz) + m03 * pw
+        y = ((m10 * px + m11 * py) + m12 * pz) + m13 * pw
+        z = ((m20 * px + m21 * py) + m22 * pz) + m23 * pw
+        w = ((m30 * px + m31 * py) + m32 * pz) + m33 * pw
+        x = x if has_mvp else px
+        y = y if has_mvp else py
+        z = z if has_mvp else pz
+        w = w if has_mvp else pw
+        clip[v, 0] = x
+        clip[v, 1] = y
+        clip[v, 2] = z
+        clip[v, 3] = w
+        # Outcodes (transform.outcodes, branch-free): bit p when outside plane p; a NaN
+        # distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
+        d0 = w - x
+        d1 = x + w
+        d2 = w - y
+        d3 = y + w
+        d4 = z + w
+        d5 = w - z
+        code = ((np.int32(d0 < 0) | (np.int32(d1 < 0) << 1) | (np.int32(d2 < 0) << 2)
+                 | (np.int32(d3 < 0) << 3)) | ((np.int32(d4 < 0) << 4) | (np.int32(d5 < 0) << 5)))
+        nan = (d0 != d0) | (d1 != d1) | (d2 != d2) | (d3 != d3) | (d4 != d4) | (d5 != d5)
+        code = code | (np.int32(nan) << N_PLANES)
+        code = code if (code != 0) | (w > 0) else np.int32(OUT_NAN)
+        codes[v] = code
+        r = to_window(x, y, z, w, hw, hh, cx, cy, True)
+        for j in range(NWIN):
+            win[j, v] = r[j]
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -259,7 +311,7 @@ def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
 def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                  st: np.ndarray, depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
                  rgba: np.ndarray, record: np.ndarray, rec_on: bool, weights: np.ndarray,
-                 w_on: bool) -> tuple:
+                 w_on: bool, spans: np.ndarray) -> tuple:
     """Rasterize set-up triangles 0..n-1 with the variant of ``raster_triangles`` that
     fits the state (see ``raster_variant``); returns (count, weight sum)."""
     v = raster_variant(st, depth.shape[1], rec_on, w_on)
@@ -271,21 +323,21 @@ def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
     # the common functions of occlusion queries ("<", "<=", ">", ">=").
     if v == 1:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, 1)
+                                record, rec_on, weights, w_on, spans, 1)
     if v == 3:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, 3)
+                                record, rec_on, weights, w_on, spans, 3)
     if v == 4:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, 4)
+                                record, rec_on, weights, w_on, spans, 4)
     if v == 6:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, 6)
+                                record, rec_on, weights, w_on, spans, 6)
     if v >= 0:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, DEPTH_ONLY)
+                                record, rec_on, weights, w_on, spans, DEPTH_ONLY)
     return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                            record, rec_on, weights, w_on, GENERAL)
+                            record, rec_on, weights, w_on, spans, GENERAL)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -304,7 +356,8 @@ def row_bounds(A: np.int64, B: np.int64, C: np.int64, y0: np.int64, y1: np.int64
 def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                      st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
                      color: np.ndarray, rgba: np.ndarray, record: np.ndarray,
-                     rec_on: bool, weights: np.ndarray, w_on: bool, variant: int) -> tuple:
+                     rec_on: bool, weights: np.ndarray, w_on: bool, spans: np.ndarray,
+                     variant: int) -> tuple:
     """Rasterize set-up triangles 0..n-1 in order, row by row, span by span, and run every
     fragment through ``fragment_tests`` and the writes GL makes after it; returns (the
     number of fragments that passed every test, the float64 sum of ``weights[y, x]`` over
@@ -339,8 +392,8 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
         bh = yhi - ylo + 1
     # A triangle's spans on the rows of a band: (first, last pixel of the span; first
     # pixel, length of the padded span of the fast path), filled by the edge walk, then
-    # rasterized (two short loops keep their state in registers; one would spill).
-    spans = np.empty((min(bh, yhi - ylo + 1), 4), dtype=np.int64)
+    # rasterized (two short loops keep their state in registers; one would spill); the
+    # caller's ``spans`` has a row per framebuffer row.
     for b0 in range(ylo, yhi + 1, bh):
         for k in range(n):
             ty0 = max(isetup[k, I_Y0], b0)

@@ -1,0 +1,35 @@
+"""Borrowed array views for the kernels' internal calls.
+
+Numba reference-counts every array a compiled function receives or makes (an atomic
+increment and decrement of its memory block per call and per view).  A draw makes dozens
+of such calls (clipping, setup, rasterization) on arrays its caller keeps alive for the
+whole draw, and the atomics were half the time of a small draw.  ``borrow(a)`` returns the
+same view of the same memory without an owner (no memory block, no parent object): numba
+skips the counting of such an array, as it does for ``numba.carray`` views.  A borrowed
+view must not outlive the array it came from; the kernels never return or store one.
+"""
+
+from __future__ import annotations
+
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+
+@intrinsic
+def _borrow(typingctx, a):  # noqa: ANN001, ANN202 - numba intrinsic signature
+    if not isinstance(a, types.Array):
+        return None
+    sig = a(a)
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        ary = context.make_array(a)(context, builder, value=args[0])
+        ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
+        ary.parent = cgutils.get_null_value(ary.parent.type)
+        return ary._getvalue()
+
+    return sig, codegen
+
+
+# Called from kernels only (an intrinsic is expanded in place: no call, no counting).
+borrow = _borrow
