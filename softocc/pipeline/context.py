@@ -28,6 +28,7 @@ from .state import (
     MAX_SIZE,
     GLState,
     check_rect,
+    flag_setter,
     func_code,
     op_code,
 )
@@ -74,18 +75,21 @@ class Query:
     that pass, the weight image's value at each fragment's pixel: ``weighted``.
     """
 
+    # Until a begin sets them, a query reads these class-level values (a query is made
+    # per sample, so the fewer attributes its constructor writes, the better).
+    status = "new"  # "new" -> "active" -> "ended" (-> "active" again on re-begin)
+    draws = 0
+    _count: Any = 0
+    _wsum: Any = 0.0
+    _fragments: np.ndarray | None = None
+    _log_draws: list[dict] = []  # never appended to: each begin gives the query its own
+
     def __init__(self, owner: BaseContext, target: str, record: bool,
                  weights: np.ndarray | None = None) -> None:
         self._owner = owner
         self.target = target
-        self.record = bool(record)
+        self.record = record if record is False else bool(record)
         self.weights = weights
-        self._wsum: Any = 0.0
-        self.status = "new"  # "new" -> "active" -> "ended" (-> "active" again on re-begin)
-        self.draws = 0
-        self._count: Any = 0
-        self._fragments: np.ndarray | None = None
-        self._log_draws: list[dict] = []
 
     def begin(self) -> None:
         """glBeginQuery: reset the counter and start counting."""
@@ -96,12 +100,12 @@ class Query:
         self._owner._end_query(self)
 
     def __enter__(self) -> Query:
-        self.begin()
+        self._owner._begin_query(self)  # begin(), one call less
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self.status == "active":
-            self.end()
+            self._owner._end_query(self)
 
     def _check_readable(self, what: str) -> None:
         if self.status == "new":
@@ -118,8 +122,12 @@ class Query:
     @property
     def result(self) -> Any:
         """QUERY_RESULT (waits): passed samples (int) or whether any passed (bool)."""
-        self._check_readable("QUERY_RESULT")
-        count = self._owner._query_count(self)
+        if self.status != "ended":
+            self._check_readable("QUERY_RESULT")
+        owner = self._owner
+        count = self._count if owner._counts_ready else owner._query_count(self)
+        if type(count) is int:  # the software context's count
+            return count if self.target == "samples_passed" else count > 0
         if self.target == "samples_passed":
             return count if isinstance(count, np.ndarray) else int(count)
         return count > 0 if isinstance(count, np.ndarray) else bool(count > 0)
@@ -209,6 +217,10 @@ class BaseContext:
     """GL state and rules shared by every backend; see the module docstring."""
 
     backend = "base"
+    # A backend whose _exec_query does nothing at end says so (one call less per query);
+    # one whose counts are always in q._count says so (result reads it directly).
+    _query_end_hook = True
+    _counts_ready = False
 
     def __init__(self, width: int, height: int, log_queries: bool = False) -> None:
         self.width, self.height = check_size(width, height)
@@ -259,9 +271,8 @@ class BaseContext:
         """GL_DEPTH_TEST enabled."""
         return self._state.depth_test
 
-    @depth_test.setter
-    def depth_test(self, value: bool) -> None:
-        self._state.depth_test = bool(value)
+    # Setter: self._state.depth_test = bool(value).
+    depth_test = depth_test.setter(flag_setter("depth_test"))
 
     @property
     def depth_func(self) -> str:
@@ -278,18 +289,16 @@ class BaseContext:
         """glDepthMask: whether passing fragments (and clears) write depth."""
         return self._state.depth_mask
 
-    @depth_mask.setter
-    def depth_mask(self, value: bool) -> None:
-        self._state.depth_mask = bool(value)
+    # Setter: self._state.depth_mask = bool(value).
+    depth_mask = depth_mask.setter(flag_setter("depth_mask"))
 
     @property
     def stencil_test(self) -> bool:
         """GL_STENCIL_TEST enabled."""
         return self._state.stencil_test
 
-    @stencil_test.setter
-    def stencil_test(self, value: bool) -> None:
-        self._state.stencil_test = bool(value)
+    # Setter: self._state.stencil_test = bool(value).
+    stencil_test = stencil_test.setter(flag_setter("stencil_test"))
 
     def stencil_func(self, func: str, ref: int, mask: int = 0xFF,
                      face: str = "front_and_back") -> None:
@@ -454,14 +463,15 @@ class BaseContext:
         q.draws = 0
         q._log_draws = []
         self._active = q
-        self._exec_query(q, begin=True)
+        self._exec_query(q, True)  # begin
 
     def _end_query(self, q: Query) -> None:
         if self._active is None:
             raise GLError("INVALID_OPERATION", "glEndQuery with no occlusion query active")
         if self._active is not q:
             raise GLError("INVALID_OPERATION", "glEndQuery: this query is not the active one")
-        self._exec_query(q, begin=False)
+        if self._query_end_hook:
+            self._exec_query(q, False)  # end
         self._active = None
         q.status = "ended"
         if self.log_queries:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import sys
 
 import numpy as np
 
@@ -45,7 +46,8 @@ def as_matrix(value: object, what: str = "mvp") -> np.ndarray:
         bits = value.tobytes()
         if bits == _LAST_FINITE[0]:
             return value
-        if math.isfinite(sum(value.ravel().tolist())):
+        if (len(bits[HIGH_BYTES].translate(None, TOP_BYTES)) == 16
+                or math.isfinite(sum(value.ravel().tolist()))):
             _LAST_FINITE[0] = bits
             return value
     return as_float_array(value, what, (4, 4))
@@ -53,6 +55,11 @@ def as_matrix(value: object, what: str = "mvp") -> np.ndarray:
 
 _F32 = np.dtype(np.float32)
 _LAST_FINITE = [b""]
+# A float32 is NaN or infinite only when its top byte (sign and 7 exponent bits) is 0x7F
+# or 0xFF: when no element's is, the 16 are finite without converting them (quicker than
+# the exact check, which only the rare rest, |x| >= 2^127 or not finite, takes).
+HIGH_BYTES = slice(3 if sys.byteorder == "little" else 0, None, 4)
+TOP_BYTES = bytes((0x7F, 0xFF))
 
 
 @functools.lru_cache(maxsize=256)
@@ -85,6 +92,8 @@ class Mesh:
     """A triangle mesh on a context: ``positions`` (N, 4) float32 (w = 1 when given as
     (N, 3)) and ``triangles`` (M, 3) int32 indices into them.  Immutable once made."""
 
+    _owner = None  # the context that made it (set by ctx.mesh)
+
     def __init__(self, positions: object, triangles: object, name: str | None = None) -> None:
         pos = np.asarray(positions)
         if pos.ndim != 2 or pos.shape[1] not in (3, 4):
@@ -104,6 +113,7 @@ class Mesh:
             )
         self.positions = pos
         self.positions.flags.writeable = False
+        self._nv = pos.shape[0]  # n_vertices, as a plain attribute for the draw path
         self.triangles = np.ascontiguousarray(tri, dtype=np.int32)
         self.triangles.flags.writeable = False
         self.id = next(_ids)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from math import isfinite
+
 import numpy as np
 
 from ..raster.draw import clear_buffers, draw_mesh, workspace
-from .context import BaseContext, Query, to_unorm8
-from .mesh import Mesh
+from .context import _CLEAR_DEPTH, BaseContext, Query, to_unorm8
+from .mesh import _LAST_FINITE, HIGH_BYTES, TOP_BYTES, Mesh, as_rgba
 from .state import S_DEPTH_MASK, S_DEPTH_TEST, S_FRONT, S_SCISSOR_ON, S_STENCIL_TEST, ST_WMASK
 
 _NO_MVP = np.eye(4, dtype=np.float32)
@@ -24,31 +26,37 @@ class _Kernel:
     commands below pass arrays made or validated by this package, whose dtype, number of
     dimensions and C layout never vary (readonly-ness and alignment do not change how the
     native code reads them), so the first call goes through the dispatcher, which
-    compiles or loads the kernel, and later calls go straight to its entry point.
+    compiles or loads the kernel, and then rebinds the module global ``name`` (through
+    which the commands call it) to the kernel's entry point: later calls go straight
+    there, with no Python frame in between.
     """
 
-    __slots__ = ("disp", "entry")
+    __slots__ = ("disp", "name")
 
-    def __init__(self, disp) -> None:  # noqa: ANN001 - a numba dispatcher
+    def __init__(self, disp, name: str) -> None:  # noqa: ANN001 - a numba dispatcher
         self.disp = disp
-        self.entry = None
+        self.name = name
 
     def __call__(self, *args):  # noqa: ANN002, ANN204
-        entry = self.entry
-        if entry is not None:
-            return entry(*args)
         out = self.disp(*args)
         sig = tuple(self.disp.typeof_pyval(a) for a in args)
         cres = self.disp.overloads.get(sig)
         if cres is not None:
-            self.entry = cres.entry_point
+            globals()[self.name] = cres.entry_point
         return out
 
 
 # Clear depths (float32-exact Python floats, or None) -> np.float32.
 _F32: dict = {}
-_draw_mesh = _Kernel(draw_mesh)
-_clear_buffers = _Kernel(clear_buffers)
+# Called as module globals: the _Kernel until the first call, then the entry point.
+_draw = _Kernel(draw_mesh, "_draw")
+_clear = _Kernel(clear_buffers, "_clear")
+# draw()'s default color, and what it becomes: RGBA float32 and RGBA8.
+_WHITE = (1, 1, 1, 1)
+_WHITE_RGBA = as_rgba(_WHITE)
+_WHITE_U8 = to_unorm8(_WHITE_RGBA)
+_MAT_F32 = np.dtype(np.float32)
+_SHAPE44 = (4, 4)
 
 
 class SoftContext(BaseContext):
@@ -58,6 +66,8 @@ class SoftContext(BaseContext):
     """
 
     backend = "soft"
+    _query_end_hook = False  # _exec_query works at begin only
+    _counts_ready = True  # a query's count is q._count as soon as it ends
 
     def __init__(self, width: int, height: int, log_queries: bool = False) -> None:
         super().__init__(width, height, log_queries)
@@ -65,6 +75,7 @@ class SoftContext(BaseContext):
         self._stencil = np.zeros((self.height, self.width), dtype=np.uint8)
         self._color = np.zeros((self.height, self.width, 4), dtype=np.uint8)
         self._ws = workspace(64)  # grown to the largest mesh drawn
+        self._ws_n = 64
 
     def batch(self, jobs: int):  # noqa: ANN201 - Batch is imported lazily
         """Start a batch of ``jobs`` independent jobs; see ``softocc.pipeline.batch.Batch``."""
@@ -76,37 +87,106 @@ class SoftContext(BaseContext):
         q = self._condition
         return q is not None and q._count == 0
 
+    def draw(self, mesh: Mesh, mvp: object = None, color: object = _WHITE,
+             colors: object = None) -> None:
+        """Draw ``mesh``'s triangles: clip = mvp @ [x, y, z, 1] (positions are clip
+        coordinates when ``mvp`` is None); flat ``color`` RGBA or per-vertex ``colors``
+        (N, 3|4), interpolated perspective-correctly.  Counts into the active query."""
+        # The per-query hot path, checked inline: a mesh of this context, the default
+        # color, no vertex colors and a float32 (4, 4) C-contiguous matrix whose bits are
+        # those of the last matrix found finite (or that is finite).  Anything else takes
+        # BaseContext.draw, which validates (and raises) as every backend does.
+        if (color is _WHITE and colors is None and type(mesh) is Mesh and mesh._owner is self
+                and type(mvp) is np.ndarray and mvp.dtype is _MAT_F32
+                and mvp.shape == _SHAPE44 and mvp.flags.c_contiguous):
+            bits = mvp.tobytes()
+            if (bits == _LAST_FINITE[0]
+                    or len(bits[HIGH_BYTES].translate(None, TOP_BYTES)) == 16
+                    or isfinite(sum(mvp.ravel().tolist()))):
+                _LAST_FINITE[0] = bits
+                # self._raster(mesh, mvp, _WHITE_U8, None), inline for the common cases.
+                if self._condition is None and self._ws_n >= mesh._nv:
+                    q = self._active
+                    packed = self._state._packed
+                    if packed is None:
+                        packed = self._state.pack()
+                    if q is None:
+                        _draw(mesh.positions, mesh.triangles, mvp, True, _NO_COLORS, False,
+                              _WHITE_U8, packed, self._depth, self._stencil, self._color,
+                              _NO_RECORD, False, _NO_WEIGHTS, False, self._ws)
+                        return
+                    if not (q.record or self.log_queries) and q.weights is None:
+                        q._count += _draw(mesh.positions, mesh.triangles, mvp, True,
+                                          _NO_COLORS, False, _WHITE_U8, packed, self._depth,
+                                          self._stencil, self._color, _NO_RECORD, False,
+                                          _NO_WEIGHTS, False, self._ws)[0]
+                        q.draws += 1
+                        return
+                self._raster(mesh, mvp, _WHITE_U8, None)
+                return
+        BaseContext.draw(self, mesh, mvp, color, colors)
+
     def _exec_draw(self, mesh: Mesh, mvp: np.ndarray | None, rgba: np.ndarray,
                    vcol: np.ndarray | None) -> None:
+        self._raster(mesh, mvp, to_unorm8(rgba), vcol)
+
+    def _raster(self, mesh: Mesh, mvp: np.ndarray | None, rgba8: np.ndarray,
+                vcol: np.ndarray | None) -> None:
         cond = self._condition
         if cond is not None and cond._count == 0:
             return
         q = self._active
         pos = mesh.positions
         ws = self._ws
-        if ws[0].shape[0] < pos.shape[0]:
-            ws = self._ws = workspace(pos.shape[0])
+        if self._ws_n < mesh._nv:
+            ws = self._ws = workspace(mesh._nv)
+            self._ws_n = mesh._nv
+        st = self._state
+        packed = st._packed
+        if packed is None:
+            packed = st.pack()
         if q is None:
-            _draw_mesh(pos, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
-                       _NO_COLORS if vcol is None else vcol, vcol is not None,
-                       to_unorm8(rgba), self._state.pack(), self._depth, self._stencil,
-                       self._color, _NO_RECORD, False, _NO_WEIGHTS, False, ws)
+            _draw(pos, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
+                  _NO_COLORS if vcol is None else vcol, vcol is not None, rgba8, packed,
+                  self._depth, self._stencil, self._color, _NO_RECORD, False, _NO_WEIGHTS,
+                  False, ws)
             return
         rec = q.record
         weighted = q.weights is not None
-        passed, wsum = _draw_mesh(
+        passed, wsum = _draw(
             pos, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
-            _NO_COLORS if vcol is None else vcol, vcol is not None, to_unorm8(rgba),
-            self._state.pack(), self._depth, self._stencil, self._color,
-            q._fragments if rec else _NO_RECORD, rec,
-            q.weights if weighted else _NO_WEIGHTS, weighted, ws,
+            _NO_COLORS if vcol is None else vcol, vcol is not None, rgba8, packed,
+            self._depth, self._stencil, self._color, q._fragments if rec else _NO_RECORD,
+            rec, q.weights if weighted else _NO_WEIGHTS, weighted, ws,
         )
         q._count += passed
-        q._wsum += wsum
+        if weighted:
+            q._wsum += wsum
         if self.log_queries:
             self._note_draw(mesh, int(passed))
         else:
             q.draws += 1
+
+    def clear(self, color: object = None, depth: float | None = None,
+              stencil: int | None = None) -> None:
+        """glClear of the buffers given (all three, to (0,0,0,0), 1.0 and 0, when none is
+        given), honouring the scissor box, color mask, depth mask and stencil write mask."""
+        # The per-query hot path: a depth-only clear to a float already validated (and
+        # converted) once; anything else takes BaseContext.clear, which validates.
+        if color is None and stencil is None and type(depth) is float:
+            z = _F32.get(_CLEAR_DEPTH.get(depth))
+            if z is not None:
+                cond = self._condition
+                state = self._state
+                if (cond is not None and cond._count == 0) or not state.depth_mask:
+                    return
+                if state.scissor is None:
+                    # What clear_buffers does here: every pixel, the value as given (Mesa's
+                    # quad path, with its rounding, is taken only for scissored clears or
+                    # stencil clears under a partial write mask).
+                    self._depth.fill(z)
+                    return
+        BaseContext.clear(self, color, depth, stencil)
 
     def _exec_clear(self, rgba: np.ndarray | None, depth: float | None,
                     stencil: int | None) -> None:
@@ -122,8 +202,11 @@ class SoftContext(BaseContext):
                 z = np.float32(depth or 0.0)
                 if depth and len(_F32) < 4096:  # not zeros: -0.0 == 0.0 as keys
                     _F32[depth] = z
-            _clear_buffers(state.pack(), which, _NO_RGBA if rgba is None else to_unorm8(rgba),
-                           z, stencil or 0, self._depth, self._stencil, self._color)
+            packed = state._packed
+            if packed is None:
+                packed = state.pack()
+            _clear(packed, which, _NO_RGBA if rgba is None else to_unorm8(rgba), z,
+                   stencil or 0, self._depth, self._stencil, self._color)
 
     def _exec_query(self, q: Query, begin: bool) -> None:
         if begin:

@@ -111,6 +111,50 @@ def check_rect(value: object, what: str) -> tuple[int, int, int, int]:
     return x, y, w, h
 
 
+def set_field(state: GLState, name: str, value: object) -> None:
+    """``state.name = value`` (GLState.__setattr__): store, and find the packed vector of
+    the new state among the remembered transitions from the current one."""
+    d = state.__dict__
+    old = d.get("_packed")
+    d[name] = value  # a plain dataclass: the same as object.__setattr__, quicker
+    if name[0] == "_":  # _packed, _pending: the cache itself
+        return
+    if old is None:
+        d["_pending"] = None
+        return
+    # Transitions are recorded only from cached vectors, which live for the whole
+    # process; ``old`` is alive, so a transition keyed by its id starts from it.
+    pending = (id(old), name, value)
+    try:
+        nxt = _TRANSITIONS.get(pending)
+    except TypeError:  # an unhashable value: no shortcut
+        nxt = pending = None
+    d["_packed"] = nxt
+    d["_pending"] = pending if nxt is None and id(old) in _CACHED_IDS else None
+
+
+def flag_setter(name: str):  # noqa: ANN201 - a property setter
+    """The setter of a context's boolean state property ``name`` (depth_test, depth_mask,
+    stencil_test): ``ctx._state.name = bool(value)``, with set_field's work inline (one
+    Python call per set, not two: the plain API toggles depth writes twice per query)."""
+
+    def setter(ctx, value: bool) -> None:  # noqa: ANN001 - a BaseContext
+        v = value if value is True or value is False else bool(value)
+        d = ctx._state.__dict__
+        old = d["_packed"]
+        d[name] = v
+        if old is None:
+            d["_pending"] = None
+            return
+        pending = (id(old), name, v)
+        nxt = _TRANSITIONS.get(pending)
+        d["_packed"] = nxt
+        d["_pending"] = pending if nxt is None and id(old) in _CACHED_IDS else None
+
+    setter.__name__ = name
+    return setter
+
+
 @dataclass
 class StencilFace:
     """Stencil state of one face (glStencilFuncSeparate / glStencilOpSeparate / mask)."""
@@ -172,26 +216,13 @@ class GLState:
             self.viewport = (0, 0, self.width, self.height)
         self.front._parent = self
         self.back._parent = self
-
-    def __setattr__(self, name: str, value: object) -> None:
-        # A change invalidates the packed vector; toggling between states already seen (depth
-        # writes on for occluders, off for the light, per query) follows a remembered
-        # transition between cached vectors instead of packing again.
         d = self.__dict__
-        old = d.get("_packed")
-        d[name] = value  # a plain dataclass: the same as object.__setattr__, quicker
-        if name in ("_packed", "_pending"):
-            return
-        nxt = None
-        pending = None
-        if old is not None and id(old) in _CACHED_IDS:
-            pending = (id(old), name, value)
-            try:
-                nxt = _TRANSITIONS.get(pending)
-            except TypeError:  # an unhashable value: no shortcut
-                pending = None
-        d["_packed"] = nxt
-        d["_pending"] = None if nxt is not None else pending
+        d["_packed"] = d["_pending"] = None
+
+    # A change invalidates the packed vector; toggling between states already seen (depth
+    # writes on for occluders, off for the light, per query) follows a remembered
+    # transition between cached vectors instead of packing again.
+    __setattr__ = set_field
 
     def copy(self) -> GLState:
         """Return an independent copy (the packed-vector cache is shared, never written)."""
