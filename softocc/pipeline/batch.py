@@ -100,10 +100,16 @@ class Batch(BaseContext):
         self.commands.append(("clear", self._state.pack(), rgba, depth, stencil))
 
     def _check_weights(self, weights: object) -> np.ndarray:
+        last = getattr(self, "_last_weights", None)
+        if last is not None and last[0] is weights:
+            return last[1]  # the same array for another query: validated already
         a = np.asarray(weights)
         if a.ndim == 3:
-            return as_float_array(a, "weights", (self.jobs, self.height, self.width))
-        return super()._check_weights(weights)
+            out = as_float_array(a, "weights", (self.jobs, self.height, self.width))
+        else:
+            out = super()._check_weights(weights)
+        self._last_weights = (weights, out)
+        return out
 
     def _begin_query(self, q: Query) -> None:
         self._check_open()

@@ -239,7 +239,7 @@ class SoftContext(BaseContext):
         nv = nt = nc = ne = 0
         nm = 1
         rec_slots: dict[int, int] = {}
-        wimgs, nw = [], 0
+        wimgs, nw, wbase = [], 0, {}
         cmds = []
 
         def state_index(packed: np.ndarray) -> int:
@@ -300,10 +300,14 @@ class SoftContext(BaseContext):
                 if kind == "begin" and q.record:
                     row[2] = rec_slots.setdefault(slot, len(rec_slots))
                 if kind == "begin" and q.weights is not None:
-                    w = q.weights if q.weights.ndim == 3 else q.weights[None]
-                    row[3], row[4] = nw, int(q.weights.ndim == 3)
-                    wimgs.append(w)
-                    nw += w.shape[0]
+                    # Queries sharing one weight array (both of a job's light queries)
+                    # share one copy of it.
+                    if id(q.weights) not in wbase:
+                        w = q.weights if q.weights.ndim == 3 else q.weights[None]
+                        wbase[id(q.weights)] = nw
+                        wimgs.append(w)
+                        nw += w.shape[0]
+                    row[3], row[4] = wbase[id(q.weights)], int(q.weights.ndim == 3)
             else:
                 _, q, slot = cmd
                 row[0] = ex.OP_COND_END if q is None else ex.OP_COND_BEGIN
@@ -328,7 +332,8 @@ class SoftContext(BaseContext):
                 -1, len(self._state.pack())),
             np.array(rgbas, dtype=np.uint8), np.array(zvals, dtype=np.float32),
             cat(enables, (1,), np.uint8), self._depth, self._stencil, self._color,
-            results, frags, cat(wimgs, (1, 1, 1), np.float32), wresults, copy_depth,
+            results, frags, (wimgs[0] if len(wimgs) == 1 and wimgs[0].flags.writeable
+                             else cat(wimgs, (1, 1, 1), np.float32)), wresults, copy_depth,
             copy_stencil,
         )
         return results, {slot: frags[:, k] for slot, k in rec_slots.items()}, wresults

@@ -292,9 +292,12 @@ LANES = 8
 # so weighted queries are never banded.
 BAND_BYTES = 32768
 # Variant codes of raster_triangles: the general loop; the depth-only fast path with the
-# depth function read from the state; 0..7: the fast path for that depth function.
+# depth function read from the state; 0..7: the fast path for that depth function; the
+# depth-only fast path of a weighted query (its pass mask kept per row, then the weights
+# of the passing pixels summed in x order, as the general loop sums them: the same bits).
 GENERAL = -1
 DEPTH_ONLY = 8
+WEIGHTED_DEPTH_ONLY = 24
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -302,8 +305,8 @@ def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
     """The variant of ``raster_triangles`` that runs a chunk under state ``st``: the depth
     function's code for the occlusion-query case (depth test only), else GENERAL."""
     if (st[S_DEPTH_TEST] != 0 and st[S_STENCIL_TEST] == 0 and st[S_COLOR_MASK] == 0
-            and not rec_on and not w_on and fbw >= LANES):
-        return st[S_DEPTH_FUNC]
+            and not rec_on and fbw >= LANES):
+        return WEIGHTED_DEPTH_ONLY if w_on else st[S_DEPTH_FUNC]
     return GENERAL
 
 
@@ -333,6 +336,9 @@ def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
     if v == 6:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
                                 record, rec_on, weights, w_on, spans, 6)
+    if v == WEIGHTED_DEPTH_ONLY:
+        return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
+                                record, rec_on, weights, w_on, spans, WEIGHTED_DEPTH_ONLY)
     if v >= 0:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
                                 record, rec_on, weights, w_on, spans, DEPTH_ONLY)
@@ -379,6 +385,9 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     wsum = 0.0
     if n == 0:
         return count, wsum
+    weighted_fast = variant == WEIGHTED_DEPTH_ONLY
+    # the pass mask of one padded span (weighted fast path only)
+    pmask = np.empty(fbw + LANES if weighted_fast else 1, dtype=np.uint8)
     # Rows of the chunk, and whether its triangles are tall enough to band.
     ylo = isetup[0, I_Y0]
     yhi = isetup[0, I_Y1]
@@ -466,7 +475,13 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                         passed = passed & (x32 >= lo32) & (x32 <= hi32)
                         depth[y, x] = select32(passed & depth_write, z, d)
                         passed_row = np.int32(passed_row + np.int32(passed))
+                        if weighted_fast:  # compile-time constant
+                            pmask[x - xs] = np.uint8(passed)
                     count += passed_row
+                    if weighted_fast:
+                        for x in range(np.uint64(lo), np.uint64(hi + 1)):
+                            if pmask[x - xs]:
+                                wsum += float(weights[y, x])
                 else:
                     # Unsigned pixel indices: no negative-index wrap-around in the loop.
                     for x in range(np.uint64(lo), np.uint64(hi + 1)):

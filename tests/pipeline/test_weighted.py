@@ -126,3 +126,30 @@ def test_weighted_sum_is_logged() -> None:
     with q:
         ctx.draw(mesh)
     assert ctx.query_log[0]["weighted"] == q.weighted == 0.5 * q.result
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), func=st.sampled_from(["<", "<=", ">", "!=", "always"]),
+       write=st.booleans())
+def test_fast_and_general_paths_give_the_same_weighted_bits(seed: int, func: str,
+                                                            write: bool) -> None:
+    """The depth-only fast path keeps a pass mask per span and sums the weights in x
+    order, as the general loop does: a stencil test that always passes (which forces the
+    general loop) must give the same count, the same float sum bit for bit, the same
+    depth."""
+    weights = np.random.default_rng(seed).random((H, W)).astype(np.float32)
+    out = []
+    for stencil in (False, True):
+        ctx = softocc.create_context(W, H)
+        ctx.depth_test = True
+        ctx.depth_func = func
+        ctx.depth_mask = write
+        ctx.stencil_test = stencil
+        ctx.stencil_func("always", 0)
+        mesh = _scene(ctx, seed)
+        q = ctx.query(weights=weights)
+        with q:
+            ctx.draw(mesh)
+            ctx.draw(mesh)
+        out.append((q.result, q.weighted, ctx.read_depth().tobytes()))
+    assert out[0] == out[1]
