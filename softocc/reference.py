@@ -8,7 +8,8 @@ standard error (the reference's own noise):
 - ``visibility``: the area-uniform unoccluded fraction of the light seen from the vertex
   (the light's front side, over the vertex's upper hemisphere);
 - ``irradiance``: E = L * integral of V cos(theta_receiver) cos(theta_light) / r^2 dA over
-  the light, in the scene's radiance units times steradians (times the light's color).
+  the light, in the scene's radiance units times steradians (times the light's color);
+  a spot light (angle < 180) emits only within its cone around each sample's normal.
 """
 
 from __future__ import annotations
@@ -104,6 +105,9 @@ def reference(scene, points: np.ndarray, normals: np.ndarray, samples: int = 256
         elif light.kind == "omni":
             cos_l = np.maximum(cos_l, 0.0)
         front = (cos_r > 0) & (cos_l > 0)
+        if light.angle < 180.0:
+            # A spot emits only into its cone: per light sample, around its normal.
+            front &= cos_l >= np.cos(np.radians(light.angle) / 2)
         seen = front.copy()
         if any_occluder and front.any():
             ci, si = np.nonzero(front)

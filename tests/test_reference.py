@@ -81,3 +81,18 @@ def test_threads_and_chunks_do_not_change_the_reference():
     np.testing.assert_array_equal(one.visibility, two.visibility)
     np.testing.assert_array_equal(one.irradiance, two.irradiance)
     assert one.visibility.min() < 0.5 < one.visibility.max()  # shadowed and lit vertices
+
+
+def test_spot_light_emits_only_into_its_cone():
+    """A 60-degree spot 2 above the floor: a vertex straight below gets Lambert's full
+    irradiance, one 45 degrees off its axis none (every light sample's cone misses it)."""
+    light = quad_light("spot", size=(0.2, 0.2), center=(0.0, 0.0, 2.0), kind="spot",
+                       angle=60.0)
+    scn = scene([plane("floor", (8, 8))], [light])
+    pts = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    nrm = np.tile([0.0, 0.0, 1.0], (2, 1))
+    ref = reference(scn, pts, nrm, samples=1024, passes=2)
+    exact = polygon_irradiance(pts[:1], nrm[:1], light.positions, light.triangles,
+                               light.intensity)[0]
+    assert ref.irradiance[0, 0, 0] == pytest.approx(exact, rel=1e-3)
+    assert ref.irradiance[1, 0, 0] == 0.0 and ref.visibility[1, 0] == 0.0
