@@ -76,21 +76,80 @@ def fit_frusta(eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray,
     boxes given by their ``corners`` (J, 8, 3): near plane at ``near`` (J,), far plane at
     twice the farthest corner's depth.  Returns (mvp (J, 4, 4) float64, half_tan (J,), clamped
     (J,) bool) where ``clamped`` marks frusta that could not contain the whole box (a corner
-    at or behind the near plane, or wider than ``max_half_tan``)."""
-    forward = _normalize(targets - eyes)
-    view = look_at(eyes, forward)
-    local = np.einsum("jab,jkb->jka", view[:, :3, :3], corners) + view[:, None, :3, 3]
-    depth = -local[..., 2]
-    ok = depth > near[:, None] * 1.0001
-    safe = np.where(ok, depth, np.inf)
-    spread = np.max(np.maximum(np.abs(local[..., 0]), np.abs(local[..., 1])) / safe, axis=1)
-    half_tan = spread * (1.0 + 1e-3) + 1e-9
-    clamped = ~ok.all(axis=1) | (half_tan > max_half_tan)
-    half_tan = np.where(clamped, max_half_tan, half_tan)
-    # The far plane well behind the light: depth just in front of it is then resolved
-    # finely in float32 (a far plane at the light squeezes its depths against 1.0).
-    far = np.max(depth, axis=1) * 2.0 + near
-    return perspective(half_tan, near, far) @ view, half_tan, clamped
+    at or behind the near plane, or wider than ``max_half_tan``).  The view is
+    ``look_at(eye, normalize(target - eye))`` and the projection ``perspective(half_tan,
+    near, far)``, computed per job in compiled code (thousands of jobs per scene)."""
+    J = len(eyes)
+    mvp = np.empty((J, 4, 4))
+    half_tan = np.empty(J)
+    clamped = np.empty(J, dtype=np.bool_)
+    _fit_frusta(np.ascontiguousarray(eyes, dtype=np.float64),
+                np.ascontiguousarray(targets, dtype=np.float64),
+                np.ascontiguousarray(corners, dtype=np.float64),
+                np.ascontiguousarray(np.broadcast_to(near, (J,)), dtype=np.float64),
+                float(max_half_tan), mvp, half_tan, clamped)
+    return mvp, half_tan, clamped
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _unit(x: float, y: float, z: float) -> tuple:
+    n = np.sqrt(x * x + y * y + z * z)
+    if n > 0:
+        return x / n, y / n, z / n
+    return x, y, z
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _fit_frusta(eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray, near: np.ndarray,
+                max_half_tan: float, mvp: np.ndarray, half_tan: np.ndarray,
+                clamped: np.ndarray) -> None:
+    for j in nb.prange(eyes.shape[0]):
+        ex, ey, ez = eyes[j, 0], eyes[j, 1], eyes[j, 2]
+        fx, fy, fz = _unit(targets[j, 0] - ex, targets[j, 1] - ey, targets[j, 2] - ez)
+        # robust_up: the world axis least aligned with f (first of ties), made orthogonal
+        ax, ay, az = abs(fx), abs(fy), abs(fz)
+        k = 0 if ax <= ay and ax <= az else (1 if ay <= az else 2)
+        a0, a1, a2 = (1.0, 0.0, 0.0) if k == 0 else ((0.0, 1.0, 0.0) if k == 1
+                                                    else (0.0, 0.0, 1.0))
+        sx, sy, sz = _unit(fy * a2 - fz * a1, fz * a0 - fx * a2, fx * a1 - fy * a0)
+        ux, uy, uz = sy * fz - sz * fy, sz * fx - sx * fz, sx * fy - sy * fx
+        # look_at: s = normalize(f x u), u = s x f; rows s, u, -f
+        sx, sy, sz = _unit(fy * uz - fz * uy, fz * ux - fx * uz, fx * uy - fy * ux)
+        ux, uy, uz = sy * fz - sz * fy, sz * fx - sx * fz, sx * fy - sy * fx
+        tx = -(sx * ex + sy * ey + sz * ez)
+        ty = -(ux * ex + uy * ey + uz * ez)
+        tz = fx * ex + fy * ey + fz * ez
+        n = near[j]
+        spread = 0.0
+        ok = True
+        far = -np.inf
+        for c in range(corners.shape[1]):
+            px, py, pz = corners[j, c, 0], corners[j, c, 1], corners[j, c, 2]
+            lx = sx * px + sy * py + sz * pz + tx
+            ly = ux * px + uy * py + uz * pz + ty
+            d = -(-fx * px - fy * py - fz * pz + tz)
+            far = max(far, d)
+            if d > n * 1.0001:
+                spread = max(spread, max(abs(lx), abs(ly)) / d)
+            else:
+                ok = False
+        t = spread * (1.0 + 1e-3) + 1e-9
+        cl = (not ok) or t > max_half_tan
+        if cl:
+            t = max_half_tan
+        # The far plane well behind the light: depth just in front of it is then resolved
+        # finely in float32 (a far plane at the light squeezes its depths against 1.0).
+        f = far * 2.0 + n
+        half_tan[j] = t
+        clamped[j] = cl
+        p00 = 1.0 / t
+        p22 = (f + n) / (n - f)
+        p23 = 2.0 * f * n / (n - f)
+        m = mvp[j]
+        m[0, 0], m[0, 1], m[0, 2], m[0, 3] = p00 * sx, p00 * sy, p00 * sz, p00 * tx
+        m[1, 0], m[1, 1], m[1, 2], m[1, 3] = p00 * ux, p00 * uy, p00 * uz, p00 * ty
+        m[2, 0], m[2, 1], m[2, 2], m[2, 3] = -p22 * fx, -p22 * fy, -p22 * fz, p22 * tz + p23
+        m[3, 0], m[3, 1], m[3, 2], m[3, 3] = fx, fy, fz, -tz
 
 
 def clusters(positions: np.ndarray, triangles: np.ndarray,
@@ -101,6 +160,9 @@ def clusters(positions: np.ndarray, triangles: np.ndarray,
     frustum can skip whole clusters of a large mesh before any triangle setup."""
     positions = np.asarray(positions, dtype=np.float64)
     triangles = np.asarray(triangles)
+    if len(triangles) <= max_triangles:  # one cluster: the mesh as it is
+        return [(positions, triangles.astype(np.int32),
+                 np.array([positions.min(axis=0), positions.max(axis=0)]))]
     centroids = positions[triangles].mean(axis=1)
     out = []
     stack = [np.arange(len(triangles))]

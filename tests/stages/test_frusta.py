@@ -128,3 +128,55 @@ def test_boxes_in_frusta_is_conservative_and_culls_by_one_plane():
     ])
     np.testing.assert_array_equal(frusta.boxes_in_frusta(mvp, boxes)[0],
                                   [True, False, False, False, True, False])
+
+
+def _fit_frusta_numpy(eyes, targets, corners, near, max_half_tan):
+    """The vectorised numpy formulation (the compiled kernel's reference)."""
+    f = targets - eyes
+    f = f / np.linalg.norm(f, axis=1, keepdims=True)
+    view = frusta.look_at(eyes, f)
+    local = np.einsum("jab,jkb->jka", view[:, :3, :3], corners) + view[:, None, :3, 3]
+    depth = -local[..., 2]
+    ok = depth > near[:, None] * 1.0001
+    spread = np.max(np.maximum(np.abs(local[..., 0]), np.abs(local[..., 1]))
+                    / np.where(ok, depth, np.inf), axis=1)
+    half_tan = spread * (1.0 + 1e-3) + 1e-9
+    clamped = ~ok.all(axis=1) | (half_tan > max_half_tan)
+    half_tan = np.where(clamped, max_half_tan, half_tan)
+    far = np.max(depth, axis=1) * 2.0 + near
+    return frusta.perspective(half_tan, near, far) @ view, half_tan, clamped
+
+
+def test_compiled_fit_frusta_matches_the_numpy_formulation():
+    rng = np.random.default_rng(9)
+    J = 500
+    eyes = rng.normal(size=(J, 3))
+    targets = eyes + rng.normal(size=(J, 3)) * rng.choice([1e-3, 1.0, 50.0], (J, 1))
+    targets[:20] = eyes[:20] + [0.0, 0.0, 1.0]  # axis-aligned: robust_up's ties
+    corners = targets[:, None] + rng.uniform(-0.5, 0.5, (J, 8, 3))
+    near = rng.uniform(1e-4, 0.1, J)
+    got = frusta.fit_frusta(eyes, targets, corners, near, 20.0)
+    want = _fit_frusta_numpy(eyes, targets, corners, near, 20.0)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-12)
+    np.testing.assert_array_equal(got[2], want[2])
+    assert got[2].any() and not got[2].all()
+
+
+def test_clusters_partition_the_mesh():
+    """Every triangle lands in exactly one cluster of at most max_triangles, re-indexed
+    onto its own vertices, inside its cluster's bounds; a small mesh is one cluster, as is."""
+    rng = np.random.default_rng(2)
+    pos = rng.uniform(-5, 5, (600, 3))
+    tris = rng.integers(0, 600, (1000, 3))
+    parts = frusta.clusters(pos, tris, 64)
+    assert all(len(t) <= 64 for _, t, _ in parts) and sum(len(t) for _, t, _ in parts) == 1000
+    got = sorted(map(tuple, np.concatenate([np.sort(p[t].reshape(-1, 9), axis=1)
+                                            for p, t, _ in parts])))
+    want = sorted(map(tuple, np.sort(pos[tris].reshape(-1, 9), axis=1)))
+    assert got == want
+    for p, t, b in parts:
+        assert (p[t] >= b[0] - 1e-12).all() and (p[t] <= b[1] + 1e-12).all()
+    (one,) = frusta.clusters(pos, tris[:50], 64)
+    np.testing.assert_array_equal(one[1], tris[:50])
+    np.testing.assert_array_equal(one[2], [pos.min(axis=0), pos.max(axis=0)])
