@@ -97,7 +97,12 @@ def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray
     bool: used by a surviving face, object_vertices: per object (N_k,) row in the result)."""
     rows = np.concatenate([np.hstack([o.positions, o.normals]) for o in objects]) \
         if objects else np.zeros((0, 6))
-    uniq, inverse = np.unique(rows, axis=0, return_inverse=True)
+    # Unique rows by their bytes (several times quicker than np.unique(axis=0)); + 0.0
+    # turns -0.0 into 0.0 first, so equal values are equal bytes.
+    rows = np.ascontiguousarray(rows, dtype=np.float64) + 0.0
+    _, first, inverse = np.unique(rows.view(np.dtype((np.void, 48))).ravel(),
+                                  return_index=True, return_inverse=True)
+    uniq = rows[first]
     inverse = inverse.reshape(-1)
     sampled = np.zeros(len(uniq), dtype=bool)
     per_object = []
