@@ -6,7 +6,8 @@ from math import isfinite
 
 import numpy as np
 
-from ..raster.draw import clear_buffers, draw_mesh, workspace
+from ..raster import draw as _rd
+from ..raster.draw import clear_buffers, clear_depth_bound, draw_bound, workspace
 from .context import _CLEAR_DEPTH, BaseContext, Query, to_unorm8
 from .mesh import _LAST_FINITE, HIGH_BYTES, TOP_BYTES, Mesh, as_rgba
 from .state import S_DEPTH_MASK, S_DEPTH_TEST, S_FRONT, S_SCISSOR_ON, S_STENCIL_TEST, ST_WMASK
@@ -49,7 +50,8 @@ class _Kernel:
 # Clear depths (float32-exact Python floats, or None) -> np.float32.
 _F32: dict = {}
 # Called as module globals: the _Kernel until the first call, then the entry point.
-_draw = _Kernel(draw_mesh, "_draw")
+_draw_bound = _Kernel(draw_bound, "_draw_bound")
+_clear_depth = _Kernel(clear_depth_bound, "_clear_depth")
 _clear = _Kernel(clear_buffers, "_clear")
 # draw()'s default color, and what it becomes: RGBA float32 and RGBA8.
 _WHITE = (1, 1, 1, 1)
@@ -76,6 +78,25 @@ class SoftContext(BaseContext):
         self._color = np.zeros((self.height, self.width, 4), dtype=np.uint8)
         self._ws = workspace(64)  # grown to the largest mesh drawn
         self._ws_n = 64
+        self._bind()
+
+    def _bind(self) -> None:
+        """The address vector of draw_bound (raster.draw.FB_DEPTH) for the common draw (an
+        mvp, the flat color, no record, no weights): this context's buffers, workspace,
+        the placeholders.  The arrays are kept in ``_fb_keep``: alive, and never replaced
+        without binding again."""
+        keep = (self._depth, self._stencil, self._color, *self._ws, _NO_COLORS, _WHITE_U8,
+                _NO_RECORD, _NO_WEIGHTS)
+        fb = np.zeros(_rd.NFB, dtype=np.int64)
+        fb[:_rd.FB_H] = [a.ctypes.data for a in keep[:_rd.FB_H]]
+        fb[_rd.FB_H], fb[_rd.FB_W], fb[_rd.FB_WS_N] = self.height, self.width, self._ws_n
+        fb[_rd.FB_HAS_MVP] = 1
+        fb[_rd.FB_VCOL], fb[_rd.FB_VCOL_N] = _NO_COLORS.ctypes.data, 1
+        fb[_rd.FB_RGBA] = _WHITE_U8.ctypes.data
+        fb[_rd.FB_RECORD] = _NO_RECORD.ctypes.data
+        fb[_rd.FB_WEIGHTS] = _NO_WEIGHTS.ctypes.data
+        self._fb = fb
+        self._fb_keep = keep
 
     def batch(self, jobs: int):  # noqa: ANN201 - Batch is imported lazily
         """Start a batch of ``jobs`` independent jobs; see ``softocc.pipeline.batch.Batch``."""
@@ -111,15 +132,11 @@ class SoftContext(BaseContext):
                     if packed is None:
                         packed = self._state.pack()
                     if q is None:
-                        _draw(mesh.positions, mesh.triangles, mvp, True, _NO_COLORS, False,
-                              _WHITE_U8, packed, self._depth, self._stencil, self._color,
-                              _NO_RECORD, False, _NO_WEIGHTS, False, self._ws)
+                        _draw_bound(mesh.positions, mesh.triangles, mvp, packed, self._fb)
                         return
                     if not (q.record or self.log_queries) and q.weights is None:
-                        q._count += _draw(mesh.positions, mesh.triangles, mvp, True,
-                                          _NO_COLORS, False, _WHITE_U8, packed, self._depth,
-                                          self._stencil, self._color, _NO_RECORD, False,
-                                          _NO_WEIGHTS, False, self._ws)[0]
+                        q._count += _draw_bound(mesh.positions, mesh.triangles, mvp, packed,
+                                                self._fb)[0]
                         q.draws += 1
                         return
                 self._raster(mesh, mvp, _WHITE_U8, None)
@@ -137,28 +154,38 @@ class SoftContext(BaseContext):
             return
         q = self._active
         pos = mesh.positions
-        ws = self._ws
         if self._ws_n < mesh._nv:
-            ws = self._ws = workspace(mesh._nv)
+            self._ws = workspace(mesh._nv)
             self._ws_n = mesh._nv
+            self._bind()
         st = self._state
         packed = st._packed
         if packed is None:
             packed = st.pack()
+        # draw_bound's arguments beyond the common draw's, in a copy of the bound vector
+        # (the arrays named stay alive in this frame for the call).
+        fb = self._fb.copy()
+        fb[_rd.FB_HAS_MVP] = mvp is not None
+        rgba8 = np.ascontiguousarray(rgba8, dtype=np.uint8)
+        fb[_rd.FB_RGBA] = rgba8.ctypes.data
+        if vcol is not None:
+            vcol = np.ascontiguousarray(vcol, dtype=np.float32)
+            fb[_rd.FB_INTERP], fb[_rd.FB_VCOL], fb[_rd.FB_VCOL_N] = 1, vcol.ctypes.data, len(vcol)
+        mvp = _NO_MVP if mvp is None else mvp
         if q is None:
-            _draw(pos, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
-                  _NO_COLORS if vcol is None else vcol, vcol is not None, rgba8, packed,
-                  self._depth, self._stencil, self._color, _NO_RECORD, False, _NO_WEIGHTS,
-                  False, ws)
+            _draw_bound(pos, mesh.triangles, mvp, packed, fb)
             return
         rec = q.record
         weighted = q.weights is not None
-        passed, wsum = _draw(
-            pos, mesh.triangles, _NO_MVP if mvp is None else mvp, mvp is not None,
-            _NO_COLORS if vcol is None else vcol, vcol is not None, rgba8, packed,
-            self._depth, self._stencil, self._color, q._fragments if rec else _NO_RECORD,
-            rec, q.weights if weighted else _NO_WEIGHTS, weighted, ws,
-        )
+        record = weights = None
+        if rec:
+            record = q._fragments
+            fb[_rd.FB_REC_ON], fb[_rd.FB_RECORD] = 1, record.ctypes.data
+        if weighted:
+            weights = np.ascontiguousarray(q.weights, dtype=np.float32)
+            fb[_rd.FB_W_ON], fb[_rd.FB_WEIGHTS] = 1, weights.ctypes.data
+        passed, wsum = _draw_bound(pos, mesh.triangles, mvp, packed, fb)
+        del record, weights, rgba8, vcol  # alive until here
         q._count += passed
         if weighted:
             q._wsum += wsum
@@ -184,7 +211,7 @@ class SoftContext(BaseContext):
                     # What clear_buffers does here: every pixel, the value as given (Mesa's
                     # quad path, with its rounding, is taken only for scissored clears or
                     # stencil clears under a partial write mask).
-                    self._depth.fill(z)
+                    _clear_depth(self._fb, z)
                     return
         BaseContext.clear(self, color, depth, stencil)
 
@@ -207,6 +234,31 @@ class SoftContext(BaseContext):
                 packed = state.pack()
             _clear(packed, which, _NO_RGBA if rgba is None else to_unorm8(rgba), z,
                    stencil or 0, self._depth, self._stencil, self._color)
+
+    def _begin_query(self, q: Query) -> None:
+        # BaseContext._begin_query and _exec_query in one call when nothing is wrong;
+        # BaseContext's raises the GL errors otherwise.
+        if (q._owner is not self or self._active is not None or q.status == "active"
+                or self._condition is q):
+            BaseContext._begin_query(self, q)
+            return
+        q.status = "active"
+        q.draws = 0
+        q._log_draws = []
+        self._active = q
+        q._count = 0
+        q._wsum = 0.0
+        if q.record:
+            q._fragments = np.zeros((self.height, self.width), dtype=np.uint32)
+
+    def _end_query(self, q: Query) -> None:
+        # BaseContext._end_query when q is the active query and nothing is logged (this
+        # backend has no end hook); BaseContext's raises the GL errors otherwise.
+        if self._active is q and not self.log_queries:
+            self._active = None
+            q.status = "ended"
+            return
+        BaseContext._end_query(self, q)
 
     def _exec_query(self, q: Query, begin: bool) -> None:
         if begin:

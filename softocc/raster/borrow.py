@@ -33,3 +33,18 @@ def _borrow(typingctx, a):  # noqa: ANN001, ANN202 - numba intrinsic signature
 
 # Called from kernels only (an intrinsic is expanded in place: no call, no counting).
 borrow = _borrow
+
+
+@intrinsic
+def address_ptr(typingctx, addr):  # noqa: ANN001, ANN202 - numba intrinsic signature
+    """The int64 address ``addr`` as a void pointer, for ``numba.carray`` views of arrays
+    whose addresses a caller packed into an int64 vector (unowned, as borrowed views are:
+    the caller keeps the arrays alive for the whole call)."""
+    if not isinstance(addr, types.Integer):
+        return None
+    sig = types.voidptr(addr)
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return sig, codegen

@@ -21,7 +21,7 @@ from ..pipeline.state import (
     S_VP,
     ST_WMASK,
 )
-from .borrow import borrow
+from .borrow import address_ptr, borrow
 from .clip import MAX_POLY, NATTR, ORIGINAL, clip_polygon
 from .fragment import F_CP, F_QP, NFSETUP
 from .setup import (
@@ -197,6 +197,58 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
         count += c
         wsum += s
     return count, wsum
+
+
+# The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
+# addresses of depth, stencil, color and the workspace's 8 arrays, then the sizes, then a
+# draw's arguments beyond its mesh, matrix and state (addresses and flags).
+FB_DEPTH, FB_STENCIL, FB_COLOR = 0, 1, 2
+FB_WS = 3  # 3..10
+FB_H, FB_W, FB_WS_N = 11, 12, 13
+FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 14, 15, 16, 17, 18
+FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 19, 20, 21, 22
+NFB = 23
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarray,
+               fb: np.ndarray) -> tuple:
+    """``draw_mesh`` on the arrays whose addresses ``fb`` holds (see ``FB_DEPTH``): five
+    arrays for the native entry point to unbox instead of seventeen, and one compiled
+    caller of ``draw_mesh`` for every draw of a context.  ``fb``'s vertex colors
+    (FB_VCOL_N, 4) float32, RGBA8 color, record and weights (H, W when on, else 1, 1) are
+    draw_mesh's arguments.  The caller keeps every array ``fb`` names alive for the call
+    (and its workspace big enough for ``pos``)."""
+    h, w, n = fb[FB_H], fb[FB_W], fb[FB_WS_N]
+    f32, i32, i64, f64 = np.float32, np.int32, np.int64, np.float64
+    depth = nb.carray(address_ptr(fb[FB_DEPTH]), (h, w), f32)
+    stencil = nb.carray(address_ptr(fb[FB_STENCIL]), (h, w), np.uint8)
+    color = nb.carray(address_ptr(fb[FB_COLOR]), (h, w, 4), np.uint8)
+    ws = (nb.carray(address_ptr(fb[FB_WS]), (n, 4), f32),
+          nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
+          nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + MAX_POLY), f64),
+          nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
+          nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
+          nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
+          nb.carray(address_ptr(fb[FB_WS + 6]), (CHUNK, NFSETUP), f64),
+          nb.carray(address_ptr(fb[FB_WS + 7]), (SPAN_ROWS, 4), i64))
+    rec_on = fb[FB_REC_ON] != 0
+    w_on = fb[FB_W_ON] != 0
+    vcol = nb.carray(address_ptr(fb[FB_VCOL]), (fb[FB_VCOL_N], 4), f32)
+    rgba = nb.carray(address_ptr(fb[FB_RGBA]), (4,), np.uint8)
+    record = nb.carray(address_ptr(fb[FB_RECORD]), (h, w) if rec_on else (1, 1), np.uint32)
+    weights = nb.carray(address_ptr(fb[FB_WEIGHTS]), (h, w) if w_on else (1, 1), f32)
+    return draw_mesh(pos, tris, mvp, fb[FB_HAS_MVP] != 0, vcol, fb[FB_INTERP] != 0, rgba,
+                     st, depth, stencil, color, record, rec_on, weights, w_on, ws)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def clear_depth_bound(fb: np.ndarray, zval: np.float32) -> None:
+    """``clear_buffers`` of depth alone with no scissor box on the depth buffer whose
+    address ``fb`` holds: every pixel to ``zval``, as given (one array to unbox)."""
+    depth = nb.carray(address_ptr(fb[FB_DEPTH]), (fb[FB_H] * fb[FB_W],), np.float32)
+    for i in range(depth.shape[0]):
+        depth[i] = zval
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
