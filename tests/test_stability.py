@@ -38,7 +38,7 @@ W32 = {"label": "hq R=32 weighted", "method": "hq", "resolution": 32, "estimator
 AUTO = {"label": "hq auto", "method": "hq", "resolution": "auto", "tolerance": 1e-2}
 RATIO = [HQ8, HQ32, LQ, LQ5]
 ALL = st.available_configs([*RATIO, W32, AUTO])
-HAVE_WEIGHTED = W32 in ALL
+assert W32 in ALL and AUTO in ALL  # every configuration is one sample() accepts
 HAVE_AUTO = AUTO in ALL
 
 
@@ -135,7 +135,6 @@ def test_cone_lq5_falls_back_to_hq_between_its_cameras(cone):
     assert r.error.max() < 1e-9
 
 
-@pytest.mark.skipif(not HAVE_WEIGHTED, reason="sample() has no estimator='weighted' yet")
 def test_cone_weighted_estimator_error_bounded_at_r32(cone):
     r = run(cone, W32)
     assert r.error.max() < 0.06 and r.missed.max() == 0  # measured 0.035
@@ -252,7 +251,7 @@ def test_sub_pixel_light_counts_are_zero_or_one_for_lq_and_full_for_hq():
 
 def test_scene_scale_changes_nothing():
     sw = st.scale_sweep([1e-3, 1.0, 1e4], 1)
-    for c in [HQ8, *([W32] if HAVE_WEIGHTED else [])]:
+    for c in [HQ8, W32]:
         r = run(sw, c)
         rel = r.E[:, 0] / np.array([case.truth[0] for case in sw.cases])
         assert np.allclose(rel, rel[1], rtol=1e-5, atol=0), c["label"]
