@@ -485,17 +485,23 @@ def auto_resolution(e_job: np.ndarray, tolerance: float, estimator: str) -> np.n
     covers.  With per-job error e_j k R_j^-p and cost R_j^2, the cheapest R_j meeting the
     mean error sum_j e_j k R_j^-p = tolerance sum_j e_j is R_j = c e_j^(1 / (p + 2)):
     bright, near lights get pixels, dim and distant ones few.  Rounded to the nearest
-    level in log2."""
+    level in log2, then c grows in quarter octaves until the rounded levels meet the
+    modelled tolerance too (or every job has the largest level)."""
     k, p = AUTO_MODEL[estimator]
     e = np.maximum(np.asarray(e_job, dtype=np.float64), 0.0)
     if not len(e) or e.sum() <= 0:
         return np.full(len(e), AUTO_LEVELS[0])
     share = e ** (1.0 / (p + 2.0))
     c = (k * np.sum(e ** (2.0 / (p + 2.0))) / (tolerance * e.sum())) ** (1.0 / p)
-    R = c * share
-    levels = np.log2(AUTO_LEVELS)
-    idx = np.clip(np.rint(np.log2(np.maximum(R, 1e-300))) - levels[0], 0, len(levels) - 1)
-    return np.asarray(AUTO_LEVELS)[idx.astype(int)]
+    levels = np.asarray(AUTO_LEVELS)
+    lo = np.log2(levels[0])
+    while True:
+        idx = np.clip(np.rint(np.log2(np.maximum(c * share, 1e-300)) - lo), 0, len(levels) - 1)
+        R = levels[idx.astype(int)]
+        if (np.sum(e * k * R ** -p) <= tolerance * e.sum() * (1 + 1e-12)
+                or (R == levels[-1]).all()):
+            return R
+        c *= 2.0 ** 0.25
 
 
 def _same_mesh(a, b) -> bool:  # noqa: ANN001 - scene objects or lights

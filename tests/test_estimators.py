@@ -61,10 +61,9 @@ def test_auto_resolution_model() -> None:
     k, p = AUTO_MODEL["weighted_ratio"]
     e = np.full(50, 2.0)
     for tol in (3e-3, 1e-3, 3e-4):
+        # Equal jobs: the smallest level whose modelled error k R^-p meets the tolerance.
         R = auto_resolution(e, tol, "weighted_ratio")
-        want = (k / tol) ** (1 / p)
-        assert set(R) == {AUTO_LEVELS[int(np.argmin(np.abs(np.log2(AUTO_LEVELS)
-                                                           - np.log2(want))))]}
+        assert set(R) == {min(lv for lv in AUTO_LEVELS if k * lv ** -p <= tol)}
     rng = np.random.default_rng(0)
     e = rng.lognormal(0, 1.5, 300)
     R = auto_resolution(e, 1e-3, "ratio")
@@ -72,6 +71,9 @@ def test_auto_resolution_model() -> None:
     assert (np.diff(R[order]) >= 0).all() and R[order[-1]] > R[order[0]]
     assert set(R) <= set(AUTO_LEVELS)
     assert (auto_resolution(e, 3e-4, "ratio") >= R).all()
+    # The rounded levels meet the modelled mean error.
+    kr, pr = AUTO_MODEL["ratio"]
+    assert np.sum(e * kr * R ** -pr) <= 1e-3 * e.sum() * (1 + 1e-9)
     assert list(auto_resolution(np.zeros(3), 1e-3, "ratio")) == [AUTO_LEVELS[0]] * 3
 
 
