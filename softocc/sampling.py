@@ -440,12 +440,14 @@ class _Runner:
                     e_job += on * self.e_un[p.vertex, light]
             res = auto_resolution(e_job, self.tolerance, self.estimator)
             # No occluder reaches the frustum: visibility 1 without drawing anything.
-            free = ~(boxes_in_frusta(p.mvps, self.occ_bounds, planes).any(axis=1)
-                     if len(self.occ_bounds) else np.zeros(J, dtype=bool))
+            inside = (boxes_in_frusta(p.mvps, self.occ_bounds, planes)
+                      if len(self.occ_bounds) else np.zeros((J, 0), dtype=bool))
+            free = ~inside.any(axis=1)
             res[free] = 0
             self.run["queries known without drawing"] += 2 * G * int(free.sum())
         else:
             res = np.full(J, self.resolution)
+            inside = None  # run_pass culls chunk by chunk
         occ, unocc = np.zeros((J, G), np.int64), np.zeros((J, G), np.int64)
         w_occ, w_unocc = np.zeros((J, G)), np.zeros((J, G))
         for R in np.unique(res[res > 0]):
@@ -455,7 +457,8 @@ class _Runner:
             r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
                             self.tick, self.rec.normals[sub.vertex]
                             if self.estimator != "ratio" else None, planes[sel],
-                            self.origin, (horizon, models[sel], straddle[sel]))
+                            self.origin, (horizon, models[sel], straddle[sel]),
+                            None if inside is None else inside[sel])
             occ[sel], unocc[sel] = r.occluded, r.unoccluded
             if r.w_occluded is not None:
                 w_occ[sel], w_unocc[sel] = r.w_occluded, r.w_unoccluded

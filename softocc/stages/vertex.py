@@ -100,7 +100,8 @@ def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int) -> np.nda
 def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,  # noqa: ANN001
              chunk: int = 8192, progress=None,  # noqa: ANN001 - a callable or None
              normals: np.ndarray | None = None, planes: np.ndarray | None = None,
-             origin: np.ndarray | None = None, horizon: tuple | None = None) -> PassResult:
+             origin: np.ndarray | None = None, horizon: tuple | None = None,
+             inside: np.ndarray | None = None) -> PassResult:
     """Run a pass's jobs in batches of ``chunk`` on ``ctx`` (meshes made on it); returns
     the counts per job and query group.  With receiver ``normals`` (J, 3) the light
     queries are weighted by ``form_factor_weights`` (the R x R viewport is ctx's size).
@@ -112,7 +113,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     (J, 4, 4) model matrices, (J,) bool): drawn into depth before both light queries of
     the jobs marked, it hides the part of a light below the receiver's plane from both
     counts alike (that part gives no irradiance; without it only the occluded count would
-    lose it, behind the receiver's own surface)."""
+    lose it, behind the receiver's own surface).  ``inside`` (J, K) bool: the occluder cull
+    (``boxes_in_frusta`` with ``planes``) when the caller has it already."""
     J = len(p.vertex)
     G = len(p.groups)
     occluded = np.zeros((J, G), dtype=np.int64)
@@ -135,10 +137,13 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         wts = (form_factor_weights(np.ascontiguousarray(p.mvps[j0:j1]),
                                    np.ascontiguousarray(normals[j0:j1], dtype=np.float64),
                                    ctx.width) if weighted else None)
-        enabled = (boxes_in_frusta(p.mvps[j0:j1], occ_bounds,
-                                   None if planes is None else planes[j0:j1])
-                   if len(occluders)
-                   else np.zeros((j1 - j0, 0), dtype=bool))
+        if inside is not None:
+            enabled = inside[j0:j1]
+        elif len(occluders):
+            enabled = boxes_in_frusta(p.mvps[j0:j1], occ_bounds,
+                                      None if planes is None else planes[j0:j1])
+        else:
+            enabled = np.zeros((j1 - j0, 0), dtype=bool)
         # A job whose frustum no occluder enters needs no second query: the occluded count
         # is the unoccluded one (the same light, the same cleared depth).
         occluded_job = enabled.any(axis=1)
