@@ -54,7 +54,7 @@ def workspace(n_vertices: int) -> tuple:
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((CHUNK, NISETUP), dtype=np.int64),
             np.empty((CHUNK, NFSETUP), dtype=np.float64),
-            np.empty((SPAN_ROWS, 4), dtype=np.int64))
+            np.empty((SPAN_ROWS, 2), dtype=np.int64))
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -120,7 +120,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
         codes = np.empty(n, dtype=np.int32)
         win = np.empty((NWIN, n + MAX_POLY), dtype=np.float64)
     vertex_stage(pos, mvp, has_mvp, hw, hh, cx, cy, clip, codes, win)
-    spans = ws[7] if ws[7].shape[0] >= fbh else np.empty((fbh, 4), dtype=np.int64)
+    spans = ws[7] if ws[7].shape[0] >= fbh else np.empty((fbh, 2), dtype=np.int64)
     poly = ws[3]
     tmp = ws[4]
     pcol = np.empty((n + MAX_POLY, 4), dtype=np.float32) if interp else vcol
@@ -231,7 +231,7 @@ def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarra
           nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
           nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
           nb.carray(address_ptr(fb[FB_WS + 6]), (CHUNK, NFSETUP), f64),
-          nb.carray(address_ptr(fb[FB_WS + 7]), (SPAN_ROWS, 4), i64))
+          nb.carray(address_ptr(fb[FB_WS + 7]), (SPAN_ROWS, 2), i64))
     rec_on = fb[FB_REC_ON] != 0
     w_on = fb[FB_W_ON] != 0
     vcol = nb.carray(address_ptr(fb[FB_VCOL]), (fb[FB_VCOL_N], 4), f32)

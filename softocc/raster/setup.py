@@ -33,7 +33,7 @@ from ..pipeline.state import (
     ST_SFAIL,
     ST_WMASK,
 )
-from .fma import fma32, select32
+from .fma import fma32
 from .fragment import (
     F_A0,
     F_DZDX,
@@ -43,6 +43,7 @@ from .fragment import (
     interpolate_color,
     to_unorm8,
 )
+from .simd import LANES, depth_block
 from .transform import N_PLANES, OUT_NAN
 
 # Window-vertex record: X, Y (subpixels: exact integers stored in float64), then the
@@ -280,11 +281,12 @@ def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64)
     return q + qs + carry, r - Q * carry
 
 
-# The fast path runs a span in blocks of LANES pixels: one vector of int32 / float32 lanes
-# per block, lanes outside the span masked off, the last block of a row shifted left so
-# that it ends inside the row (every load and store stays in the framebuffer, and no
-# scalar epilogue runs for short spans).  It needs a framebuffer at least LANES wide.
-LANES = 8
+# The fast path runs a span in blocks of LANES pixels (simd.depth_block: one vector per
+# block, lanes outside the span masked off, the last block of a row shifted left so that
+# it ends inside the row: every load and store stays in the framebuffer, and no scalar
+# epilogue runs for short spans); a triangle at most LANES pixels wide is one block per
+# row, tested against its edge functions lane by lane.  It needs a framebuffer at least
+# LANES wide.
 # Tall triangles are rasterized in bands of rows: every triangle of a chunk on the rows of
 # one band, then the next band, so the band's depth rows stay in the cache.  GL's order
 # per pixel is kept (triangle k before k + 1 at every pixel); only the order between
@@ -298,6 +300,28 @@ BAND_BYTES = 32768
 GENERAL = -1
 DEPTH_ONLY = 8
 WEIGHTED_DEPTH_ONLY = 24
+
+
+# Rows a narrow triangle may span to take the block path (its edge values then fit int32).
+BLOCK_ROWS = 64
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def fits_block(e: np.int64, A: np.int64, B: np.int64, rows: np.int64) -> bool:
+    """Whether an edge function with value ``e`` at a block's first pixel stays in int32
+    over LANES pixels and ``rows`` more rows (steps 256 A per pixel, 256 B per row)."""
+    return abs(e) + (abs(A) * LANES + abs(B) * rows) * 256 < 2 ** 31
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def masked_sum(wrow: np.ndarray, bits: np.int64, x: int) -> float:
+    """Sum of ``wrow[x + i]`` over the lanes i set in ``bits``, in x order: a weighted
+    query's share of one block (the general loop's order, so the same bits)."""
+    s = 0.0
+    for i in range(LANES):
+        if (bits >> i) & 1:
+            s += float(wrow[x + i])
+    return s
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -386,8 +410,6 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     if n == 0:
         return count, wsum
     weighted_fast = variant == WEIGHTED_DEPTH_ONLY
-    # the pass mask of one padded span (weighted fast path only)
-    pmask = np.empty(fbw + LANES if weighted_fast else 1, dtype=np.uint8)
     # Rows of the chunk, and whether its triangles are tall enough to band.
     ylo = isetup[0, I_Y0]
     yhi = isetup[0, I_Y1]
@@ -399,8 +421,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     bh = max(1, BAND_BYTES // (4 * fbw))
     if w_on or rows <= n * bh:
         bh = yhi - ylo + 1
-    # A triangle's spans on the rows of a band: (first, last pixel of the span; first
-    # pixel, length of the padded span of the fast path), filled by the edge walk, then
+    # A triangle's spans on the rows of a band (first, last pixel), filled by the edge walk, then
     # rasterized (two short loops keep their state in registers; one would spill); the
     # caller's ``spans`` has a row per framebuffer row.
     for b0 in range(ylo, yhi + 1, bh):
@@ -431,6 +452,28 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
             fb = S_FRONT if isetup[k, I_FACE] else S_BACK
             face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
                     st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
+            plane = (zr0, dzdx, dzdy)
+            if variant >= 0 and x1 - x0 < LANES and ty1 - ty0 < BLOCK_ROWS:
+                # A narrow triangle: one block of LANES pixels per row, covered where
+                # every edge function is >= 1 (the span's own test, without its walk).
+                xs = max(min(x0, fbw - LANES), 0)
+                e0 = (A0 * xs + B0 * ty0) * 256 + C0
+                e1 = (A1 * xs + B1 * ty0) * 256 + C1
+                e2 = (A2 * xs + B2 * ty0) * 256 + C2
+                if (fits_block(e0, A0, B0, ty1 - ty0) and fits_block(e1, A1, B1, ty1 - ty0)
+                        and fits_block(e2, A2, B2, ty1 - ty0)):
+                    lanes = (x0 - xs, x1 - xs)
+                    for y in range(ty0, ty1 + 1):
+                        c, bits = depth_block(depth, y * fbw + xs, xs, lanes, y, plane, dfunc,
+                                              depth_write,
+                                              (e0, A0 * 256, e1, A1 * 256, e2, A2 * 256))
+                        count += c
+                        if weighted_fast:  # compile-time constant
+                            wsum += masked_sum(weights[y], bits, xs)
+                        e0 += B0 * 256
+                        e1 += B1 * 256
+                        e2 += B2 * 256
+                    continue
             q0, r0, qs0, rs0, Q0 = edge_walk(A0, B0, C0, ty0)
             q1, r1, qs1, rs1, Q1 = edge_walk(A1, B1, C1, ty0)
             q2, r2, qs2, rs2, Q2 = edge_walk(A2, B2, C2, ty0)
@@ -446,15 +489,8 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 q0, r0 = edge_step(q0, r0, qs0, rs0, Q0)
                 q1, r1 = edge_step(q1, r1, qs1, rs1, Q1)
                 q2, r2 = edge_step(q2, r2, qs2, rs2, Q2)
-                # The fast path's span: padded to a multiple of LANES pixels and moved
-                # left, if need be, to end inside the row; padding lanes are masked off.
-                m = (hi - lo + LANES) & -LANES
-                xs = max(min(lo, fbw - m), 0)
-                i = y - ty0
-                spans[i, 0] = lo
-                spans[i, 1] = hi
-                spans[i, 2] = xs
-                spans[i, 3] = min(m, fbw - xs)
+                spans[y - ty0, 0] = lo
+                spans[y - ty0, 1] = hi
             for i in range(ty1 - ty0 + 1):
                 y = ty0 + i
                 lo = spans[i, 0]
@@ -462,26 +498,15 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 if lo > hi:
                     continue
                 if variant >= 0:  # pruned at compile time, as is the else branch
-                    xs = spans[i, 2]
-                    m = spans[i, 3]
-                    lo32 = np.int32(lo)
-                    hi32 = np.int32(hi)
-                    passed_row = np.int32(0)
-                    for x in range(np.uint64(xs), np.uint64(xs + m)):
-                        x32 = np.int32(x)
-                        z = fragment_depth(zr0, dzdx, dzdy, x32, y)
-                        d = depth[y, x]
-                        passed, _ = fragment_tests(z, d, 0, False, True, dfunc, face)
-                        passed = passed & (x32 >= lo32) & (x32 <= hi32)
-                        depth[y, x] = select32(passed & depth_write, z, d)
-                        passed_row = np.int32(passed_row + np.int32(passed))
+                    for b in range(lo, hi + 1, LANES):
+                        # Blocks of LANES pixels from lo; the last one moved left, if need
+                        # be, to end inside the row, its lanes before b masked off.
+                        xb = min(b, fbw - LANES)
+                        c, bits = depth_block(depth, y * fbw + xb, xb, (b - xb, hi - xb), y,
+                                              plane, dfunc, depth_write, None)
+                        count += c
                         if weighted_fast:  # compile-time constant
-                            pmask[x - xs] = np.uint8(passed)
-                    count += passed_row
-                    if weighted_fast:
-                        for x in range(np.uint64(lo), np.uint64(hi + 1)):
-                            if pmask[x - xs]:
-                                wsum += float(weights[y, x])
+                            wsum += masked_sum(weights[y], bits, xb)
                 else:
                     # Unsigned pixel indices: no negative-index wrap-around in the loop.
                     for x in range(np.uint64(lo), np.uint64(hi + 1)):
