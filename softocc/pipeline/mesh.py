@@ -88,6 +88,11 @@ def _as_rgba(value: object, what: str) -> np.ndarray:
     return c if c.shape[0] == 4 else np.append(c, np.float32(1.0))
 
 
+# Triangles from which a draw outside a batch runs on every thread (raster.draw_parallel):
+# below, the start of the threads would cost more than it saves.
+PARALLEL_TRIS = 4096
+
+
 class Mesh:
     """A triangle mesh on a context: ``positions`` (N, 4) float32 (w = 1 when given as
     (N, 3)) and ``triangles`` (M, 3) int32 indices into them.  Immutable once made."""
@@ -114,6 +119,7 @@ class Mesh:
         self.positions = pos
         self.positions.flags.writeable = False
         self._nv = pos.shape[0]  # n_vertices, as a plain attribute for the draw path
+        self._big = tri.shape[0] >= PARALLEL_TRIS  # drawn on every thread when it can be
         self.triangles = np.ascontiguousarray(tri, dtype=np.int32)
         self.triangles.flags.writeable = False
         self.id = next(_ids)

@@ -4,10 +4,17 @@ from __future__ import annotations
 
 from math import isfinite
 
+import numba
 import numpy as np
 
 from ..raster import draw as _rd
-from ..raster.draw import clear_buffers, clear_depth_bound, draw_bound, workspace
+from ..raster.draw import (
+    clear_buffers,
+    clear_depth_bound,
+    draw_bound,
+    draw_parallel,
+    workspace,
+)
 from .context import _CLEAR_DEPTH, BaseContext, Query, to_unorm8
 from .mesh import _LAST_FINITE, HIGH_BYTES, TOP_BYTES, Mesh, as_rgba
 from .state import S_DEPTH_MASK, S_DEPTH_TEST, S_FRONT, S_SCISSOR_ON, S_STENCIL_TEST, ST_WMASK
@@ -53,6 +60,13 @@ _F32: dict = {}
 _draw_bound = _Kernel(draw_bound, "_draw_bound")
 _clear_depth = _Kernel(clear_depth_bound, "_clear_depth")
 _clear = _Kernel(clear_buffers, "_clear")
+_draw_parallel = _Kernel(draw_parallel, "_draw_parallel")
+
+
+def _parallel_threads() -> int:
+    """Threads for a parallel draw: numba's thread count rounded down to a power of two."""
+    n = numba.get_num_threads()
+    return 1 << (n.bit_length() - 1)
 # draw()'s default color, and what it becomes: RGBA float32 and RGBA8.
 _WHITE = (1, 1, 1, 1)
 _WHITE_RGBA = as_rgba(_WHITE)
@@ -126,7 +140,7 @@ class SoftContext(BaseContext):
                     or isfinite(sum(mvp.ravel().tolist()))):
                 _LAST_FINITE[0] = bits
                 # self._raster(mesh, mvp, _WHITE_U8, None), inline for the common cases.
-                if self._condition is None and self._ws_n >= mesh._nv:
+                if self._condition is None and self._ws_n >= mesh._nv and not mesh._big:
                     q = self._active
                     packed = self._state._packed
                     if packed is None:
@@ -172,11 +186,15 @@ class SoftContext(BaseContext):
             vcol = np.ascontiguousarray(vcol, dtype=np.float32)
             fb[_rd.FB_INTERP], fb[_rd.FB_VCOL], fb[_rd.FB_VCOL_N] = 1, vcol.ctypes.data, len(vcol)
         mvp = _NO_MVP if mvp is None else mvp
+        weighted = q is not None and q.weights is not None
+        threads = _parallel_threads() if mesh._big and not weighted else 1
         if q is None:
-            _draw_bound(pos, mesh.triangles, mvp, packed, fb)
+            if threads > 1:
+                _draw_parallel(pos, mesh.triangles, mvp, packed, fb, threads)
+            else:
+                _draw_bound(pos, mesh.triangles, mvp, packed, fb)
             return
         rec = q.record
-        weighted = q.weights is not None
         record = weights = None
         if rec:
             record = q._fragments
@@ -184,7 +202,10 @@ class SoftContext(BaseContext):
         if weighted:
             weights = np.ascontiguousarray(q.weights, dtype=np.float32)
             fb[_rd.FB_W_ON], fb[_rd.FB_WEIGHTS] = 1, weights.ctypes.data
-        passed, wsum = _draw_bound(pos, mesh.triangles, mvp, packed, fb)
+        if threads > 1:
+            passed, wsum = _draw_parallel(pos, mesh.triangles, mvp, packed, fb, threads), 0.0
+        else:
+            passed, wsum = _draw_bound(pos, mesh.triangles, mvp, packed, fb)
         del record, weights, rgba8, vcol  # alive until here
         q._count += passed
         if weighted:

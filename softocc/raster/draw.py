@@ -29,6 +29,8 @@ from .setup import (
     NISETUP,
     NWIN,
     attr_plane,
+    ceil_div,
+    owns_rows,
     raster_chunk,
     setup_triangle,
     to_window,
@@ -74,6 +76,35 @@ def drawable_rect(st: np.ndarray, fbw: int, fbh: int) -> tuple:
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
+def viewport_transform(st: np.ndarray) -> tuple:
+    """(w/2, h/2, centre x, centre y) of the viewport, float32: window = ndc * half + centre."""
+    vw = st[S_VP + 2]
+    vh = st[S_VP + 3]
+    return (np.float32(vw * 0.5), np.float32(vh * 0.5), np.float32(st[S_VP] + vw * 0.5),
+            np.float32(st[S_VP + 1] + vh * 0.5))
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def draws_nothing(st: np.ndarray, tris: np.ndarray, rect: tuple) -> bool:
+    """Whether a draw cannot make a fragment: no triangle, an empty viewport or rectangle."""
+    return (st[S_VP + 2] <= 0 or st[S_VP + 3] <= 0 or tris.shape[0] == 0
+            or rect[0] > rect[2] or rect[1] > rect[3])
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def vertex_colors(vcol: np.ndarray, interp: bool, n: int, extra: int) -> np.ndarray:
+    """The colors of ``n`` vertices and room for ``extra`` made by clipping (when
+    ``interp``; else ``vcol`` itself, never read)."""
+    if not interp:
+        return vcol
+    pcol = np.empty((n + extra, 4), dtype=np.float32)
+    for v in range(n):
+        for j in range(4):
+            pcol[v, j] = vcol[v, j]
+    return pcol
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
               vcol: np.ndarray, interp: bool, rgba: np.ndarray, st: np.ndarray,
               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
@@ -97,17 +128,10 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     ws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
           borrow(ws[5]), borrow(ws[6]), borrow(ws[7]))
     fbh, fbw = depth.shape
-    vw = st[S_VP + 2]
-    vh = st[S_VP + 3]
     rect = drawable_rect(st, fbw, fbh)
-    if vw <= 0 or vh <= 0 or tris.shape[0] == 0 or rect[0] > rect[2] or rect[1] > rect[3]:
+    if draws_nothing(st, tris, rect):
         return 0, 0.0
-    hw = np.float32(vw * 0.5)
-    hh = np.float32(vh * 0.5)
-    cx = np.float32(st[S_VP] + vw * 0.5)
-    cy = np.float32(st[S_VP + 1] + vh * 0.5)
-    cull = st[S_CULL]
-    ccw_front = st[S_FRONT_FACE] == 0
+    view = viewport_transform(st)
 
     # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
     n = pos.shape[0]
@@ -119,20 +143,32 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
         clip = np.empty((n, 4), dtype=np.float32)
         codes = np.empty(n, dtype=np.int32)
         win = np.empty((NWIN, n + MAX_POLY), dtype=np.float64)
-    vertex_stage(pos, mvp, has_mvp, hw, hh, cx, cy, clip, codes, win)
+    vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win, 0, n)
     spans = ws[7] if ws[7].shape[0] >= fbh else np.empty((fbh, 2), dtype=np.int64)
-    poly = ws[3]
-    tmp = ws[4]
-    pcol = np.empty((n + MAX_POLY, 4), dtype=np.float32) if interp else vcol
-    if interp:
-        for v in range(n):
-            for j in range(4):
-                pcol[v, j] = vcol[v, j]
+    pcol = vertex_colors(vcol, interp, n, MAX_POLY)
+    return draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st, depth,
+                           stencil, color, record, rec_on, weights, w_on, view, rect, n,
+                           ws[3], ws[4], ws[5], ws[6], spans, (0, 0))
 
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: np.ndarray,
+                    pcol: np.ndarray, vcol: np.ndarray, interp: bool, rgba: np.ndarray,
+                    st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
+                    color: np.ndarray, record: np.ndarray, rec_on: bool,
+                    weights: np.ndarray, w_on: bool, view: tuple, rect: tuple, base: int,
+                    poly: np.ndarray, tmp: np.ndarray, isetup: np.ndarray,
+                    fsetup: np.ndarray, spans: np.ndarray, own: tuple) -> tuple:
+    """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
+    stage (``clip``, ``codes``, ``win``; ``pcol`` the vertex colors): draw_mesh's result
+    on the rows ``own`` names (see owns_rows).  Vertices made by clipping go to columns
+    ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``, ``isetup``, ``fsetup``,
+    ``spans`` are scratch (see workspace)."""
     # Setup: set-up triangles are rasterized in chunks, in order, as GL draws them.
+    hw, hh, cx, cy = view
+    cull = st[S_CULL]
+    ccw_front = st[S_FRONT_FACE] == 0
     chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
-    isetup = ws[5]
-    fsetup = ws[6]
     nset = 0
     count = 0
     wsum = 0.0
@@ -159,18 +195,21 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
                 r = to_window(poly[i, 0], poly[i, 1], poly[i, 2], poly[i, 3], hw, hh, cx, cy,
                               poly[i, ORIGINAL] != 0)
                 for j in range(NWIN):
-                    win[j, n + i] = r[j]
+                    win[j, base + i] = r[j]
                 if interp:
                     for j in range(4):
-                        pcol[n + i, j] = poly[i, 4 + j]
+                        pcol[base + i, j] = poly[i, 4 + j]
             n_tri = m - 2
         for i in range(n_tri):
             if (ca | cb | cc) != 0:
                 # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
-                a, b, c = n + i + 1, n + i + 2, n
+                a, b, c = base + i + 1, base + i + 2, base
             w0 = (win[0, a], win[1, a], win[2, a], win[3, a], win[4, a], win[5, a])
             w1 = (win[0, b], win[1, b], win[2, b], win[3, b], win[4, b], win[5, b])
             w2 = (win[0, c], win[1, c], win[2, c], win[3, c], win[4, c], win[5, c])
+            if not owns_rows(ceil_div(np.int64(min(w0[1], w1[1], w2[1])), 256),
+                             np.int64(max(w0[1], w1[1], w2[1])) // 256, own):
+                continue  # another thread's rows (a parallel draw)
             ok, swapped, front, ints, floats = setup_triangle(w0, w1, w2, cull, ccw_front, rect)
             if not ok:
                 continue
@@ -187,13 +226,13 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
             nset += 1
         if nset > chunk - (MAX_POLY - 2):
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
-                                rgba, record, rec_on, weights, w_on, spans)
+                                rgba, record, rec_on, weights, w_on, spans, own)
             count += c
             wsum += s
             nset = 0
     if nset:
         c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
-                            record, rec_on, weights, w_on, spans)
+                            record, rec_on, weights, w_on, spans, own)
         count += c
         wsum += s
     return count, wsum
@@ -219,11 +258,9 @@ def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarra
     (FB_VCOL_N, 4) float32, RGBA8 color, record and weights (H, W when on, else 1, 1) are
     draw_mesh's arguments.  The caller keeps every array ``fb`` names alive for the call
     (and its workspace big enough for ``pos``)."""
-    h, w, n = fb[FB_H], fb[FB_W], fb[FB_WS_N]
+    n = fb[FB_WS_N]
     f32, i32, i64, f64 = np.float32, np.int32, np.int64, np.float64
-    depth = nb.carray(address_ptr(fb[FB_DEPTH]), (h, w), f32)
-    stencil = nb.carray(address_ptr(fb[FB_STENCIL]), (h, w), np.uint8)
-    color = nb.carray(address_ptr(fb[FB_COLOR]), (h, w, 4), np.uint8)
+    depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
     ws = (nb.carray(address_ptr(fb[FB_WS]), (n, 4), f32),
           nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
           nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + MAX_POLY), f64),
@@ -232,14 +269,64 @@ def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarra
           nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
           nb.carray(address_ptr(fb[FB_WS + 6]), (CHUNK, NFSETUP), f64),
           nb.carray(address_ptr(fb[FB_WS + 7]), (SPAN_ROWS, 2), i64))
+    return draw_mesh(pos, tris, mvp, fb[FB_HAS_MVP] != 0, vcol, fb[FB_INTERP] != 0, rgba,
+                     st, depth, stencil, color, record, fb[FB_REC_ON] != 0, weights,
+                     fb[FB_W_ON] != 0, ws)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def bound_arrays(fb: np.ndarray) -> tuple:
+    """Views of the arrays whose addresses ``fb`` holds: depth, stencil, color, vertex
+    colors, RGBA8 color, record and weights (H, W when on, else 1, 1)."""
+    h, w = fb[FB_H], fb[FB_W]
     rec_on = fb[FB_REC_ON] != 0
     w_on = fb[FB_W_ON] != 0
-    vcol = nb.carray(address_ptr(fb[FB_VCOL]), (fb[FB_VCOL_N], 4), f32)
-    rgba = nb.carray(address_ptr(fb[FB_RGBA]), (4,), np.uint8)
-    record = nb.carray(address_ptr(fb[FB_RECORD]), (h, w) if rec_on else (1, 1), np.uint32)
-    weights = nb.carray(address_ptr(fb[FB_WEIGHTS]), (h, w) if w_on else (1, 1), f32)
-    return draw_mesh(pos, tris, mvp, fb[FB_HAS_MVP] != 0, vcol, fb[FB_INTERP] != 0, rgba,
-                     st, depth, stencil, color, record, rec_on, weights, w_on, ws)
+    f32 = np.float32
+    return (nb.carray(address_ptr(fb[FB_DEPTH]), (h, w), f32),
+            nb.carray(address_ptr(fb[FB_STENCIL]), (h, w), np.uint8),
+            nb.carray(address_ptr(fb[FB_COLOR]), (h, w, 4), np.uint8),
+            nb.carray(address_ptr(fb[FB_VCOL]), (fb[FB_VCOL_N], 4), f32),
+            nb.carray(address_ptr(fb[FB_RGBA]), (4,), np.uint8),
+            nb.carray(address_ptr(fb[FB_RECORD]), (h, w) if rec_on else (1, 1), np.uint32),
+            nb.carray(address_ptr(fb[FB_WEIGHTS]), (h, w) if w_on else (1, 1), f32))
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarray,
+                  fb: np.ndarray, n_threads: int) -> int:
+    """``draw_bound``'s draw on ``n_threads`` threads (a power of two): the vertex stage
+    split by vertices, then each thread draws every triangle on its own stripes of rows
+    (see STRIPE_SHIFT) in order, so every pixel sees GL's order and the result is the
+    same at any thread count.  Returns the number of fragments that passed (a weighted
+    query's sum would depend on the split: the caller never draws one here)."""
+    depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
+    has_mvp = fb[FB_HAS_MVP] != 0
+    interp = fb[FB_INTERP] != 0
+    rec_on = fb[FB_REC_ON] != 0
+    fbh, fbw = depth.shape
+    rect = drawable_rect(st, fbw, fbh)
+    if draws_nothing(st, tris, rect):
+        return 0
+    view = viewport_transform(st)
+    n = pos.shape[0]
+    nt = np.int64(n_threads)
+    clip = np.empty((n, 4), dtype=np.float32)
+    codes = np.empty(n, dtype=np.int32)
+    # each thread's vertices made by clipping go to its own MAX_POLY columns
+    win = np.empty((NWIN, n + nt * MAX_POLY), dtype=np.float64)
+    for t in nb.prange(nt):
+        vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win,
+                     t * n // nt, (t + 1) * n // nt)
+    pcol = vertex_colors(vcol, interp, n, nt * MAX_POLY)
+    counts = np.zeros(nt, dtype=np.int64)
+    for t in nb.prange(nt):
+        ws = workspace(0)
+        spans = np.empty((fbh, 2), dtype=np.int64)
+        counts[t] = draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st,
+                                    depth, stencil, color, record, rec_on, weights, False,
+                                    view, rect, n + t * MAX_POLY, ws[3], ws[4], ws[5],
+                                    ws[6], spans, (nt - 1, np.int64(t)))[0]
+    return counts.sum()
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")

@@ -91,9 +91,9 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32,
                  hh: np.float32, cx: np.float32, cy: np.float32, clip: np.ndarray,
-                 codes: np.ndarray, win: np.ndarray) -> None:
-    """Transform, outcodes and window records of every vertex in one branch-free loop
-    (it vectorises): ``clip`` (N, 4) float32 clip coordinates (see transform.py),
+                 codes: np.ndarray, win: np.ndarray, v0: int, v1: int) -> None:
+    """Transform, outcodes and window records of vertices v0..v1-1 in one branch-free
+    loop (it vectorises): ``clip`` (N, 4) float32 clip coordinates (see transform.py),
     ``codes`` (N,) their outcodes, ``win`` (NWIN, N + ...) the window records (columns)
     of the vertices inside the clip volume (to_window, fused); the columns of the
     others hold garbage and are never read."""
@@ -101,7 +101,7 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
     m10, m11, m12, m13 = mvp[1, 0], mvp[1, 1], mvp[1, 2], mvp[1, 3]
     m20, m21, m22, m23 = mvp[2, 0], mvp[2, 1], mvp[2, 2], mvp[2, 3]
     m30, m31, m32, m33 = mvp[3, 0], mvp[3, 1], mvp[3, 2], mvp[3, 3]
-    for v in range(pos.shape[0]):
+    for v in range(v0, v1):
         px = pos[v, 0]
         py = pos[v, 1]
         pz = pos[v, 2]
@@ -324,6 +324,27 @@ def masked_sum(wrow: np.ndarray, bits: np.int64, x: int) -> float:
     return s
 
 
+# A parallel draw (draw.draw_parallel) gives thread t (of T, a power of two) the stripes
+# of 2**STRIPE_SHIFT rows whose index is t modulo T: each pixel is drawn by one thread,
+# triangles in order.
+STRIPE_SHIFT = 5
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def owns_row(y: int, own: tuple) -> bool:
+    """Whether row ``y`` is in the stripes ``own`` = (T - 1, t) (see STRIPE_SHIFT)."""
+    return ((y >> STRIPE_SHIFT) & own[0]) == own[1]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def owns_rows(y0: int, y1: int, own: tuple) -> bool:
+    """Whether rows y0..y1 hold a row of the stripes ``own`` = (T - 1, t) (see
+    STRIPE_SHIFT); (0, 0) owns every row."""
+    k = y0 >> STRIPE_SHIFT
+    k += (own[1] - k) & own[0]
+    return (k << STRIPE_SHIFT) <= y1
+
+
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
     """The variant of ``raster_triangles`` that runs a chunk under state ``st``: the depth
@@ -338,9 +359,10 @@ def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
 def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                  st: np.ndarray, depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
                  rgba: np.ndarray, record: np.ndarray, rec_on: bool, weights: np.ndarray,
-                 w_on: bool, spans: np.ndarray) -> tuple:
+                 w_on: bool, spans: np.ndarray, own: tuple) -> tuple:
     """Rasterize set-up triangles 0..n-1 with the variant of ``raster_triangles`` that
-    fits the state (see ``raster_variant``); returns (count, weight sum)."""
+    fits the state (see ``raster_variant``) on the rows ``own`` names (see owns_rows);
+    returns (count, weight sum)."""
     v = raster_variant(st, depth.shape[1], rec_on, w_on)
     n = np.int64(n)  # never a literal: one compiled raster_triangles per variant
     if v == 0:
@@ -350,24 +372,24 @@ def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
     # the common functions of occlusion queries ("<", "<=", ">", ">=").
     if v == 1:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, 1)
+                                record, rec_on, weights, w_on, spans, own, 1)
     if v == 3:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, 3)
+                                record, rec_on, weights, w_on, spans, own, 3)
     if v == 4:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, 4)
+                                record, rec_on, weights, w_on, spans, own, 4)
     if v == 6:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, 6)
+                                record, rec_on, weights, w_on, spans, own, 6)
     if v == WEIGHTED_DEPTH_ONLY:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, WEIGHTED_DEPTH_ONLY)
+                                record, rec_on, weights, w_on, spans, own, WEIGHTED_DEPTH_ONLY)
     if v >= 0:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, DEPTH_ONLY)
+                                record, rec_on, weights, w_on, spans, own, DEPTH_ONLY)
     return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                            record, rec_on, weights, w_on, spans, GENERAL)
+                            record, rec_on, weights, w_on, spans, own, GENERAL)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -387,7 +409,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                      st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
                      color: np.ndarray, rgba: np.ndarray, record: np.ndarray,
                      rec_on: bool, weights: np.ndarray, w_on: bool, spans: np.ndarray,
-                     variant: int) -> tuple:
+                     own: tuple, variant: int) -> tuple:
     """Rasterize set-up triangles 0..n-1 in order, row by row, span by span, and run every
     fragment through ``fragment_tests`` and the writes GL makes after it; returns (the
     number of fragments that passed every test, the float64 sum of ``weights[y, x]`` over
@@ -464,6 +486,11 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                         and fits_block(e2, A2, B2, ty1 - ty0)):
                     lanes = (x0 - xs, x1 - xs)
                     for y in range(ty0, ty1 + 1):
+                        if not owns_row(y, own):
+                            e0 += B0 * 256
+                            e1 += B1 * 256
+                            e2 += B2 * 256
+                            continue
                         c, bits = depth_block(depth, y * fbw + xs, xs, lanes, y, plane, dfunc,
                                               depth_write,
                                               (e0, A0 * 256, e1, A1 * 256, e2, A2 * 256))
@@ -495,7 +522,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 y = ty0 + i
                 lo = spans[i, 0]
                 hi = spans[i, 1]
-                if lo > hi:
+                if lo > hi or not owns_row(y, own):
                     continue
                 if variant >= 0:  # pruned at compile time, as is the else branch
                     for b in range(lo, hi + 1, LANES):

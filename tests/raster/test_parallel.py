@@ -1,0 +1,77 @@
+"""Draws of big meshes on several threads (raster.draw.draw_parallel): every pixel is drawn
+by one thread, triangles in order, so buffers, counts and recorded fragments are those of
+the serial draw at any number of stripe owners."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import softocc
+from softocc.pipeline import soft
+from softocc.pipeline.mesh import PARALLEL_TRIS
+from softocc.raster.setup import STRIPE_SHIFT, owns_row, owns_rows
+
+
+def _soup(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` random triangles, small and large, some crossing the near plane and the sides."""
+    rng = np.random.default_rng(seed)
+    centre = rng.uniform(-1.2, 1.2, (n, 1, 3))
+    size = rng.choice([0.02, 0.1, 0.8], (n, 1, 1))
+    xyz = (centre + rng.normal(0, 1, (n, 3, 3)) * size).reshape(-1, 3)
+    w = rng.uniform(0.7, 1.3, (3 * n, 1))
+    pos = np.hstack([xyz * w, w]).astype(np.float32)
+    cols = rng.random((3 * n, 4)).astype(np.float32)
+    return pos, np.arange(3 * n, dtype=np.int32).reshape(n, 3), cols
+
+
+def _draw(threads: int, monkeypatch: pytest.MonkeyPatch, setup: str) -> tuple:
+    monkeypatch.setattr(soft, "_parallel_threads", lambda: threads)
+    pos, tris, cols = _soup(7, PARALLEL_TRIS + 500)
+    ctx = softocc.create_context(96, 200)
+    ctx.depth_test = True
+    if setup == "depth_only":
+        ctx.color_mask = (False, False, False, False)
+        ctx.depth_func = "<="
+    else:
+        ctx.stencil_test = True
+        ctx.stencil_func("always", 0)
+        ctx.stencil_op("keep", "incr_wrap", "incr", face="front")
+        ctx.stencil_op("keep", "decr_wrap", "invert", face="back")
+        ctx.cull_face = "front" if setup == "cull" else None
+    mesh = ctx.mesh(pos, tris)
+    q = ctx.query(record=setup == "record")
+    with q:
+        if setup == "depth_only":
+            ctx.draw(mesh)
+        else:
+            ctx.draw(mesh, colors=cols)
+    ctx.draw(mesh, colors=cols)  # no query active
+    frags = q.fragments.tobytes() if setup == "record" else b""
+    return (q.result, frags, ctx.read_depth().tobytes(), ctx.read_stencil().tobytes(),
+            ctx.read_color().tobytes())
+
+
+@pytest.mark.parametrize("setup", ["depth_only", "stencil_color", "cull", "record"])
+def test_parallel_draws_equal_the_serial_draw(setup: str,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    serial = _draw(1, monkeypatch, setup)
+    assert serial[0] > 0
+    for threads in (2, 4, 8):
+        assert _draw(threads, monkeypatch, setup) == serial, threads
+
+
+@settings(max_examples=200, deadline=None)
+@given(y0=st.integers(0, 1000), span=st.integers(0, 200), log_t=st.integers(0, 3),
+       data=st.data())
+def test_owns_rows_says_whether_a_stripe_row_lies_in_the_range(y0: int, span: int,
+                                                               log_t: int, data) -> None:  # noqa: ANN001
+    """owns_rows(y0, y1) is exactly 'some row of y0..y1 is owned', row by row."""
+    threads = 1 << log_t
+    t = data.draw(st.integers(0, threads - 1))
+    own = (threads - 1, t)
+    rows = range(y0, y0 + span + 1)
+    assert owns_rows(y0, y0 + span, own) == any(owns_row(y, own) for y in rows)
+    assert owns_row(y0, own) == ((y0 >> STRIPE_SHIFT) % threads == t)
