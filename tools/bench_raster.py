@@ -80,7 +80,38 @@ def bench_small(repeat: int) -> tuple[str, float, str]:
             ctx.draw(mesh)
 
     t = median_time(run, repeat)
-    return "small depth-tested triangles (~10 px area, 1 core)", n / t / 1e6, "Mtriangles/s"
+    return ("small depth-tested triangles (~10 px area, random scatter, 3 vertices each)",
+            n / t / 1e6, "Mtriangles/s")
+
+
+def bench_small_mesh(repeat: int) -> tuple[str, float, str]:
+    """A tessellated surface of ~10-pixel triangles (a grid of 4.5-pixel cells over a
+    512x512 framebuffer, shared vertices, mesh order), 8 layers front to back."""
+    size, cells, layers = 512, 113, 8
+    g = np.linspace(-1, 1, cells + 1)
+    gx, gy = np.meshgrid(g, g)
+    grid = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
+    a, b = grid[:-1, :-1].ravel(), grid[:-1, 1:].ravel()
+    c, d = grid[1:, :-1].ravel(), grid[1:, 1:].ravel()
+    cell_tris = np.concatenate([np.c_[a, b, d], np.c_[a, d, c]])
+    nv = grid.size
+    pos = np.concatenate([np.c_[gx.ravel(), gy.ravel(), np.full(nv, 0.9 - 0.2 * k)]
+                          for k in range(layers)]).astype(np.float32)
+    tris = np.concatenate([cell_tris + k * nv for k in range(layers)]).astype(np.int32)
+    ctx = softocc.create_context(size, size)
+    ctx.depth_test = True
+    ctx.color_mask = (False, False, False, False)
+    mesh = ctx.mesh(pos, tris)
+    q = ctx.query()
+
+    def run() -> None:
+        ctx.clear(depth=1.0)
+        with q:
+            ctx.draw(mesh)
+
+    t = median_time(run, repeat)
+    return ("small depth-tested triangles (~10 px area, tessellated mesh)", len(tris) / t / 1e6,
+            "Mtriangles/s")
 
 
 def query_scene(seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
@@ -201,7 +232,8 @@ def main(argv: list[str] | None = None) -> None:
     import numba
 
     rows = [bench_fill(args.repeat, 256), bench_fill(args.repeat, 1024),
-            bench_small(args.repeat), *bench_queries(args.repeat), bench_first_query()]
+            bench_small(args.repeat), bench_small_mesh(args.repeat), *bench_queries(args.repeat),
+            bench_first_query()]
     print(f"softocc {softocc.__version__}, numba threads {numba.get_num_threads()}, "
           f"cpus {os.cpu_count()}")
     print("| benchmark | median | unit |\n|---|---:|---|")

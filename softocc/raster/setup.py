@@ -43,7 +43,7 @@ from .fragment import (
     interpolate_color,
     to_unorm8,
 )
-from .simd import LANES, depth_block
+from .simd import LANES, depth_block, depth_span
 from .transform import N_PLANES, OUT_NAN
 
 # Window-vertex record: X, Y (subpixels: exact integers stored in float64), then the
@@ -524,16 +524,17 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 hi = spans[i, 1]
                 if lo > hi or not owns_row(y, own):
                     continue
-                if variant >= 0:  # pruned at compile time, as is the else branch
+                if variant >= 0 and not weighted_fast:  # pruned at compile time
+                    count += depth_span(depth, y * fbw, lo, hi, y, plane, dfunc, depth_write)
+                elif variant >= 0:
+                    # A weighted query sums each block's passing weights in x order: the
+                    # blocks of depth_span, one by one.
                     for b in range(lo, hi + 1, LANES):
-                        # Blocks of LANES pixels from lo; the last one moved left, if need
-                        # be, to end inside the row, its lanes before b masked off.
                         xb = min(b, fbw - LANES)
                         c, bits = depth_block(depth, y * fbw + xb, xb, (b - xb, hi - xb), y,
                                               plane, dfunc, depth_write, None)
                         count += c
-                        if weighted_fast:  # compile-time constant
-                            wsum += masked_sum(weights[y], bits, xb)
+                        wsum += masked_sum(weights[y], bits, xb)
                 else:
                     # Unsigned pixel indices: no negative-index wrap-around in the loop.
                     for x in range(np.uint64(lo), np.uint64(hi + 1)):

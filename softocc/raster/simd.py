@@ -1,10 +1,12 @@
 """The depth-only fragment stage on LANES pixels at once, written as explicit vectors.
 
 The occlusion-query fast path (depth test only: no stencil, no color, no recording) runs
-``fragment.fragment_depth`` / ``fragment.compare`` / the depth write on a block of LANES
-adjacent pixels of one row.  Left to LLVM's loop vectorizer, a block this short became
-masked loads and stores (vmaskmovps, microcoded on AMD Zen) or scalar code; here it is
-one unaligned vector load and store, whatever the block's length is known to be.
+``fragment.fragment_depth`` / ``fragment.compare`` / the depth write on blocks of LANES
+adjacent pixels of one row.  Left to LLVM's loop vectorizer, a short block became masked
+loads and stores (vmaskmovps, microcoded on AMD Zen) or scalar code; here each block is
+one unaligned vector load and store.  One block body (``_block``) serves both kernels:
+``depth_block`` (one block, optionally tested against a triangle's edge functions) and
+``depth_span`` (a whole span: full blocks unmasked, the last one masked).
 
 The arithmetic is the scalar fragment stage's, lane by lane, so the bits are the same:
 z = fma(dz/dy, y, fma(dz/dx, x, a0)) in float32 (llvmpipe's plane evaluation), clamped to
@@ -21,17 +23,98 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 LANES = 8
+_F32 = ir.FloatType()
+_I1 = ir.IntType(1)
+_I32 = ir.IntType(32)
+_I64 = ir.IntType(64)
+_VF = ir.VectorType(_F32, LANES)
+_VI = ir.VectorType(_I32, LANES)
+_VB = ir.VectorType(_I1, LANES)
+_LANE = ir.Constant(_VI, list(range(LANES)))
+_NONE = ir.Constant(_VB, [0] * LANES)
 
 
 def _as_i1(builder: ir.IRBuilder, v: ir.Value) -> ir.Value:
-    return builder.trunc(v, ir.IntType(1)) if v.type != ir.IntType(1) else v
+    return builder.trunc(v, _I1) if v.type != _I1 else v
 
 
-def _splat(builder: ir.IRBuilder, v: ir.Value, n: int = LANES) -> ir.Value:
-    vec = builder.insert_element(ir.Constant(ir.VectorType(v.type, n), ir.Undefined), v,
-                                 ir.Constant(ir.IntType(32), 0))
-    return builder.shuffle_vector(vec, vec, ir.Constant(ir.VectorType(ir.IntType(32), n),
-                                                        [0] * n))
+def _splat(builder: ir.IRBuilder, v: ir.Value) -> ir.Value:
+    vec = builder.insert_element(ir.Constant(ir.VectorType(v.type, LANES), ir.Undefined), v,
+                                 ir.Constant(_I32, 0))
+    return builder.shuffle_vector(vec, vec, ir.Constant(_VI, [0] * LANES))
+
+
+def _is_depth(depth: types.Type) -> bool:
+    return (isinstance(depth, types.Array) and depth.dtype == types.float32
+            and depth.layout == "C")
+
+
+class _Row:
+    """What every block of one row shares, as vectors (built once per call)."""
+
+    def __init__(self, context, builder: ir.IRBuilder, aryty, ary, y_v, plane_v,  # noqa: ANN001
+                 dfunc_v, dw_v) -> None:
+        self.data = context.make_array(aryty)(context, builder, value=ary).data
+        a0, dzdx, dzdy = (builder.extract_value(plane_v, k) for k in range(3))
+        self.a0, self.dzdx, self.dzdy = (_splat(builder, v) for v in (a0, dzdx, dzdy))
+        self.y = _splat(builder, builder.sitofp(builder.trunc(y_v, _I32), _F32))
+        func = builder.trunc(dfunc_v, _I32)
+        self.on = [_splat(builder, builder.icmp_unsigned("!=", builder.and_(func, ir.Constant(
+            _I32, bit)), ir.Constant(_I32, 0))) for bit in (1, 2, 4)]
+        self.write = _as_i1(builder, dw_v)
+        self.fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_VF, [_VF] * 3),
+                                                  f"llvm.fma.v{LANES}f32")
+
+
+def _xf(builder: ir.IRBuilder, x: ir.Value) -> ir.Value:
+    """Pixel indices x..x+LANES-1 (x an int64 scalar) as a float32 vector."""
+    return builder.sitofp(builder.add(_splat(builder, builder.trunc(x, _I32)), _LANE), _VF)
+
+
+def _block(builder: ir.IRBuilder, row: _Row, off: ir.Value, xf: ir.Value,
+           mask: ir.Value | None, write: bool | None) -> ir.Value:
+    """Depth-test pixels ``xf`` (see _xf; element ``off`` of the depth array onwards)
+    where ``mask`` (<LANES x i1>, None: every lane) allows; return the pass mask.  The
+    passing depths are stored when ``write`` is True, never when False, and as the row's
+    depth_write says when None (a branch: no blend of a runtime flag into the mask)."""
+    vptr = builder.bitcast(builder.gep(row.data, [off]), _VF.as_pointer())
+    z = builder.call(row.fma, [row.dzdx, xf, row.a0])
+    z = builder.call(row.fma, [row.dzdy, row.y, z])
+    one = ir.Constant(_VF, [1.0] * LANES)
+    zero = ir.Constant(_VF, [0.0] * LANES)
+    z = builder.select(builder.fcmp_ordered("<", z, one), z, one)
+    z = builder.select(builder.fcmp_ordered(">", zero, z), zero, z)
+    d = builder.load(vptr, align=4)
+    passed = _NONE
+    for on, op in zip(row.on, ("<", "==", ">"), strict=True):
+        passed = builder.or_(passed, builder.and_(builder.fcmp_ordered(op, z, d), on))
+    if mask is not None:
+        passed = builder.and_(passed, mask)
+    if write is False:
+        return passed
+    # Store z where passed, else the loaded value; the freeze keeps LLVM from turning
+    # the blend back into a masked store (see fma.select32).
+    frozen = ir.instructions.Instruction(builder.block, _VF, "freeze", [d])
+    builder._insert(frozen)
+    if write is None:
+        with builder.if_then(row.write):
+            builder.store(builder.select(passed, z, frozen), vptr, align=4)
+    else:
+        builder.store(builder.select(passed, z, frozen), vptr, align=4)
+    return passed
+
+
+def _lane_range(builder: ir.IRBuilder, lo: ir.Value, hi: ir.Value) -> ir.Value:
+    """Lanes lo..hi (int64 scalars, relative to the block's first pixel)."""
+    lo = _splat(builder, builder.trunc(lo, _I32))
+    hi = _splat(builder, builder.trunc(hi, _I32))
+    return builder.and_(builder.icmp_signed(">=", _LANE, lo), builder.icmp_signed("<=", _LANE, hi))
+
+
+def _count(builder: ir.IRBuilder, passed: ir.Value) -> tuple[ir.Value, ir.Value]:
+    bits = builder.zext(builder.bitcast(passed, ir.IntType(LANES)), _I64)
+    ctpop = builder.module.declare_intrinsic("llvm.ctpop", [_I64], ir.FunctionType(_I64, [_I64]))
+    return builder.call(ctpop, [bits]), bits
 
 
 @intrinsic
@@ -42,12 +125,11 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,  
 
     ``lanes`` = (lo, hi): lanes lo..hi (relative to x) are candidates; ``plane`` = the
     float32 depth plane (a0, dz/dx, dz/dy); ``dfunc`` GL's compare code; ``depth_write``
-    stores the passing depths.  ``edges`` is None (a span: every candidate is inside) or
+    stores the passing depths.  ``edges`` is None (every candidate is inside) or
     (r0, a0, r1, a1, r2, a2): lane i is inside only where every r_k + i * a_k >= 1 (the
     triangle's integer edge functions at the block's pixels, in int32).  The caller
     keeps x + LANES <= the row's width."""
-    if not (isinstance(depth, types.Array) and depth.dtype == types.float32
-            and depth.layout == "C"):
+    if not _is_depth(depth):
         return None
     with_edges = not isinstance(edges, (types.NoneType, types.Omitted))
     sig = types.UniTuple(types.int64, 2)(depth, off, x, lanes, y, plane, dfunc, depth_write,
@@ -55,63 +137,104 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,  
 
     def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
         ary, off_v, x_v, lanes_v, y_v, plane_v, dfunc_v, dw_v, edges_v = args
-        f32 = ir.FloatType()
-        i32 = ir.IntType(32)
-        i64 = ir.IntType(64)
-        vf = ir.VectorType(f32, LANES)
-        vi = ir.VectorType(i32, LANES)
-        lane = ir.Constant(vi, list(range(LANES)))
-        arr = context.make_array(signature.args[0])(context, builder, value=ary)
-        ptr = builder.gep(arr.data, [context.cast(builder, off_v, signature.args[1],
-                                                  types.int64)])
-        vptr = builder.bitcast(ptr, vf.as_pointer())
-
-        # z = fma(dzdy, y, fma(dzdx, x + i, a0)), clamped: z < 1 ? z : 1, then 0 > z ? 0 : z.
-        a0, dzdx, dzdy = (builder.extract_value(plane_v, k) for k in range(3))
-        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vf, [vf] * 3),
-                                             f"llvm.fma.v{LANES}f32")
-        xi = builder.add(_splat(builder, builder.trunc(x_v, i32)), lane)
-        xf = builder.sitofp(xi, vf)
-        yf = _splat(builder, builder.sitofp(builder.trunc(y_v, i32), f32))
-        z = builder.call(fma, [_splat(builder, dzdx), xf, _splat(builder, a0)])
-        z = builder.call(fma, [_splat(builder, dzdy), yf, z])
-        one = ir.Constant(vf, [1.0] * LANES)
-        zero = ir.Constant(vf, [0.0] * LANES)
-        z = builder.select(builder.fcmp_ordered("<", z, one), z, one)
-        z = builder.select(builder.fcmp_ordered(">", zero, z), zero, z)
-
-        d = builder.load(vptr, align=4)
-        func = builder.trunc(dfunc_v, i32)
-        none = ir.Constant(ir.VectorType(ir.IntType(1), LANES), [0] * LANES)
-        passed = none
-        for bit, op in ((1, "<"), (2, "=="), (4, ">")):
-            on = builder.icmp_unsigned("!=", builder.and_(func, ir.Constant(i32, bit)),
-                                       ir.Constant(i32, 0))
-            passed = builder.or_(passed, builder.and_(builder.fcmp_ordered(op, z, d),
-                                                      _splat(builder, on)))
-        lo = _splat(builder, builder.trunc(builder.extract_value(lanes_v, 0), i32))
-        hi = _splat(builder, builder.trunc(builder.extract_value(lanes_v, 1), i32))
-        passed = builder.and_(passed, builder.icmp_signed(">=", lane, lo))
-        passed = builder.and_(passed, builder.icmp_signed("<=", lane, hi))
+        row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v)
+        mask = _lane_range(builder, builder.extract_value(lanes_v, 0),
+                           builder.extract_value(lanes_v, 1))
         if with_edges:
             for k in range(3):
-                r = _splat(builder, builder.trunc(builder.extract_value(edges_v, 2 * k), i32))
+                r = _splat(builder, builder.trunc(builder.extract_value(edges_v, 2 * k), _I32))
                 a = _splat(builder, builder.trunc(builder.extract_value(edges_v, 2 * k + 1),
-                                                  i32))
-                e = builder.add(r, builder.mul(lane, a))
-                inside = builder.icmp_signed(">", e, ir.Constant(vi, [0] * LANES))
-                passed = builder.and_(passed, inside)
-
-        # Store z where written, else the loaded value; the freeze keeps LLVM from turning
-        # the blend back into a masked store (see fma.select32).
-        frozen = ir.instructions.Instruction(builder.block, vf, "freeze", [d])
-        builder._insert(frozen)
-        write = builder.and_(passed, _splat(builder, _as_i1(builder, dw_v)))
-        builder.store(builder.select(write, z, frozen), vptr, align=4)
-
-        bits = builder.zext(builder.bitcast(passed, ir.IntType(LANES)), i64)
-        ctpop = builder.module.declare_intrinsic("llvm.ctpop", [i64], ir.FunctionType(i64, [i64]))
-        count = builder.call(ctpop, [bits])
-        return context.make_tuple(builder, signature.return_type, [count, bits])
+                                                  _I32))
+                e = builder.add(r, builder.mul(_LANE, a))
+                inside = builder.icmp_signed(">", e, ir.Constant(_VI, [0] * LANES))
+                mask = builder.and_(mask, inside)
+        passed = _block(builder, row, off_v, _xf(builder, x_v), mask, None)
+        return context.make_tuple(builder, signature.return_type, _count(builder, passed))
 
     return sig, codegen
+
+
+@intrinsic
+def depth_span(typingctx, depth, row_off, lo, hi, y, plane, dfunc, depth_write):  # noqa: ANN001, ANN201, PLR0913
+    """Depth-test pixels lo..hi of row y (lo <= hi; the row starts at element ``row_off``
+    of the C-contiguous float32 ``depth``, at least LANES wide), ``plane``, ``dfunc``,
+    ``depth_write`` as in depth_block; returns the number of fragments that passed.
+
+    Full blocks from lo run unmasked; the rest is one block, moved left if need be to end
+    inside the row, its lanes outside the span masked off (no pixel is tested twice)."""
+    if not _is_depth(depth):
+        return None
+    sig = types.int64(depth, row_off, lo, hi, y, plane, dfunc, depth_write)
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        ary, row_off_v, lo_v, hi_v, y_v, plane_v, dfunc_v, dw_v = args
+        row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v)
+        width = builder.extract_value(context.make_array(signature.args[0])(
+            context, builder, value=ary).shape, 1)
+        end = builder.add(hi_v, ir.Constant(_I64, 1))
+        # One loop with the stores, one without: the flag is tested once per span.
+        results = []
+        with builder.if_else(row.write) as (writes, reads):
+            for branch, write in ((writes, True), (reads, False)):
+                with branch:
+                    results.append((_span_loop(builder, row, row_off_v, lo_v, hi_v, end,
+                                               width, write), builder.block))
+        result = builder.phi(_I64)
+        for value, block in results:
+            result.add_incoming(value, block)
+        return result
+
+    return sig, codegen
+
+
+def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value,
+               hi: ir.Value, end: ir.Value, width: ir.Value, write: bool) -> ir.Value:
+    """depth_span's blocks: full blocks from lo while they fit before ``end`` = hi + 1
+    (the x vector carried and stepped, the count kept as a vector), then the rest as one
+    masked block; returns the count (int64)."""
+    step = ir.Constant(_I64, LANES)
+    stepf = ir.Constant(_VF, [float(LANES)] * LANES)
+    first = _xf(builder, lo)
+    entry = builder.block
+    loop = builder.append_basic_block("span.loop")
+    body = builder.append_basic_block("span.body")
+    tail = builder.append_basic_block("span.tail")
+    last = builder.append_basic_block("span.last")
+    out = builder.append_basic_block("span.out")
+    builder.branch(loop)
+
+    builder.position_at_end(loop)
+    x = builder.phi(_I64)
+    xf = builder.phi(_VF)
+    acc = builder.phi(_VI)
+    x.add_incoming(lo, entry)
+    xf.add_incoming(first, entry)
+    acc.add_incoming(ir.Constant(_VI, [0] * LANES), entry)
+    builder.cbranch(builder.icmp_signed("<=", builder.add(x, step), end), body, tail)
+
+    builder.position_at_end(body)
+    passed = _block(builder, row, builder.add(row_off, x), xf, None, write)
+    acc.add_incoming(builder.sub(acc, builder.sext(passed, _VI)), body)
+    x.add_incoming(builder.add(x, step), body)
+    xf.add_incoming(builder.fadd(xf, stepf), body)  # exact: pixel indices < 2**24
+    builder.branch(loop)
+
+    builder.position_at_end(tail)
+    reduce = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I32, [_VI]),
+                                            f"llvm.vector.reduce.add.v{LANES}i32")
+    total = builder.zext(builder.call(reduce, [acc]), _I64)
+    builder.cbranch(builder.icmp_signed("<", x, end), last, out)
+
+    builder.position_at_end(last)
+    xb = builder.sub(width, step)
+    xb = builder.select(builder.icmp_signed("<", x, xb), x, xb)
+    mask = _lane_range(builder, builder.sub(x, xb), builder.sub(hi, xb))
+    passed = _block(builder, row, builder.add(row_off, xb), _xf(builder, xb), mask, write)
+    last_total = builder.add(total, _count(builder, passed)[0])
+    builder.branch(out)
+
+    builder.position_at_end(out)
+    result = builder.phi(_I64)
+    result.add_incoming(total, tail)
+    result.add_incoming(last_total, last)
+    return result
