@@ -49,7 +49,7 @@ def workspace(n_vertices: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices: clip
     coordinates, outcodes, window records (columns), the clipper's two polygons, the setup
     chunk, the spans of a triangle on framebuffers up to SPAN_ROWS high."""
-    return (np.empty((n_vertices, 4), dtype=np.float32),
+    return (np.empty((4, n_vertices), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
             np.empty((NWIN, n_vertices + MAX_POLY), dtype=np.float64),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
@@ -135,12 +135,12 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
 
     # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
     n = pos.shape[0]
-    if ws[0].shape[0] >= n:
-        clip = ws[0][:n]
-        codes = ws[1][:n]
+    if ws[0].shape[1] >= n:
+        clip = ws[0]
+        codes = ws[1]
         win = ws[2]
     else:
-        clip = np.empty((n, 4), dtype=np.float32)
+        clip = np.empty((4, n), dtype=np.float32)
         codes = np.empty(n, dtype=np.int32)
         win = np.empty((NWIN, n + MAX_POLY), dtype=np.float64)
     vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win, 0, n)
@@ -187,7 +187,7 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
             for i in range(3):
                 v = (a, b, c)[i]
                 for j in range(4):
-                    poly[i, j] = clip[v, j]
+                    poly[i, j] = clip[j, v]
                     poly[i, 4 + j] = vcol[v, j] if interp else np.float32(0.0)
                 poly[i, ORIGINAL] = 1.0
             m = clip_polygon(poly, 3, ca | cb | cc, tmp)
@@ -261,7 +261,7 @@ def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarra
     n = fb[FB_WS_N]
     f32, i32, i64, f64 = np.float32, np.int32, np.int64, np.float64
     depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
-    ws = (nb.carray(address_ptr(fb[FB_WS]), (n, 4), f32),
+    ws = (nb.carray(address_ptr(fb[FB_WS]), (4, n), f32),
           nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
           nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + MAX_POLY), f64),
           nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
@@ -310,7 +310,7 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     view = viewport_transform(st)
     n = pos.shape[0]
     nt = np.int64(n_threads)
-    clip = np.empty((n, 4), dtype=np.float32)
+    clip = np.empty((4, n), dtype=np.float32)
     codes = np.empty(n, dtype=np.int32)
     # each thread's vertices made by clipping go to its own MAX_POLY columns
     win = np.empty((NWIN, n + nt * MAX_POLY), dtype=np.float64)

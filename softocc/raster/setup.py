@@ -43,7 +43,7 @@ from .fragment import (
     interpolate_color,
     to_unorm8,
 )
-from .simd import LANES, depth_block, depth_span
+from .simd import LANES, depth_block, depth_rows, depth_span
 from .transform import N_PLANES, OUT_NAN
 
 # Window-vertex record: X, Y (subpixels: exact integers stored in float64), then the
@@ -93,7 +93,7 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
                  hh: np.float32, cx: np.float32, cy: np.float32, clip: np.ndarray,
                  codes: np.ndarray, win: np.ndarray, v0: int, v1: int) -> None:
     """Transform, outcodes and window records of vertices v0..v1-1 in one branch-free
-    loop (it vectorises): ``clip`` (N, 4) float32 clip coordinates (see transform.py),
+    loop (it vectorises): ``clip`` (4, N) float32 clip coordinates (see transform.py),
     ``codes`` (N,) their outcodes, ``win`` (NWIN, N + ...) the window records (columns)
     of the vertices inside the clip volume (to_window, fused); the columns of the
     others hold garbage and are never read."""
@@ -101,11 +101,15 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
     m10, m11, m12, m13 = mvp[1, 0], mvp[1, 1], mvp[1, 2], mvp[1, 3]
     m20, m21, m22, m23 = mvp[2, 0], mvp[2, 1], mvp[2, 2], mvp[2, 3]
     m30, m31, m32, m33 = mvp[3, 0], mvp[3, 1], mvp[3, 2], mvp[3, 3]
+    # The positions, component by component first (a vector loop reads unit strides).
     for v in range(v0, v1):
-        px = pos[v, 0]
-        py = pos[v, 1]
-        pz = pos[v, 2]
-        pw = pos[v, 3]
+        for j in range(4):
+            clip[j, v] = pos[v, j]
+    for v in range(v0, v1):
+        px = clip[0, v]
+        py = clip[1, v]
+        pz = clip[2, v]
+        pw = clip[3, v]
         x = ((m00 * px + m01 * py) + m02 * pz) + m03 * pw
         y = ((m10 * px + m11 * py) + m12 * pz) + m13 * pw
         z = ((m20 * px + m21 * py) + m22 * pz) + m23 * pw
@@ -114,10 +118,10 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
         y = y if has_mvp else py
         z = z if has_mvp else pz
         w = w if has_mvp else pw
-        clip[v, 0] = x
-        clip[v, 1] = y
-        clip[v, 2] = z
-        clip[v, 3] = w
+        clip[0, v] = x
+        clip[1, v] = y
+        clip[2, v] = z
+        clip[3, v] = w
         # Outcodes (transform.outcodes, branch-free): bit p when outside plane p; a NaN
         # distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
         d0 = w - x
@@ -132,9 +136,14 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
         code = code | (np.int32(nan) << N_PLANES)
         code = code if (code != 0) | (w > 0) else np.int32(OUT_NAN)
         codes[v] = code
-        r = to_window(x, y, z, w, hw, hh, cx, cy, True)
-        for j in range(NWIN):
-            win[j, v] = r[j]
+        X, Y, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
+        # One statement per field (indexing the tuple in a loop keeps the loop scalar).
+        win[0, v] = X
+        win[1, v] = Y
+        win[2, v] = xw
+        win[3, v] = yw
+        win[4, v] = zw
+        win[5, v] = q
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -485,6 +494,13 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 if (fits_block(e0, A0, B0, ty1 - ty0) and fits_block(e1, A1, B1, ty1 - ty0)
                         and fits_block(e2, A2, B2, ty1 - ty0)):
                     lanes = (x0 - xs, x1 - xs)
+                    if not weighted_fast:  # compile-time constant
+                        count += depth_rows(depth, xs, lanes, (ty0, ty1), plane, dfunc,
+                                            depth_write, (e0, A0 * 256, B0 * 256, e1, A1 * 256,
+                                                          B1 * 256, e2, A2 * 256, B2 * 256),
+                                            (STRIPE_SHIFT, own[0], own[1]))
+                        continue
+                    # A weighted query sums each row's passing weights in x order.
                     for y in range(ty0, ty1 + 1):
                         if not owns_row(y, own):
                             e0 += B0 * 256
@@ -495,8 +511,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                                               depth_write,
                                               (e0, A0 * 256, e1, A1 * 256, e2, A2 * 256))
                         count += c
-                        if weighted_fast:  # compile-time constant
-                            wsum += masked_sum(weights[y], bits, xs)
+                        wsum += masked_sum(weights[y], bits, xs)
                         e0 += B0 * 256
                         e1 += B1 * 256
                         e2 += B2 * 256

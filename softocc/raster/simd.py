@@ -71,15 +71,20 @@ def _xf(builder: ir.IRBuilder, x: ir.Value) -> ir.Value:
     return builder.sitofp(builder.add(_splat(builder, builder.trunc(x, _I32)), _LANE), _VF)
 
 
-def _block(builder: ir.IRBuilder, row: _Row, off: ir.Value, xf: ir.Value,
+def _inner(builder: ir.IRBuilder, row: _Row, xf: ir.Value) -> ir.Value:
+    """fma(dz/dx, x, a0) at pixels ``xf``: the plane's x part, the same on every row."""
+    return builder.call(row.fma, [row.dzdx, xf, row.a0])
+
+
+def _block(builder: ir.IRBuilder, row: _Row, off: ir.Value, inner: ir.Value, yf: ir.Value,
            mask: ir.Value | None, write: bool | None) -> ir.Value:
-    """Depth-test pixels ``xf`` (see _xf; element ``off`` of the depth array onwards)
-    where ``mask`` (<LANES x i1>, None: every lane) allows; return the pass mask.  The
-    passing depths are stored when ``write`` is True, never when False, and as the row's
-    depth_write says when None (a branch: no blend of a runtime flag into the mask)."""
+    """Depth-test the pixels whose plane x part is ``inner`` (see _inner) on the row
+    ``yf`` (a float32 vector; element ``off`` of the depth array onwards) where ``mask``
+    (<LANES x i1>, None: every lane) allows; return the pass mask.  The passing depths
+    are stored when ``write`` is True, never when False, and as the row's depth_write
+    says when None (a branch: no blend of a runtime flag into the mask)."""
     vptr = builder.bitcast(builder.gep(row.data, [off]), _VF.as_pointer())
-    z = builder.call(row.fma, [row.dzdx, xf, row.a0])
-    z = builder.call(row.fma, [row.dzdy, row.y, z])
+    z = builder.call(row.fma, [row.dzdy, yf, inner])
     one = ir.Constant(_VF, [1.0] * LANES)
     zero = ir.Constant(_VF, [0.0] * LANES)
     z = builder.select(builder.fcmp_ordered("<", z, one), z, one)
@@ -117,6 +122,26 @@ def _count(builder: ir.IRBuilder, passed: ir.Value) -> tuple[ir.Value, ir.Value]
     return builder.call(ctpop, [bits]), bits
 
 
+def _edge_lanes(builder: ir.IRBuilder, edges: ir.Value, stride: int) -> list[ir.Value]:
+    """Each edge's values r + i * a at lanes i (int32 vectors), from ``edges`` holding
+    (r, a, ...) every ``stride`` fields."""
+    out = []
+    for k in range(3):
+        r, a = (_splat(builder, builder.trunc(builder.extract_value(edges, stride * k + j), _I32))
+                for j in (0, 1))
+        out.append(builder.add(r, builder.mul(_LANE, a)))
+    return out
+
+
+def _inside(builder: ir.IRBuilder, edges: list[ir.Value]) -> ir.Value:
+    """Lanes where every edge value is >= 1."""
+    zero = ir.Constant(_VI, [0] * LANES)
+    inside = builder.icmp_signed(">", edges[0], zero)
+    for e in edges[1:]:
+        inside = builder.and_(inside, builder.icmp_signed(">", e, zero))
+    return inside
+
+
 @intrinsic
 def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,  # noqa: ANN001, ANN201, PLR0913
                 edges):
@@ -141,14 +166,9 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,  
         mask = _lane_range(builder, builder.extract_value(lanes_v, 0),
                            builder.extract_value(lanes_v, 1))
         if with_edges:
-            for k in range(3):
-                r = _splat(builder, builder.trunc(builder.extract_value(edges_v, 2 * k), _I32))
-                a = _splat(builder, builder.trunc(builder.extract_value(edges_v, 2 * k + 1),
-                                                  _I32))
-                e = builder.add(r, builder.mul(_LANE, a))
-                inside = builder.icmp_signed(">", e, ir.Constant(_VI, [0] * LANES))
-                mask = builder.and_(mask, inside)
-        passed = _block(builder, row, off_v, _xf(builder, x_v), mask, None)
+            mask = builder.and_(mask, _inside(builder, _edge_lanes(builder, edges_v, 2)))
+        passed = _block(builder, row, off_v, _inner(builder, row, _xf(builder, x_v)), row.y,
+                        mask, None)
         return context.make_tuple(builder, signature.return_type, _count(builder, passed))
 
     return sig, codegen
@@ -213,7 +233,8 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     builder.cbranch(builder.icmp_signed("<=", builder.add(x, step), end), body, tail)
 
     builder.position_at_end(body)
-    passed = _block(builder, row, builder.add(row_off, x), xf, None, write)
+    passed = _block(builder, row, builder.add(row_off, x), _inner(builder, row, xf), row.y,
+                    None, write)
     acc.add_incoming(builder.sub(acc, builder.sext(passed, _VI)), body)
     x.add_incoming(builder.add(x, step), body)
     xf.add_incoming(builder.fadd(xf, stepf), body)  # exact: pixel indices < 2**24
@@ -229,7 +250,8 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     xb = builder.sub(width, step)
     xb = builder.select(builder.icmp_signed("<", x, xb), x, xb)
     mask = _lane_range(builder, builder.sub(x, xb), builder.sub(hi, xb))
-    passed = _block(builder, row, builder.add(row_off, xb), _xf(builder, xb), mask, write)
+    passed = _block(builder, row, builder.add(row_off, xb), _inner(builder, row, _xf(builder, xb)),
+                    row.y, mask, write)
     last_total = builder.add(total, _count(builder, passed)[0])
     builder.branch(out)
 
@@ -238,3 +260,82 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     result.add_incoming(total, tail)
     result.add_incoming(last_total, last)
     return result
+
+
+@intrinsic
+def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edges,  # noqa: ANN001, ANN201, PLR0913
+               stripes):
+    """A narrow triangle's block, pixels x .. x+LANES-1 (x + LANES <= the row width), on
+    rows rows[0] .. rows[1]: lanes lanes[0] .. lanes[1] (relative to x) that are inside
+    every edge, ``edges`` = (r0, a0, b0, r1, a1, b1, r2, a2, b2): value r_k + i a_k at lane
+    i of the first row, + b_k per row (int32).  ``plane``, ``dfunc``, ``depth_write`` as in
+    depth_block; only rows y with (y >> s) & m == t are drawn, ``stripes`` = (s, m, t).
+    Returns the number of fragments that passed.  The plane's x part, the lane mask and
+    the edge values are vectors carried from row to row."""
+    if not _is_depth(depth):
+        return None
+    sig = types.int64(depth, x, lanes, rows, plane, dfunc, depth_write, edges, stripes)
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        ary, x_v, lanes_v, rows_v, plane_v, dfunc_v, dw_v, edges_v, stripes_v = args
+        y0, y1 = (builder.extract_value(rows_v, k) for k in (0, 1))
+        row = _Row(context, builder, signature.args[0], ary, y0, plane_v, dfunc_v, dw_v)
+        width = builder.extract_value(context.make_array(signature.args[0])(
+            context, builder, value=ary).shape, 1)
+        inner = _inner(builder, row, _xf(builder, x_v))
+        lanes = _lane_range(builder, builder.extract_value(lanes_v, 0),
+                            builder.extract_value(lanes_v, 1))
+        first = _edge_lanes(builder, edges_v, 3)
+        steps = [_splat(builder, builder.trunc(builder.extract_value(edges_v, 3 * k + 2), _I32))
+                 for k in range(3)]
+        shift, smask, sown = (builder.extract_value(stripes_v, k) for k in range(3))
+        one = ir.Constant(_VF, [1.0] * LANES)
+        entry = builder.block
+        loop = builder.append_basic_block("rows.loop")
+        body = builder.append_basic_block("rows.body")
+        work = builder.append_basic_block("rows.work")
+        step = builder.append_basic_block("rows.step")
+        out = builder.append_basic_block("rows.out")
+        builder.branch(loop)
+
+        builder.position_at_end(loop)
+        y = builder.phi(_I64)
+        yf = builder.phi(_VF)
+        acc = builder.phi(_VI)
+        es = [builder.phi(_VI) for _ in range(3)]
+        y.add_incoming(y0, entry)
+        yf.add_incoming(row.y, entry)
+        acc.add_incoming(ir.Constant(_VI, [0] * LANES), entry)
+        for e, e0 in zip(es, first, strict=True):
+            e.add_incoming(e0, entry)
+        builder.cbranch(builder.icmp_signed("<=", y, y1), body, out)
+
+        builder.position_at_end(body)
+        owned = builder.icmp_signed("==", builder.and_(builder.ashr(y, shift), smask), sown)
+        builder.cbranch(owned, work, step)
+
+        builder.position_at_end(work)
+        mask = builder.and_(lanes, _inside(builder, es))
+        passed = _block(builder, row, builder.add(builder.mul(y, width), x_v), inner, yf, mask,
+                        None)
+        counted = builder.sub(acc, builder.sext(passed, _VI))
+        work_end = builder.block
+        builder.branch(step)
+
+        builder.position_at_end(step)
+        acc_next = builder.phi(_VI)
+        acc_next.add_incoming(acc, body)
+        acc_next.add_incoming(counted, work_end)
+        acc.add_incoming(acc_next, step)
+        y.add_incoming(builder.add(y, ir.Constant(_I64, 1)), step)
+        yf.add_incoming(builder.fadd(yf, one), step)  # exact: row indices < 2**24
+        for e, b in zip(es, steps, strict=True):
+            e.add_incoming(builder.add(e, b), step)
+        builder.branch(loop)
+
+        builder.position_at_end(out)
+        reduce = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I32, [_VI]),
+                                                f"llvm.vector.reduce.add.v{LANES}i32")
+        return builder.zext(builder.call(reduce, [acc]), _I64)
+
+    return sig, codegen
