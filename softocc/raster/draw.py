@@ -207,8 +207,8 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
             w0 = (win[0, a], win[1, a], win[2, a], win[3, a], win[4, a], win[5, a])
             w1 = (win[0, b], win[1, b], win[2, b], win[3, b], win[4, b], win[5, b])
             w2 = (win[0, c], win[1, c], win[2, c], win[3, c], win[4, c], win[5, c])
-            if not owns_rows(ceil_div(np.int64(min(w0[1], w1[1], w2[1])), 256),
-                             np.int64(max(w0[1], w1[1], w2[1])) // 256, own):
+            if own[0] != 0 and not owns_rows(ceil_div(np.int64(min(w0[1], w1[1], w2[1])), 256),
+                                             np.int64(max(w0[1], w1[1], w2[1])) // 256, own):
                 continue  # another thread's rows (a parallel draw)
             ok, swapped, front, ints, floats = setup_triangle(w0, w1, w2, cull, ccw_front, rect)
             if not ok:
