@@ -29,7 +29,6 @@ from .setup import (
     NISETUP,
     NWIN,
     attr_plane,
-    ceil_div,
     owns_rows,
     raster_chunk,
     setup_triangle,
@@ -204,12 +203,16 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
             if (ca | cb | cc) != 0:
                 # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
                 a, b, c = base + i + 1, base + i + 2, base
+            if own[0] != 0:
+                # Another thread's rows only (a parallel draw)?  The rows of pixel centres
+                # from the snapped Y alone (exact integers: / 256 is exact).
+                ya, yb, yc = win[1, a], win[1, b], win[1, c]
+                if not owns_rows(np.int64(np.ceil(min(ya, yb, yc) * (1 / 256))),
+                                 np.int64(np.floor(max(ya, yb, yc) * (1 / 256))), own):
+                    continue
             w0 = (win[0, a], win[1, a], win[2, a], win[3, a], win[4, a], win[5, a])
             w1 = (win[0, b], win[1, b], win[2, b], win[3, b], win[4, b], win[5, b])
             w2 = (win[0, c], win[1, c], win[2, c], win[3, c], win[4, c], win[5, c])
-            if own[0] != 0 and not owns_rows(ceil_div(np.int64(min(w0[1], w1[1], w2[1])), 256),
-                                             np.int64(max(w0[1], w1[1], w2[1])) // 256, own):
-                continue  # another thread's rows (a parallel draw)
             ok, swapped, front, ints, floats = setup_triangle(w0, w1, w2, cull, ccw_front, rect)
             if not ok:
                 continue

@@ -147,12 +147,6 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def ceil_div(a: np.int64, b: np.int64) -> np.int64:
-    """Exact ceil(a / b) for b > 0."""
-    return -((-a) // b)
-
-
-@nb.njit(cache=True, nogil=True, error_model="numpy")
 def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
     """Edge a->b of a counter-clockwise triangle: (A, B, C') with a pixel centre
     (X, Y) inside iff A X + B Y + C' >= 1.  C' folds in the fill rule: a left edge (A > 0)
@@ -198,10 +192,11 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
         X1, Y1, X2, Y2 = X2, Y2, X1, Y1
 
     # Bounding box of pixel centres (X = 256 i), clipped to the drawable rectangle.
-    xmin = max(ceil_div(min(X0, X1, X2), 256), np.int64(rect[0]))
-    ymin = max(ceil_div(min(Y0, Y1, Y2), 256), np.int64(rect[1]))
-    xmax = min(max(X0, X1, X2) // 256, np.int64(rect[2]))
-    ymax = min(max(Y0, Y1, Y2) // 256, np.int64(rect[3]))
+    # (arithmetic shifts: floor(a / 256) = a >> 8, ceil(a / 256) = -(-a >> 8))
+    xmin = max(-((-min(X0, X1, X2)) >> 8), np.int64(rect[0]))
+    ymin = max(-((-min(Y0, Y1, Y2)) >> 8), np.int64(rect[1]))
+    xmax = min(max(X0, X1, X2) >> 8, np.int64(rect[2]))
+    ymax = min(max(Y0, Y1, Y2) >> 8, np.int64(rect[3]))
     if xmin > xmax or ymin > ymax:
         return False, swapped, front, zi, zf
     A0, B0, C0 = edge(X1, Y1, X2, Y2)
