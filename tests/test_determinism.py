@@ -19,6 +19,7 @@ import numba
 import numpy as np
 
 import softocc
+from softocc.pipeline.mesh import PARALLEL_TRIS
 
 
 def digest(a) -> str:
@@ -69,6 +70,19 @@ def run() -> dict:
     for name, buf in (("color", ctx.read_color()), ("depth", ctx.read_depth()),
                       ("stencil", ctx.read_stencil())):
         out[name] = digest(buf)
+
+    # A mesh big enough to be drawn on every thread (pipeline.mesh.PARALLEL_TRIS): at
+    # NUMBA_NUM_THREADS=1 it is drawn serially, at 2 on two threads' stripes.
+    big = ctx.mesh(pos, rng.integers(0, n, (PARALLEL_TRIS + 300, 3)), name="big")
+    ctx.depth_mask = True
+    ctx.depth_func = "<="
+    q = ctx.query("samples_passed", record=True)
+    with q:
+        ctx.draw(big, colors=cols)
+    out["results"].append(q.result)
+    out["big_fragments"] = digest(q.fragments)
+    out["big_buffers"] = [digest(ctx.read_color()), digest(ctx.read_depth()),
+                          digest(ctx.read_stencil())]
 
     # A batch of 500 jobs with per-job matrices and enables, on the framebuffer above.
     J = 500
