@@ -50,7 +50,7 @@ def workspace(n_vertices: int) -> tuple:
     chunk, the spans of a triangle on framebuffers up to SPAN_ROWS high."""
     return (np.empty((4, n_vertices), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
-            np.empty((NWIN, n_vertices + MAX_POLY), dtype=np.float64),
+            np.empty((NWIN, n_vertices + MAX_POLY), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((CHUNK, NISETUP), dtype=np.int64),
@@ -141,7 +141,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     else:
         clip = np.empty((4, n), dtype=np.float32)
         codes = np.empty(n, dtype=np.int32)
-        win = np.empty((NWIN, n + MAX_POLY), dtype=np.float64)
+        win = np.empty((NWIN, n + MAX_POLY), dtype=np.float32)
     vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win, 0, n)
     spans = ws[7] if ws[7].shape[0] >= fbh else np.empty((fbh, 2), dtype=np.int64)
     pcol = vertex_colors(vcol, interp, n, MAX_POLY)
@@ -266,7 +266,7 @@ def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarra
     depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
     ws = (nb.carray(address_ptr(fb[FB_WS]), (4, n), f32),
           nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
-          nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + MAX_POLY), f64),
+          nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + MAX_POLY), f32),
           nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
           nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
           nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
@@ -316,7 +316,7 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     clip = np.empty((4, n), dtype=np.float32)
     codes = np.empty(n, dtype=np.int32)
     # each thread's vertices made by clipping go to its own MAX_POLY columns
-    win = np.empty((NWIN, n + nt * MAX_POLY), dtype=np.float64)
+    win = np.empty((NWIN, n + nt * MAX_POLY), dtype=np.float32)
     for t in nb.prange(nt):
         vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win,
                      t * n // nt, (t + 1) * n // nt)

@@ -46,8 +46,8 @@ from .fragment import (
 from .simd import LANES, depth_block, depth_rows, depth_span
 from .transform import N_PLANES, OUT_NAN
 
-# Window-vertex record: X, Y (subpixels: exact integers stored in float64), then the
-# unsnapped float32 window x, y, z, and 1/w.
+# Window-vertex record, float32: X, Y (subpixels: integers, exact as the float32 values
+# they were rounded from), then the unsnapped window x, y, z, and 1/w.
 NWIN = 6
 # A triangle's integer setup record: three edges (A, B, C'), the pixel bounding box,
 # and 1 if front-facing.
@@ -56,11 +56,12 @@ NISETUP = 14
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def snap_f(v: np.float32) -> np.float64:
+def snap_f(v: np.float32) -> np.float32:
     """Window coordinate (pixels, float32) -> 8-bit subpixel fixed point, centre-relative:
-    round_half_even((v - 0.5) * 256), an exact integer held in a float64 (vertices inside
-    the clip volume snap far inside the int64 range; the float form vectorises)."""
-    return np.float64(np.rint(np.float32(np.float32(v - np.float32(0.5)) * np.float32(256.0))))
+    round_half_even((v - 0.5) * 256), an integer held exactly in a float32 (the rounding
+    of a float32 is one; vertices inside the clip volume snap far inside the int64 range;
+    the float form vectorises)."""
+    return np.rint(np.float32(np.float32(v - np.float32(0.5)) * np.float32(256.0)))
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -84,8 +85,7 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
         xw = np.float32(np.float32(x * q) * hw) + cx
         yw = np.float32(np.float32(y * q) * hh) + cy
         zw = np.float32(np.float32(z * q) * half) + half
-    f64 = np.float64
-    return snap_f(xw), snap_f(yw), f64(xw), f64(yw), f64(zw), f64(q)
+    return snap_f(xw), snap_f(yw), xw, yw, zw, q
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
