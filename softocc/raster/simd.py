@@ -211,54 +211,61 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
                hi: ir.Value, end: ir.Value, width: ir.Value, write: bool) -> ir.Value:
     """depth_span's blocks: full blocks from lo while they fit before ``end`` = hi + 1
     (the x vector carried and stepped, the count kept as a vector), then the rest as one
-    masked block; returns the count (int64)."""
+    masked block; a span shorter than a block goes straight to that block.  Returns the
+    count (int64)."""
     step = ir.Constant(_I64, LANES)
     stepf = ir.Constant(_VF, [float(LANES)] * LANES)
+    zero64 = ir.Constant(_I64, 0)
     first = _xf(builder, lo)
     entry = builder.block
-    loop = builder.append_basic_block("span.loop")
     body = builder.append_basic_block("span.body")
     tail = builder.append_basic_block("span.tail")
     last = builder.append_basic_block("span.last")
     out = builder.append_basic_block("span.out")
-    builder.branch(loop)
+    builder.cbranch(builder.icmp_signed("<=", builder.add(lo, step), end), body, last)
 
-    builder.position_at_end(loop)
+    builder.position_at_end(body)
     x = builder.phi(_I64)
     xf = builder.phi(_VF)
     acc = builder.phi(_VI)
     x.add_incoming(lo, entry)
     xf.add_incoming(first, entry)
     acc.add_incoming(ir.Constant(_VI, [0] * LANES), entry)
-    builder.cbranch(builder.icmp_signed("<=", builder.add(x, step), end), body, tail)
-
-    builder.position_at_end(body)
     passed = _block(builder, row, builder.add(row_off, x), _inner(builder, row, xf), row.y,
                     None, write)
-    acc.add_incoming(builder.sub(acc, builder.sext(passed, _VI)), body)
-    x.add_incoming(builder.add(x, step), body)
-    xf.add_incoming(builder.fadd(xf, stepf), body)  # exact: pixel indices < 2**24
-    builder.branch(loop)
+    acc_next = builder.sub(acc, builder.sext(passed, _VI))
+    x_next = builder.add(x, step)
+    acc.add_incoming(acc_next, builder.block)
+    x.add_incoming(x_next, builder.block)
+    xf.add_incoming(builder.fadd(xf, stepf), builder.block)  # exact: indices < 2**24
+    builder.cbranch(builder.icmp_signed("<=", builder.add(x_next, step), end), body, tail)
 
     builder.position_at_end(tail)
     reduce = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I32, [_VI]),
                                             f"llvm.vector.reduce.add.v{LANES}i32")
-    total = builder.zext(builder.call(reduce, [acc]), _I64)
-    builder.cbranch(builder.icmp_signed("<", x, end), last, out)
+    total = builder.zext(builder.call(reduce, [acc_next]), _I64)
+    builder.cbranch(builder.icmp_signed("<", x_next, end), last, out)
 
     builder.position_at_end(last)
+    xl = builder.phi(_I64)
+    xl.add_incoming(lo, entry)
+    xl.add_incoming(x_next, tail)
+    before = builder.phi(_I64)
+    before.add_incoming(zero64, entry)
+    before.add_incoming(total, tail)
     xb = builder.sub(width, step)
-    xb = builder.select(builder.icmp_signed("<", x, xb), x, xb)
-    mask = _lane_range(builder, builder.sub(x, xb), builder.sub(hi, xb))
+    xb = builder.select(builder.icmp_signed("<", xl, xb), xl, xb)
+    mask = _lane_range(builder, builder.sub(xl, xb), builder.sub(hi, xb))
     passed = _block(builder, row, builder.add(row_off, xb), _inner(builder, row, _xf(builder, xb)),
                     row.y, mask, write)
-    last_total = builder.add(total, _count(builder, passed)[0])
+    last_total = builder.add(before, _count(builder, passed)[0])
+    last_end = builder.block
     builder.branch(out)
 
     builder.position_at_end(out)
     result = builder.phi(_I64)
     result.add_incoming(total, tail)
-    result.add_incoming(last_total, last)
+    result.add_incoming(last_total, last_end)
     return result
 
 
