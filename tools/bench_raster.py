@@ -68,10 +68,19 @@ def bench_small(repeat: int) -> tuple[str, float, str]:
     d2 = np.stack([-np.sin(ang), np.cos(ang)], -1) * leg
     xy = np.concatenate([centre, centre + d1, centre + d2], axis=1).reshape(-1, 2)
     z = np.repeat(rng.uniform(-0.9, 0.9, n), 3)[:, None]
+    pos = np.hstack([xy, z]).astype(np.float32)
+    rate = triangle_rate(size, pos, np.arange(3 * n).reshape(n, 3), repeat)
+    return ("small depth-tested triangles (~10 px area, random scatter, 3 vertices each)",
+            rate, "Mtriangles/s")
+
+
+def triangle_rate(size: int, pos: np.ndarray, tris: np.ndarray, repeat: int) -> float:
+    """Million triangles per second of a depth-tested draw of (pos, tris) inside a query
+    on a size x size framebuffer cleared before each draw."""
     ctx = softocc.create_context(size, size)
     ctx.depth_test = True
     ctx.color_mask = (False, False, False, False)
-    mesh = ctx.mesh(np.hstack([xy, z]).astype(np.float32), np.arange(3 * n).reshape(n, 3))
+    mesh = ctx.mesh(pos, tris)
     q = ctx.query()
 
     def run() -> None:
@@ -79,9 +88,7 @@ def bench_small(repeat: int) -> tuple[str, float, str]:
         with q:
             ctx.draw(mesh)
 
-    t = median_time(run, repeat)
-    return ("small depth-tested triangles (~10 px area, random scatter, 3 vertices each)",
-            n / t / 1e6, "Mtriangles/s")
+    return len(tris) / median_time(run, repeat) / 1e6
 
 
 def bench_small_mesh(repeat: int) -> tuple[str, float, str]:
@@ -98,20 +105,8 @@ def bench_small_mesh(repeat: int) -> tuple[str, float, str]:
     pos = np.concatenate([np.c_[gx.ravel(), gy.ravel(), np.full(nv, 0.9 - 0.2 * k)]
                           for k in range(layers)]).astype(np.float32)
     tris = np.concatenate([cell_tris + k * nv for k in range(layers)]).astype(np.int32)
-    ctx = softocc.create_context(size, size)
-    ctx.depth_test = True
-    ctx.color_mask = (False, False, False, False)
-    mesh = ctx.mesh(pos, tris)
-    q = ctx.query()
-
-    def run() -> None:
-        ctx.clear(depth=1.0)
-        with q:
-            ctx.draw(mesh)
-
-    t = median_time(run, repeat)
-    return ("small depth-tested triangles (~10 px area, tessellated mesh)", len(tris) / t / 1e6,
-            "Mtriangles/s")
+    return ("small depth-tested triangles (~10 px area, tessellated mesh)",
+            triangle_rate(size, pos, tris, repeat), "Mtriangles/s")
 
 
 def query_scene(seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:

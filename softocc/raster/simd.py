@@ -116,6 +116,21 @@ def _lane_range(builder: ir.IRBuilder, lo: ir.Value, hi: ir.Value) -> ir.Value:
     return builder.and_(builder.icmp_signed(">=", _LANE, lo), builder.icmp_signed("<=", _LANE, hi))
 
 
+def _phi(builder: ir.IRBuilder, ty: ir.Type, incoming: list) -> ir.Value:
+    """A phi of ``ty`` joining (value, block) pairs."""
+    phi = builder.phi(ty)
+    for value, block in incoming:
+        phi.add_incoming(value, block)
+    return phi
+
+
+def _reduce(builder: ir.IRBuilder, acc: ir.Value) -> ir.Value:
+    """The int64 sum of an int32 count vector."""
+    fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I32, [_VI]),
+                                        f"llvm.vector.reduce.add.v{LANES}i32")
+    return builder.zext(builder.call(fn, [acc]), _I64)
+
+
 def _count(builder: ir.IRBuilder, passed: ir.Value) -> tuple[ir.Value, ir.Value]:
     bits = builder.zext(builder.bitcast(passed, ir.IntType(LANES)), _I64)
     ctpop = builder.module.declare_intrinsic("llvm.ctpop", [_I64], ir.FunctionType(_I64, [_I64]))
@@ -199,10 +214,7 @@ def depth_span(typingctx, depth, row_off, lo, hi, y, plane, dfunc, depth_write):
                 with branch:
                     results.append((_span_loop(builder, row, row_off_v, lo_v, hi_v, end,
                                                width, write), builder.block))
-        result = builder.phi(_I64)
-        for value, block in results:
-            result.add_incoming(value, block)
-        return result
+        return _phi(builder, _I64, results)
 
     return sig, codegen
 
@@ -215,7 +227,6 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     count (int64)."""
     step = ir.Constant(_I64, LANES)
     stepf = ir.Constant(_VF, [float(LANES)] * LANES)
-    zero64 = ir.Constant(_I64, 0)
     first = _xf(builder, lo)
     entry = builder.block
     body = builder.append_basic_block("span.body")
@@ -241,18 +252,12 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     builder.cbranch(builder.icmp_signed("<=", builder.add(x_next, step), end), body, tail)
 
     builder.position_at_end(tail)
-    reduce = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I32, [_VI]),
-                                            f"llvm.vector.reduce.add.v{LANES}i32")
-    total = builder.zext(builder.call(reduce, [acc_next]), _I64)
+    total = _reduce(builder, acc_next)
     builder.cbranch(builder.icmp_signed("<", x_next, end), last, out)
 
     builder.position_at_end(last)
-    xl = builder.phi(_I64)
-    xl.add_incoming(lo, entry)
-    xl.add_incoming(x_next, tail)
-    before = builder.phi(_I64)
-    before.add_incoming(zero64, entry)
-    before.add_incoming(total, tail)
+    xl = _phi(builder, _I64, [(lo, entry), (x_next, tail)])
+    before = _phi(builder, _I64, [(ir.Constant(_I64, 0), entry), (total, tail)])
     xb = builder.sub(width, step)
     xb = builder.select(builder.icmp_signed("<", xl, xb), xl, xb)
     mask = _lane_range(builder, builder.sub(xl, xb), builder.sub(hi, xb))
@@ -263,10 +268,7 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     builder.branch(out)
 
     builder.position_at_end(out)
-    result = builder.phi(_I64)
-    result.add_incoming(total, tail)
-    result.add_incoming(last_total, last_end)
-    return result
+    return _phi(builder, _I64, [(total, tail), (last_total, last_end)])
 
 
 @intrinsic
@@ -330,9 +332,7 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
         builder.branch(step)
 
         builder.position_at_end(step)
-        acc_next = builder.phi(_VI)
-        acc_next.add_incoming(acc, body)
-        acc_next.add_incoming(counted, work_end)
+        acc_next = _phi(builder, _VI, [(acc, body), (counted, work_end)])
         acc.add_incoming(acc_next, step)
         y.add_incoming(builder.add(y, ir.Constant(_I64, 1)), step)
         yf.add_incoming(builder.fadd(yf, one), step)  # exact: row indices < 2**24
@@ -341,8 +341,6 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
         builder.branch(loop)
 
         builder.position_at_end(out)
-        reduce = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I32, [_VI]),
-                                                f"llvm.vector.reduce.add.v{LANES}i32")
-        return builder.zext(builder.call(reduce, [acc]), _I64)
+        return _reduce(builder, acc)
 
     return sig, codegen
