@@ -122,8 +122,8 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
         clip[1, v] = y
         clip[2, v] = z
         clip[3, v] = w
-        # Outcodes (transform.outcodes, branch-free): bit p when outside plane p; a NaN
-        # distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
+        # Outcodes, branch-free (transform.plane_distance's planes): bit p when outside
+        # plane p; a NaN distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
         d0 = w - x
         d1 = x + w
         d2 = w - y
@@ -285,12 +285,13 @@ def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64)
     return q + qs + carry, r - Q * carry
 
 
-# The fast path runs a span in blocks of LANES pixels (simd.depth_block: one vector per
-# block, lanes outside the span masked off, the last block of a row shifted left so that
-# it ends inside the row: every load and store stays in the framebuffer, and no scalar
-# epilogue runs for short spans); a triangle at most LANES pixels wide is one block per
-# row, tested against its edge functions lane by lane.  It needs a framebuffer at least
-# LANES wide.
+# The fast path runs a span in blocks of LANES pixels (simd.depth_span; a weighted
+# query's block by block, simd.depth_block, for their lane bits): one vector per block,
+# lanes outside the span masked off, the last block of a row shifted left so that it ends
+# inside the row (every load and store stays in the framebuffer, and no scalar epilogue
+# runs for short spans).  A triangle at most LANES pixels wide is one block per row,
+# tested against its edge functions lane by lane (simd.depth_rows).  It needs a
+# framebuffer at least LANES wide.
 # Tall triangles are rasterized in bands of rows: every triangle of a chunk on the rows of
 # one band, then the next band, so the band's depth rows stay in the cache.  GL's order
 # per pixel is kept (triangle k before k + 1 at every pixel); only the order between
@@ -299,8 +300,8 @@ def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64)
 BAND_BYTES = 32768
 # Variant codes of raster_triangles: the general loop; the depth-only fast path with the
 # depth function read from the state; 0..7: the fast path for that depth function; the
-# depth-only fast path of a weighted query (its pass mask kept per row, then the weights
-# of the passing pixels summed in x order, as the general loop sums them: the same bits).
+# depth-only fast path of a weighted query (each block's lane bits, then the weights of
+# the passing pixels summed in x order, as the general loop sums them: the same bits).
 GENERAL = -1
 DEPTH_ONLY = 8
 WEIGHTED_DEPTH_ONLY = 24
