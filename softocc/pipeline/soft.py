@@ -64,9 +64,11 @@ _draw_parallel = _Kernel(draw_parallel, "_draw_parallel")
 
 
 def _parallel_threads() -> int:
-    """Threads for a parallel draw: numba's thread count rounded down to a power of two."""
-    n = numba.get_num_threads()
+    """Threads for a parallel draw: numba's thread count rounded down to a power of two,
+    at most raster.draw.PAR_SLOTS."""
+    n = min(numba.get_num_threads(), _rd.PAR_SLOTS)
     return 1 << (n.bit_length() - 1)
+
 # draw()'s default color, and what it becomes: RGBA float32 and RGBA8.
 _WHITE = (1, 1, 1, 1)
 _WHITE_RGBA = as_rgba(_WHITE)
@@ -203,7 +205,8 @@ class SoftContext(BaseContext):
             weights = np.ascontiguousarray(q.weights, dtype=np.float32)
             fb[_rd.FB_W_ON], fb[_rd.FB_WEIGHTS] = 1, weights.ctypes.data
         if threads > 1:
-            passed, wsum = _draw_parallel(pos, mesh.triangles, mvp, packed, fb, threads), 0.0
+            passed = _draw_parallel(pos, mesh.triangles, mvp, packed, fb, threads)
+            wsum = 0.0
         else:
             passed, wsum = _draw_bound(pos, mesh.triangles, mvp, packed, fb)
         del record, weights, rgba8, vcol  # alive until here

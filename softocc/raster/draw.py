@@ -41,16 +41,21 @@ from .transform import OUT_NAN
 CHUNK = 256
 # Rows of the workspace's span scratch (a taller framebuffer allocates its own).
 SPAN_ROWS = 1024
+# Threads a parallel draw may use (draw_parallel), and the window-record columns after a
+# workspace's vertices: MAX_POLY for each thread's vertices made by clipping.
+PAR_SLOTS = 16
+WIN_EXTRA = PAR_SLOTS * MAX_POLY
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def workspace(n_vertices: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices: clip
-    coordinates, outcodes, window records (columns), the clipper's two polygons, the setup
-    chunk, the spans of a triangle on framebuffers up to SPAN_ROWS high."""
+    coordinates, outcodes, window records (columns; WIN_EXTRA more), the clipper's two
+    polygons, the setup chunk, the spans of a triangle on framebuffers up to SPAN_ROWS
+    high."""
     return (np.empty((4, n_vertices), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
-            np.empty((NWIN, n_vertices + MAX_POLY), dtype=np.float32),
+            np.empty((NWIN, n_vertices + WIN_EXTRA), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((CHUNK, NISETUP), dtype=np.int64),
@@ -160,18 +165,42 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
                     fsetup: np.ndarray, spans: np.ndarray, own: tuple) -> tuple:
     """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
     stage (``clip``, ``codes``, ``win``; ``pcol`` the vertex colors): draw_mesh's result
-    on the rows ``own`` names (see owns_rows).  Vertices made by clipping go to columns
-    ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``, ``isetup``, ``fsetup``,
-    ``spans`` are scratch (see workspace)."""
-    # Setup: set-up triangles are rasterized in chunks, in order, as GL draws them.
+    on the rows ``own`` names (see owns_rows).  Set-up triangles are rasterized in
+    chunks, in order, as GL draws them.  Vertices made
+    by clipping go to columns ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``,
+    ``isetup``, ``fsetup``, ``spans`` are scratch (see workspace)."""
+    chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
+    count = 0
+    wsum = 0.0
+    t = 0
+    while t < tris.shape[0]:
+        nset, t = setup_primitives(tris, t, tris.shape[0], clip, codes, win, pcol, vcol,
+                                   interp, st, view, rect, base, poly, tmp, isetup, fsetup,
+                                   chunk, own)
+        if nset:
+            c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
+                                rgba, record, rec_on, weights, w_on, spans, own)
+            count += c
+            wsum += s
+    return count, wsum
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
+                     codes: np.ndarray, win: np.ndarray, pcol: np.ndarray,
+                     vcol: np.ndarray, interp: bool, st: np.ndarray, view: tuple,
+                     rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
+                     isetup: np.ndarray, fsetup: np.ndarray, cap: int, own: tuple) -> tuple:
+    """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into rows
+    0.. of ``isetup`` / ``fsetup``, in order, until triangle t1 or until fewer than the
+    MAX_POLY - 2 rows a clipped triangle may need are left of ``cap``; returns (rows
+    set up, the next triangle).  Triangles with no row in the stripes ``own`` names
+    (see owns_rows) are left out.  Arguments as in draw_primitives."""
     hw, hh, cx, cy = view
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
-    chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
     nset = 0
-    count = 0
-    wsum = 0.0
-    for t in range(tris.shape[0]):
+    for t in range(t0, t1):
         a = tris[t, 0]
         b = tris[t, 1]
         c = tris[t, 2]
@@ -227,18 +256,9 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
                     a, b = b, a
                 set_color_planes(fsetup, nset, win, pcol, a, b, c)
             nset += 1
-        if nset > chunk - (MAX_POLY - 2):
-            c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
-                                rgba, record, rec_on, weights, w_on, spans, own)
-            count += c
-            wsum += s
-            nset = 0
-    if nset:
-        c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color, rgba,
-                            record, rec_on, weights, w_on, spans, own)
-        count += c
-        wsum += s
-    return count, wsum
+        if nset > cap - (MAX_POLY - 2):
+            return nset, t + 1
+    return nset, t1
 
 
 # The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
@@ -261,17 +281,8 @@ def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarra
     (FB_VCOL_N, 4) float32, RGBA8 color, record and weights (H, W when on, else 1, 1) are
     draw_mesh's arguments.  The caller keeps every array ``fb`` names alive for the call
     (and its workspace big enough for ``pos``)."""
-    n = fb[FB_WS_N]
-    f32, i32, i64, f64 = np.float32, np.int32, np.int64, np.float64
     depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
-    ws = (nb.carray(address_ptr(fb[FB_WS]), (4, n), f32),
-          nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
-          nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + MAX_POLY), f32),
-          nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
-          nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
-          nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
-          nb.carray(address_ptr(fb[FB_WS + 6]), (CHUNK, NFSETUP), f64),
-          nb.carray(address_ptr(fb[FB_WS + 7]), (SPAN_ROWS, 2), i64))
+    ws = bound_workspace(fb)
     return draw_mesh(pos, tris, mvp, fb[FB_HAS_MVP] != 0, vcol, fb[FB_INTERP] != 0, rgba,
                      st, depth, stencil, color, record, fb[FB_REC_ON] != 0, weights,
                      fb[FB_W_ON] != 0, ws)
@@ -294,14 +305,34 @@ def bound_arrays(fb: np.ndarray) -> tuple:
             nb.carray(address_ptr(fb[FB_WEIGHTS]), (h, w) if w_on else (1, 1), f32))
 
 
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def bound_workspace(fb: np.ndarray) -> tuple:
+    """Views of the workspace (see ``workspace``) whose addresses ``fb`` holds."""
+    n = fb[FB_WS_N]
+    f32, i32, i64, f64 = np.float32, np.int32, np.int64, np.float64
+    return (nb.carray(address_ptr(fb[FB_WS]), (4, n), f32),
+            nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
+            nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + WIN_EXTRA), f32),
+            nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
+            nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
+            nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
+            nb.carray(address_ptr(fb[FB_WS + 6]), (CHUNK, NFSETUP), f64),
+            nb.carray(address_ptr(fb[FB_WS + 7]), (SPAN_ROWS, 2), i64))
+
+
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarray,
                   fb: np.ndarray, n_threads: int) -> int:
-    """``draw_bound``'s draw on ``n_threads`` threads (a power of two): the vertex stage
-    split by vertices, then each thread draws every triangle on its own stripes of rows
-    (see STRIPE_SHIFT) in order, so every pixel sees GL's order and the result is the
-    same at any thread count.  Returns the number of fragments that passed (a weighted
-    query's sum would depend on the split: the caller never draws one here)."""
+    """``draw_bound``'s draw on ``n_threads`` threads (a power of two, at most PAR_SLOTS):
+    the vertex stage split by vertices, then each thread draws every triangle on its own
+    stripes of rows (see STRIPE_SHIFT) in order, so every pixel sees GL's order and the
+    result is the same at any thread count.  Returns the number of fragments that passed
+    (a weighted query's sum would depend on the split: the caller never draws one here).
+    The caller keeps ``fb``'s workspace big enough for ``pos``.
+
+    Each thread sets up the triangles it draws itself: handing set-up triangles from
+    thread to thread (llvmpipe's bins) measured 2x slower here, the cache lines moving
+    between the cores costing more than the setup they save."""
     depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
     has_mvp = fb[FB_HAS_MVP] != 0
     interp = fb[FB_INTERP] != 0
@@ -313,10 +344,8 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     view = viewport_transform(st)
     n = pos.shape[0]
     nt = np.int64(n_threads)
-    clip = np.empty((4, n), dtype=np.float32)
-    codes = np.empty(n, dtype=np.int32)
-    # each thread's vertices made by clipping go to its own MAX_POLY columns
-    win = np.empty((NWIN, n + nt * MAX_POLY), dtype=np.float32)
+    # each thread's vertices made by clipping go to its own MAX_POLY columns of win
+    clip, codes, win = bound_workspace(fb)[:3]
     for t in nb.prange(nt):
         vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win,
                      t * n // nt, (t + 1) * n // nt)
