@@ -158,7 +158,8 @@ def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
     return A, B, C + (1 if owned else 0)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+# Inlined into the setup loop: its records would otherwise go through the stack both ways.
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
                    rect: tuple) -> tuple:
     """Triangle setup from three window-vertex records (see ``to_window``).
@@ -466,11 +467,6 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
             A2 = isetup[k, I_EDGES + 6]
             B2 = isetup[k, I_EDGES + 7]
             C2 = isetup[k, I_EDGES + 8]
-            ty0, ty1 = row_bounds(A0, B0, C0, ty0, ty1)
-            ty0, ty1 = row_bounds(A1, B1, C1, ty0, ty1)
-            ty0, ty1 = row_bounds(A2, B2, C2, ty0, ty1)
-            if ty0 > ty1:
-                continue
             x0 = isetup[k, I_X0]
             x1 = isetup[k, I_X1]
             zr0 = np.float32(fsetup[k, F_A0])
@@ -481,8 +477,9 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                     st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
             plane = (zr0, dzdx, dzdy)
             if variant >= 0 and x1 - x0 < LANES and ty1 - ty0 < BLOCK_ROWS:
-                # A narrow triangle: one block of LANES pixels per row, covered where
-                # every edge function is >= 1 (the span's own test, without its walk).
+                # A narrow triangle: one block of LANES pixels per row of its box, covered
+                # where every edge function is >= 1 (the span's own test, without its
+                # walk; a row outside a horizontal edge covers nothing).
                 xs = max(min(x0, fbw - LANES), 0)
                 e0 = (A0 * xs + B0 * ty0) * 256 + C0
                 e1 = (A1 * xs + B1 * ty0) * 256 + C1
@@ -512,6 +509,11 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                         e1 += B1 * 256
                         e2 += B2 * 256
                     continue
+            ty0, ty1 = row_bounds(A0, B0, C0, ty0, ty1)
+            ty0, ty1 = row_bounds(A1, B1, C1, ty0, ty1)
+            ty0, ty1 = row_bounds(A2, B2, C2, ty0, ty1)
+            if ty0 > ty1:
+                continue
             q0, r0, qs0, rs0, Q0 = edge_walk(A0, B0, C0, ty0)
             q1, r1, qs1, rs1, Q1 = edge_walk(A1, B1, C1, ty0)
             q2, r2, qs2, rs2, Q2 = edge_walk(A2, B2, C2, ty0)
