@@ -7,6 +7,13 @@ whole draw, and the atomics were half the time of a small draw.  ``borrow(a)`` r
 same view of the same memory without an owner (no memory block, no parent object): numba
 skips the counting of such an array, as it does for ``numba.carray`` views.  A borrowed
 view must not outlive the array it came from; the kernels never return or store one.
+
+Numba still calls its counting functions on such views (on a null memory block: a call
+that does nothing), twice per array argument of every compiled call that is not inlined.
+The kernels that allocate no array are compiled with ``NO_ALLOC``, numba's runtime off:
+they make no such calls at all (a tenth of the time of a small draw), and numba refuses
+to compile one that would allocate.  Entry points called from Python keep the runtime
+(unboxing a NumPy array needs it).
 """
 
 from __future__ import annotations
@@ -14,6 +21,9 @@ from __future__ import annotations
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
+
+# numba.njit options of the kernels that allocate no array (see above).
+NO_ALLOC = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}
 
 
 @intrinsic

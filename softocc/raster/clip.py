@@ -15,6 +15,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .borrow import NO_ALLOC
 from .transform import N_PLANES, plane_distance
 
 # A polygon vertex: x, y, z, w, r, g, b, a, then 1.0 for an original vertex, 0.0 for a
@@ -25,21 +26,21 @@ ORIGINAL = 8
 MAX_POLY = 4 + N_PLANES
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def copy_vertex(src: np.ndarray, i: int, dst: np.ndarray, j: int) -> None:
     """dst[j] = src[i], element by element (no temporary array views)."""
     for k in range(NATTR):
         dst[j, k] = src[i, k]
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def _interp(src: np.ndarray, a: int, b: int, t: np.float32, dst: np.ndarray, m: int) -> None:
     for k in range(ORIGINAL):
         dst[m, k] = src[a, k] + t * (src[b, k] - src[a, k])
     dst[m, ORIGINAL] = 0.0
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def clip_polygon(poly: np.ndarray, n: int, planes: int, tmp: np.ndarray) -> int:
     """Clip the ``n``-vertex polygon in ``poly`` (MAX_POLY, NATTR) float32 against the
     planes whose bits are set in ``planes``; returns the new vertex count (< 3: nothing).

@@ -21,7 +21,7 @@ from ..pipeline.state import (
     S_VP,
     ST_WMASK,
 )
-from .borrow import address_ptr, borrow
+from .borrow import NO_ALLOC, address_ptr, borrow
 from .clip import MAX_POLY, NATTR, ORIGINAL, clip_polygon
 from .fragment import F_CP, F_QP, NFSETUP
 from .setup import (
@@ -63,7 +63,7 @@ def workspace(n_vertices: int) -> tuple:
             np.empty((SPAN_ROWS, 2), dtype=np.int64))
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def drawable_rect(st: np.ndarray, fbw: int, fbh: int) -> tuple:
     """The pixels a draw may touch: framebuffer, viewport and scissor box intersected, as
     inclusive (x0, y0, x1, y1)."""
@@ -79,7 +79,7 @@ def drawable_rect(st: np.ndarray, fbw: int, fbh: int) -> tuple:
     return x0, y0, x1, y1
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def viewport_transform(st: np.ndarray) -> tuple:
     """(w/2, h/2, centre x, centre y) of the viewport, float32: window = ndc * half + centre."""
     vw = st[S_VP + 2]
@@ -88,7 +88,7 @@ def viewport_transform(st: np.ndarray) -> tuple:
             np.float32(st[S_VP + 1] + vh * 0.5))
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def draws_nothing(st: np.ndarray, tris: np.ndarray, rect: tuple) -> bool:
     """Whether a draw cannot make a fragment: no triangle, an empty viewport or rectangle."""
     return (st[S_VP + 2] <= 0 or st[S_VP + 3] <= 0 or tris.shape[0] == 0
@@ -155,7 +155,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
                            ws[3], ws[4], ws[5], ws[6], spans, (0, 0))
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: np.ndarray,
                     pcol: np.ndarray, vcol: np.ndarray, interp: bool, rgba: np.ndarray,
                     st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
@@ -185,7 +185,7 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
     return count, wsum
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                      codes: np.ndarray, win: np.ndarray, pcol: np.ndarray,
                      vcol: np.ndarray, interp: bool, st: np.ndarray, view: tuple,
@@ -200,10 +200,12 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
     nset = 0
-    for t in range(t0, t1):
-        a = tris[t, 0]
-        b = tris[t, 1]
-        c = tris[t, 2]
+    # Unsigned indices: the indices were validated, and the loop that rejects most
+    # triangles of a small query needs no negative-index wrap-around.
+    for t in range(np.uint64(t0), np.uint64(t1)):
+        a = np.uint64(tris[t, 0])
+        b = np.uint64(tris[t, 1])
+        c = np.uint64(tris[t, 2])
         ca = codes[a]
         cb = codes[b]
         cc = codes[c]
@@ -231,7 +233,9 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
         for i in range(n_tri):
             if (ca | cb | cc) != 0:
                 # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
-                a, b, c = base + i + 1, base + i + 2, base
+                a = np.uint64(base + i + 1)
+                b = np.uint64(base + i + 2)
+                c = np.uint64(base)
             if own[0] != 0:
                 # Another thread's rows only (a parallel draw)?  The rows of pixel centres
                 # from the snapped Y alone (exact integers: / 256 is exact).
@@ -239,10 +243,9 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 if not owns_rows(np.int64(np.ceil(min(ya, yb, yc) * (1 / 256))),
                                  np.int64(np.floor(max(ya, yb, yc) * (1 / 256))), own):
                     continue
-            w0 = (win[0, a], win[1, a], win[2, a], win[3, a], win[4, a], win[5, a])
-            w1 = (win[0, b], win[1, b], win[2, b], win[3, b], win[4, b], win[5, b])
-            w2 = (win[0, c], win[1, c], win[2, c], win[3, c], win[4, c], win[5, c])
-            ok, swapped, front, ints, floats = setup_triangle(w0, w1, w2, cull, ccw_front, rect)
+            ok, swapped, front, ints, floats = setup_triangle(
+                window_record(win, a), window_record(win, b), window_record(win, c), cull,
+                ccw_front, rect)
             if not ok:
                 continue
             for j in range(13):
@@ -257,8 +260,14 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 set_color_planes(fsetup, nset, win, pcol, a, b, c)
             nset += 1
         if nset > cap - (MAX_POLY - 2):
-            return nset, t + 1
+            return nset, np.int64(t) + 1
     return nset, t1
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def window_record(win: np.ndarray, v: np.uint64) -> tuple:
+    """Column ``v`` of the window records ``win``: the record of ``to_window``."""
+    return win[0, v], win[1, v], win[2, v], win[3, v], win[4, v], win[5, v]
 
 
 # The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
@@ -370,16 +379,14 @@ def clear_depth_bound(fb: np.ndarray, zval: np.float32) -> None:
         depth[i] = zval
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def set_color_planes(fsetup: np.ndarray, k: int, win: np.ndarray, pcol: np.ndarray,
-                     a: int, b: int, c: int) -> None:
+                     a: np.uint64, b: np.uint64, c: np.uint64) -> None:
     """Store triangle ``k``'s planes of 1/w and of color * (1/w) per channel (llvmpipe's
     perspective-correct interpolation), from window vertices a, b, c in plane order."""
     f32 = np.float32
-    wa = (win[0, a], win[1, a], win[2, a], win[3, a], win[4, a], win[5, a])
-    wb = (win[0, b], win[1, b], win[2, b], win[3, b], win[4, b], win[5, b])
-    wc = (win[0, c], win[1, c], win[2, c], win[3, c], win[4, c], win[5, c])
-    qa, qb, qc = f32(win[5, a]), f32(win[5, b]), f32(win[5, c])
+    wa, wb, wc = window_record(win, a), window_record(win, b), window_record(win, c)
+    qa, qb, qc = f32(wa[5]), f32(wb[5]), f32(wc[5])
     p = attr_plane(wa, wb, wc, qa, qb, qc)
     for j in range(3):
         fsetup[k, F_QP + j] = p[j]

@@ -33,6 +33,7 @@ from ..pipeline.state import (
     ST_SFAIL,
     ST_WMASK,
 )
+from .borrow import NO_ALLOC
 from .fma import fma32
 from .fragment import (
     F_A0,
@@ -88,7 +89,7 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
     return snap_f(xw), snap_f(yw), xw, yw, zw, q
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32,
                  hh: np.float32, cx: np.float32, cy: np.float32, clip: np.ndarray,
                  codes: np.ndarray, win: np.ndarray, v0: int, v1: int) -> None:
@@ -101,6 +102,9 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
     m10, m11, m12, m13 = mvp[1, 0], mvp[1, 1], mvp[1, 2], mvp[1, 3]
     m20, m21, m22, m23 = mvp[2, 0], mvp[2, 1], mvp[2, 2], mvp[2, 3]
     m30, m31, m32, m33 = mvp[3, 0], mvp[3, 1], mvp[3, 2], mvp[3, 3]
+    # Outcode bit p (OUT_NAN = bit N_PLANES) as a float32.
+    bit = (np.float32(1), np.float32(2), np.float32(4), np.float32(8), np.float32(16),
+           np.float32(32), np.float32(OUT_NAN))
     # The positions, component by component first (a vector loop reads unit strides).
     for v in range(v0, v1):
         for j in range(4):
@@ -130,12 +134,16 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
         d3 = y + w
         d4 = z + w
         d5 = w - z
-        code = ((np.int32(d0 < 0) | (np.int32(d1 < 0) << 1) | (np.int32(d2 < 0) << 2)
-                 | (np.int32(d3 < 0) << 3)) | ((np.int32(d4 < 0) << 4) | (np.int32(d5 < 0) << 5)))
+        # The bits are summed as float32 (exact small integers): numba's integer
+        # arithmetic is 64-bit, which would halve the vector width.
+        f0 = np.float32(0.0)
+        code = (((bit[0] if d0 < 0 else f0) + (bit[1] if d1 < 0 else f0))
+                + ((bit[2] if d2 < 0 else f0) + (bit[3] if d3 < 0 else f0))
+                + ((bit[4] if d4 < 0 else f0) + (bit[5] if d5 < 0 else f0)))
         nan = (d0 != d0) | (d1 != d1) | (d2 != d2) | (d3 != d3) | (d4 != d4) | (d5 != d5)
-        code = code | (np.int32(nan) << N_PLANES)
-        code = code if (code != 0) | (w > 0) else np.int32(OUT_NAN)
-        codes[v] = code
+        code = code + (bit[N_PLANES] if nan else f0)
+        code = code if (code != 0) | (w > 0) else bit[N_PLANES]
+        codes[v] = np.int32(code)
         X, Y, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
         # One statement per field (indexing the tuple in a loop keeps the loop scalar).
         win[0, v] = X
@@ -159,7 +167,7 @@ def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
 
 
 # Inlined into the setup loop: its records would otherwise go through the stack both ways.
-@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@nb.njit(**NO_ALLOC, inline="always")
 def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
                    rect: tuple) -> tuple:
     """Triangle setup from three window-vertex records (see ``to_window``).
@@ -319,7 +327,7 @@ def fits_block(e: np.int64, A: np.int64, B: np.int64, rows: np.int64) -> bool:
     return abs(e) + (abs(A) * LANES + abs(B) * rows) * 256 < 2 ** 31
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def masked_sum(wrow: np.ndarray, bits: np.int64, x: int) -> float:
     """Sum of ``wrow[x + i]`` over the lanes i set in ``bits``, in x order: a weighted
     query's share of one block (the general loop's order, so the same bits)."""
@@ -351,7 +359,7 @@ def owns_rows(y0: int, y1: int, own: tuple) -> bool:
     return (k << STRIPE_SHIFT) <= y1
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
     """The variant of ``raster_triangles`` that runs a chunk under state ``st``: the depth
     function's code for the occlusion-query case (depth test only), else GENERAL."""
@@ -361,7 +369,7 @@ def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
     return GENERAL
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                  st: np.ndarray, depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
                  rgba: np.ndarray, record: np.ndarray, rec_on: bool, weights: np.ndarray,
@@ -410,7 +418,7 @@ def row_bounds(A: np.int64, B: np.int64, C: np.int64, y0: np.int64, y1: np.int64
     return y0, min(y1, q)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                      st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
                      color: np.ndarray, rgba: np.ndarray, record: np.ndarray,
