@@ -28,8 +28,8 @@ from .setup import (
     I_FACE,
     NISETUP,
     NWIN,
+    STRIPE_SHIFT,
     attr_plane,
-    owns_rows,
     raster_chunk,
     setup_triangle,
     to_window,
@@ -152,7 +152,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     pcol = vertex_colors(vcol, interp, n, MAX_POLY)
     return draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st, depth,
                            stencil, color, record, rec_on, weights, w_on, view, rect, n,
-                           ws[3], ws[4], ws[5], ws[6], spans, (0, 0))
+                           ws[3], ws[4], ws[5], ws[6], spans, (0, 0), codes)
 
 
 @nb.njit(**NO_ALLOC)
@@ -162,11 +162,12 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
                     color: np.ndarray, record: np.ndarray, rec_on: bool,
                     weights: np.ndarray, w_on: bool, view: tuple, rect: tuple, base: int,
                     poly: np.ndarray, tmp: np.ndarray, isetup: np.ndarray,
-                    fsetup: np.ndarray, spans: np.ndarray, own: tuple) -> tuple:
+                    fsetup: np.ndarray, spans: np.ndarray, own: tuple,
+                    owners: np.ndarray) -> tuple:
     """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
     stage (``clip``, ``codes``, ``win``; ``pcol`` the vertex colors): draw_mesh's result
-    on the rows ``own`` names (see owns_rows).  Set-up triangles are rasterized in
-    chunks, in order, as GL draws them.  Vertices made
+    on the rows ``own`` names (see owns_rows; ``owners`` as in setup_primitives).
+    Set-up triangles are rasterized in chunks, in order, as GL draws them.  Vertices made
     by clipping go to columns ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``,
     ``isetup``, ``fsetup``, ``spans`` are scratch (see workspace)."""
     chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
@@ -176,7 +177,7 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
     while t < tris.shape[0]:
         nset, t = setup_primitives(tris, t, tris.shape[0], clip, codes, win, pcol, vcol,
                                    interp, st, view, rect, base, poly, tmp, isetup, fsetup,
-                                   chunk, own)
+                                   chunk, own, owners)
         if nset:
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
                                 rgba, record, rec_on, weights, w_on, spans, own)
@@ -190,12 +191,14 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                      codes: np.ndarray, win: np.ndarray, pcol: np.ndarray,
                      vcol: np.ndarray, interp: bool, st: np.ndarray, view: tuple,
                      rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
-                     isetup: np.ndarray, fsetup: np.ndarray, cap: int, own: tuple) -> tuple:
+                     isetup: np.ndarray, fsetup: np.ndarray, cap: int, own: tuple,
+                     owners: np.ndarray) -> tuple:
     """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into rows
     0.. of ``isetup`` / ``fsetup``, in order, until triangle t1 or until fewer than the
     MAX_POLY - 2 rows a clipped triangle may need are left of ``cap``; returns (rows
-    set up, the next triangle).  Triangles with no row in the stripes ``own`` names
-    (see owns_rows) are left out.  Arguments as in draw_primitives."""
+    set up, the next triangle).  Under stripes ``own`` = (T - 1, t) other than (0, 0),
+    only the triangles whose ``owners`` bits (see owner_bits) hold bit t.  Arguments as
+    in draw_primitives."""
     hw, hh, cx, cy = view
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
@@ -203,6 +206,8 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
     # Unsigned indices: the indices were validated, and the loop that rejects most
     # triangles of a small query needs no negative-index wrap-around.
     for t in range(np.uint64(t0), np.uint64(t1)):
+        if own[0] != 0 and (owners[t] >> own[1]) & 1 == 0:
+            continue  # only on other threads' stripes (a parallel draw)
         a = np.uint64(tris[t, 0])
         b = np.uint64(tris[t, 1])
         c = np.uint64(tris[t, 2])
@@ -236,13 +241,6 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 a = np.uint64(base + i + 1)
                 b = np.uint64(base + i + 2)
                 c = np.uint64(base)
-            if own[0] != 0:
-                # Another thread's rows only (a parallel draw)?  The rows of pixel centres
-                # from the snapped Y alone (exact integers: / 256 is exact).
-                ya, yb, yc = win[1, a], win[1, b], win[1, c]
-                if not owns_rows(np.int64(np.ceil(min(ya, yb, yc) * (1 / 256))),
-                                 np.int64(np.floor(max(ya, yb, yc) * (1 / 256))), own):
-                    continue
             ok, swapped, front, ints, floats = setup_triangle(
                 window_record(win, a), window_record(win, b), window_record(win, c), cull,
                 ccw_front, rect)
@@ -339,9 +337,10 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     (a weighted query's sum would depend on the split: the caller never draws one here).
     The caller keeps ``fb``'s workspace big enough for ``pos``.
 
-    Each thread sets up the triangles it draws itself: handing set-up triangles from
-    thread to thread (llvmpipe's bins) measured 2x slower here, the cache lines moving
-    between the cores costing more than the setup they save."""
+    Which threads draw a triangle is found first, in parallel (owner_bits, one int32 per
+    triangle); then each thread sets up the triangles it draws itself: handing set-up
+    triangles from thread to thread (llvmpipe's bins) measured 2x slower here, the cache
+    lines moving between the cores costing more than the setup they save."""
     depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
     has_mvp = fb[FB_HAS_MVP] != 0
     interp = fb[FB_INTERP] != 0
@@ -359,6 +358,10 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
         vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win,
                      t * n // nt, (t + 1) * n // nt)
     pcol = vertex_colors(vcol, interp, n, nt * MAX_POLY)
+    m = tris.shape[0]
+    owners = np.empty(m, dtype=np.int32)
+    for t in nb.prange(nt):
+        owner_bits(tris, codes, win, t * m // nt, (t + 1) * m // nt, nt, owners)
     counts = np.zeros(nt, dtype=np.int64)
     for t in nb.prange(nt):
         ws = workspace(0)
@@ -366,8 +369,41 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
         counts[t] = draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st,
                                     depth, stencil, color, record, rec_on, weights, False,
                                     view, rect, n + t * MAX_POLY, ws[3], ws[4], ws[5],
-                                    ws[6], spans, (nt - 1, np.int64(t)))[0]
+                                    ws[6], spans, (nt - 1, np.int64(t)), owners)[0]
     return counts.sum()
+
+
+@nb.njit(**NO_ALLOC)
+def owner_bits(tris: np.ndarray, codes: np.ndarray, win: np.ndarray, t0: int, t1: int,
+               nt: int, owners: np.ndarray) -> None:
+    """``owners[t]`` for triangles t0..t1-1: bit k set when the triangle may cover a row
+    of thread k's stripes (of ``nt``, see STRIPE_SHIFT), from the rows of pixel centres
+    between its snapped vertices (exact integers: / 256 is exact); 0 for a triangle
+    outside the clip volume, every bit for one the clipper cuts."""
+    every = (1 << nt) - 1
+    for t in range(np.uint64(t0), np.uint64(t1)):
+        a = np.uint64(tris[t, 0])
+        b = np.uint64(tris[t, 1])
+        c = np.uint64(tris[t, 2])
+        ca = codes[a]
+        cb = codes[b]
+        cc = codes[c]
+        if (ca & cb & cc) or ((ca | cb | cc) & OUT_NAN):
+            owners[t] = 0
+            continue
+        if (ca | cb | cc) != 0:
+            owners[t] = every
+            continue
+        ya, yb, yc = win[1, a], win[1, b], win[1, c]
+        k0 = np.int64(np.ceil(min(ya, yb, yc) * (1 / 256))) >> STRIPE_SHIFT
+        k1 = np.int64(np.floor(max(ya, yb, yc) * (1 / 256))) >> STRIPE_SHIFT
+        bits = 0
+        if k1 - k0 + 1 >= nt:
+            bits = every
+        else:
+            for k in range(k0, k1 + 1):
+                bits |= 1 << (k & (nt - 1))
+        owners[t] = bits
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
