@@ -12,7 +12,9 @@ from hypothesis import strategies as st
 import softocc
 from softocc.pipeline import soft
 from softocc.pipeline.mesh import PARALLEL_TRIS
-from softocc.raster.setup import STRIPE_SHIFT, owns_row, owns_rows
+from softocc.raster.draw import owner_bits
+from softocc.raster.setup import NWIN, STRIPE_SHIFT, owns_row, owns_rows
+from softocc.raster.transform import OUT_NAN
 
 
 def _soup(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -75,3 +77,28 @@ def test_owns_rows_says_whether_a_stripe_row_lies_in_the_range(y0: int, span: in
     rows = range(y0, y0 + span + 1)
     assert owns_rows(y0, y0 + span, own) == any(owns_row(y, own) for y in rows)
     assert owns_row(y0, own) == ((y0 >> STRIPE_SHIFT) % threads == t)
+
+
+@settings(max_examples=200, deadline=None)
+@given(ys=st.lists(st.integers(-3000, 300_000), min_size=3, max_size=3),
+       log_t=st.integers(0, 4), codes=st.sampled_from([(0, 0, 0), (1, 0, 0), (1, 1, 1),
+                                                       (0, OUT_NAN, 0)]))
+def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
+        ys: list[int], log_t: int, codes: tuple[int, int, int]) -> None:
+    """owner_bits: bit t iff some row of pixel centres between the snapped vertices lies
+    in thread t's stripes; none for a rejected triangle, all for a clipped one."""
+    threads = 1 << log_t
+    win = np.zeros((NWIN, 3), np.float32)
+    win[1] = ys  # snapped Y, subpixels
+    owners = np.full(1, -1, np.int32)
+    owner_bits(np.array([[0, 1, 2]], np.int32), np.array(codes, np.int32), win, 0, 1, threads,
+               owners)
+    every = (1 << threads) - 1
+    if codes[0] & codes[1] & codes[2] or OUT_NAN in codes:
+        assert owners[0] == 0
+    elif any(codes):
+        assert owners[0] == every
+    else:
+        y0, y1 = -(-min(ys) // 256), max(ys) // 256  # ceil, floor
+        expect = sum(1 << t for t in range(threads) if owns_rows(y0, y1, (threads - 1, t)))
+        assert owners[0] == expect
