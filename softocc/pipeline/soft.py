@@ -92,7 +92,7 @@ class SoftContext(BaseContext):
         self._depth = np.ones((self.height, self.width), dtype=np.float32)
         self._stencil = np.zeros((self.height, self.width), dtype=np.uint8)
         self._color = np.zeros((self.height, self.width, 4), dtype=np.uint8)
-        self._ws = workspace(64)  # grown to the largest mesh drawn
+        self._ws = workspace(64, self.height)  # grown to the largest mesh drawn
         self._ws_n = 64
         self._bind()
 
@@ -171,7 +171,7 @@ class SoftContext(BaseContext):
         q = self._active
         pos = mesh.positions
         if self._ws_n < mesh._nv:
-            self._ws = workspace(mesh._nv)
+            self._ws = workspace(mesh._nv, self.height)
             self._ws_n = mesh._nv
             self._bind()
         st = self._state

@@ -39,8 +39,6 @@ from .transform import OUT_NAN
 
 # Set-up triangles per rasterization chunk: small enough to stay in L1/L2 cache.
 CHUNK = 256
-# Rows of the workspace's span scratch (a taller framebuffer allocates its own).
-SPAN_ROWS = 1024
 # Threads a parallel draw may use (draw_parallel), and the window-record columns after a
 # workspace's vertices: MAX_POLY for each thread's vertices made by clipping.
 PAR_SLOTS = 16
@@ -48,11 +46,12 @@ WIN_EXTRA = PAR_SLOTS * MAX_POLY
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def workspace(n_vertices: int) -> tuple:
-    """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices: clip
-    coordinates, outcodes, window records (columns; WIN_EXTRA more), the clipper's two
-    polygons, the setup chunk, the spans of a triangle on framebuffers up to SPAN_ROWS
-    high."""
+def workspace(n_vertices: int, rows: int) -> tuple:
+    """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices and
+    framebuffers up to ``rows`` high: clip coordinates, outcodes, window records (columns;
+    WIN_EXTRA more), the clipper's two polygons, the setup chunk, the spans of a triangle
+    (a row per framebuffer row), vertex colors (rows; WIN_EXTRA more).  Draws allocate
+    nothing: their callers keep a workspace big enough."""
     return (np.empty((4, n_vertices), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
             np.empty((NWIN, n_vertices + WIN_EXTRA), dtype=np.float32),
@@ -60,7 +59,8 @@ def workspace(n_vertices: int) -> tuple:
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((CHUNK, NISETUP), dtype=np.int64),
             np.empty((CHUNK, NFSETUP), dtype=np.float64),
-            np.empty((SPAN_ROWS, 2), dtype=np.int64))
+            np.empty((max(rows, 1), 2), dtype=np.int64),
+            np.empty((n_vertices + WIN_EXTRA, 4), dtype=np.float32))
 
 
 @nb.njit(**NO_ALLOC)
@@ -95,20 +95,19 @@ def draws_nothing(st: np.ndarray, tris: np.ndarray, rect: tuple) -> bool:
             or rect[0] > rect[2] or rect[1] > rect[3])
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def vertex_colors(vcol: np.ndarray, interp: bool, n: int, extra: int) -> np.ndarray:
-    """The colors of ``n`` vertices and room for ``extra`` made by clipping (when
-    ``interp``; else ``vcol`` itself, never read)."""
+@nb.njit(**NO_ALLOC)
+def vertex_colors(vcol: np.ndarray, interp: bool, n: int, pcol: np.ndarray) -> np.ndarray:
+    """The colors of ``n`` vertices copied into ``pcol`` (a workspace's, with rows for the
+    vertices made by clipping) when ``interp``; else ``vcol`` itself, never read."""
     if not interp:
         return vcol
-    pcol = np.empty((n + extra, 4), dtype=np.float32)
     for v in range(n):
         for j in range(4):
             pcol[v, j] = vcol[v, j]
     return pcol
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
               vcol: np.ndarray, interp: bool, rgba: np.ndarray, st: np.ndarray,
               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
@@ -121,8 +120,8 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     ``mvp`` (4, 4) float32 maps positions to clip space when ``has_mvp``; ``vcol`` (N, 4)
     float32 are per-vertex colors when ``interp``, else ``rgba`` (4,) uint8 is the color.
     ``record`` (H, W) uint32 gains one per passing fragment when ``rec_on``.  ``ws`` is a
-    scratch ``workspace`` (reused across draws: no allocation per draw when it is big
-    enough for the mesh).
+    scratch ``workspace`` big enough for the mesh and the framebuffer (reused across
+    draws: a draw allocates nothing).
     """
     # Every array below lives as long as the draw: borrowed views (see borrow.py) spare
     # the reference counting of the calls that follow.
@@ -130,7 +129,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     st, depth, stencil, color = borrow(st), borrow(depth), borrow(stencil), borrow(color)
     record, weights = borrow(record), borrow(weights)
     ws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]))
+          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
     fbh, fbw = depth.shape
     rect = drawable_rect(st, fbw, fbh)
     if draws_nothing(st, tris, rect):
@@ -139,20 +138,12 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
 
     # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
     n = pos.shape[0]
-    if ws[0].shape[1] >= n:
-        clip = ws[0]
-        codes = ws[1]
-        win = ws[2]
-    else:
-        clip = np.empty((4, n), dtype=np.float32)
-        codes = np.empty(n, dtype=np.int32)
-        win = np.empty((NWIN, n + MAX_POLY), dtype=np.float32)
+    clip, codes, win = ws[0], ws[1], ws[2]
     vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win, 0, n)
-    spans = ws[7] if ws[7].shape[0] >= fbh else np.empty((fbh, 2), dtype=np.int64)
-    pcol = vertex_colors(vcol, interp, n, MAX_POLY)
+    pcol = vertex_colors(vcol, interp, n, ws[8])
     return draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st, depth,
                            stencil, color, record, rec_on, weights, w_on, view, rect, n,
-                           ws[3], ws[4], ws[5], ws[6], spans, (0, 0), codes)
+                           ws[3], ws[4], ws[5], ws[6], ws[7], (0, 0), codes)
 
 
 @nb.njit(**NO_ALLOC)
@@ -269,14 +260,14 @@ def window_record(win: np.ndarray, v: np.uint64) -> tuple:
 
 
 # The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
-# addresses of depth, stencil, color and the workspace's 8 arrays, then the sizes, then a
+# addresses of depth, stencil, color and the workspace's 9 arrays, then the sizes, then a
 # draw's arguments beyond its mesh, matrix and state (addresses and flags).
 FB_DEPTH, FB_STENCIL, FB_COLOR = 0, 1, 2
-FB_WS = 3  # 3..10
-FB_H, FB_W, FB_WS_N = 11, 12, 13
-FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 14, 15, 16, 17, 18
-FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 19, 20, 21, 22
-NFB = 23
+FB_WS = 3  # 3..11
+FB_H, FB_W, FB_WS_N = 12, 13, 14
+FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 15, 16, 17, 18, 19
+FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 20, 21, 22, 23
+NFB = 24
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -324,7 +315,8 @@ def bound_workspace(fb: np.ndarray) -> tuple:
             nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
             nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
             nb.carray(address_ptr(fb[FB_WS + 6]), (CHUNK, NFSETUP), f64),
-            nb.carray(address_ptr(fb[FB_WS + 7]), (SPAN_ROWS, 2), i64))
+            nb.carray(address_ptr(fb[FB_WS + 7]), (max(fb[FB_H], 1), 2), i64),
+            nb.carray(address_ptr(fb[FB_WS + 8]), (n + WIN_EXTRA, 4), f32))
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -357,19 +349,18 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     for t in nb.prange(nt):
         vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win,
                      t * n // nt, (t + 1) * n // nt)
-    pcol = vertex_colors(vcol, interp, n, nt * MAX_POLY)
+    pcol = vertex_colors(vcol, interp, n, bound_workspace(fb)[8])
     m = tris.shape[0]
     owners = np.empty(m, dtype=np.int32)
     for t in nb.prange(nt):
         owner_bits(tris, codes, win, t * m // nt, (t + 1) * m // nt, nt, owners)
     counts = np.zeros(nt, dtype=np.int64)
     for t in nb.prange(nt):
-        ws = workspace(0)
-        spans = np.empty((fbh, 2), dtype=np.int64)
+        ws = workspace(0, fbh)
         counts[t] = draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st,
                                     depth, stencil, color, record, rec_on, weights, False,
                                     view, rect, n + t * MAX_POLY, ws[3], ws[4], ws[5],
-                                    ws[6], spans, (nt - 1, np.int64(t)), owners)[0]
+                                    ws[6], ws[7], (nt - 1, np.int64(t)), owners)[0]
     return counts.sum()
 
 

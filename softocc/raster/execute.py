@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .borrow import borrow
+from .borrow import NO_ALLOC, borrow
 from .draw import clear_buffers, draw_mesh, workspace
 
 # Command opcodes and their int64 fields.
@@ -27,7 +27,7 @@ OP_COND_END = 5
 CMD_WIDTH = 9
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC)
 def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris: np.ndarray,
             colspans: np.ndarray, cols: np.ndarray, mvps: np.ndarray, states: np.ndarray,
             rgbas: np.ndarray, zvals: np.ndarray, enables: np.ndarray, depth: np.ndarray,
@@ -141,7 +141,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         n_max = 0
         for mi in range(meshes.shape[0]):
             n_max = max(n_max, meshes[mi, 1] - meshes[mi, 0])
-        ws = workspace(n_max)
+        ws = workspace(n_max, h)
         for i in range(c0.shape[0]):
             cf[i] = c0[i]
         for i in range(d0.shape[0]):
@@ -159,7 +159,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         bres, bfrags = borrow(results), borrow(frags)
         bwimgs, bwres = borrow(wimgs), borrow(wresults)
         bws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]))
+               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
         for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
             if copy_depth:
                 for i in range(bd0.shape[0]):
@@ -175,6 +175,6 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                  + l_enables.size + d0.size + s0.size + c0.size + depth.size + stencil.size
                  + color.size + df.size + sf.size + cf.size + counts.size + record.size
                  + ws[0].size + ws[1].size + ws[2].size + ws[3].size + ws[4].size
-                 + ws[5].size + ws[6].size + ws[7].size)
+                 + ws[5].size + ws[6].size + ws[7].size + ws[8].size)
         if alive < 0:
             counts[0] = alive  # never: only keeps the owners alive past the loop

@@ -45,7 +45,7 @@ def pixels(frags: np.ndarray) -> set[tuple[int, int]]:
     return {(int(x), int(y)) for y, x in np.argwhere(frags)}
 
 
-@pytest.mark.parametrize("fb", [(64, 64), (37, 23), (1, 1), (200, 3)])
+@pytest.mark.parametrize("fb", [(64, 64), (37, 23), (1, 1), (200, 3), (9, 2500)])
 @pytest.mark.parametrize("tris", [QUAD_TRIS, QUAD_TRIS[:, ::-1]], ids=["ccw", "cw"])
 def test_full_viewport_quad_covers_every_pixel_once(fb: tuple, tris: np.ndarray) -> None:
     frags, count = draw(QUAD, tris, fb)
