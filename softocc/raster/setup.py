@@ -341,7 +341,7 @@ def masked_sum(wrow: np.ndarray, bits: np.int64, x: int) -> float:
 # A parallel draw (draw.draw_parallel) gives thread t (of T, a power of two) the stripes
 # of 2**STRIPE_SHIFT rows whose index is t modulo T: each pixel is drawn by one thread,
 # triangles in order.
-STRIPE_SHIFT = 5
+STRIPE_SHIFT = 6
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
