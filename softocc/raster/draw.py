@@ -194,21 +194,14 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
     nset = 0
-    # Unsigned indices: the indices were validated, and the loop that rejects most
-    # triangles of a small query needs no negative-index wrap-around.
     for t in range(np.uint64(t0), np.uint64(t1)):
         if own[0] != 0 and (owners[t] >> own[1]) & 1 == 0:
             continue  # only on other threads' stripes (a parallel draw)
-        a = np.uint64(tris[t, 0])
-        b = np.uint64(tris[t, 1])
-        c = np.uint64(tris[t, 2])
-        ca = codes[a]
-        cb = codes[b]
-        cc = codes[c]
-        if (ca & cb & cc) or ((ca | cb | cc) & OUT_NAN):
-            continue  # entirely outside one plane, or not a number
+        a, b, c, out, rejected = assemble(tris, codes, t)
+        if rejected:
+            continue
         n_tri = 1
-        if (ca | cb | cc) != 0:
+        if out != 0:
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
@@ -216,7 +209,7 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                     poly[i, j] = clip[j, v]
                     poly[i, 4 + j] = vcol[v, j] if interp else np.float32(0.0)
                 poly[i, ORIGINAL] = 1.0
-            m = clip_polygon(poly, 3, ca | cb | cc, tmp)
+            m = clip_polygon(poly, 3, out, tmp)
             for i in range(m):
                 r = to_window(poly[i, 0], poly[i, 1], poly[i, 2], poly[i, 3], hw, hh, cx, cy,
                               poly[i, ORIGINAL] != 0)
@@ -227,7 +220,7 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                         pcol[base + i, j] = poly[i, 4 + j]
             n_tri = m - 2
         for i in range(n_tri):
-            if (ca | cb | cc) != 0:
+            if out != 0:
                 # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
                 a = np.uint64(base + i + 1)
                 b = np.uint64(base + i + 2)
@@ -251,6 +244,22 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
         if nset > cap - (MAX_POLY - 2):
             return nset, np.int64(t) + 1
     return nset, t1
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def assemble(tris: np.ndarray, codes: np.ndarray, t: np.uint64) -> tuple:
+    """Primitive assembly of triangle ``t``: its vertices (unsigned indices: the indices
+    were validated, and the loop that rejects most triangles of a small query needs no
+    negative-index wrap-around), the OR of their outcodes, and whether it is rejected
+    whole (entirely outside one plane, or not a number)."""
+    a = np.uint64(tris[t, 0])
+    b = np.uint64(tris[t, 1])
+    c = np.uint64(tris[t, 2])
+    ca = codes[a]
+    cb = codes[b]
+    cc = codes[c]
+    out = ca | cb | cc
+    return a, b, c, out, ((ca & cb & cc) | (out & OUT_NAN)) != 0
 
 
 @nb.njit(**NO_ALLOC, inline="always")
@@ -373,17 +382,9 @@ def owner_bits(tris: np.ndarray, codes: np.ndarray, win: np.ndarray, t0: int, t1
     outside the clip volume, every bit for one the clipper cuts."""
     every = (1 << nt) - 1
     for t in range(np.uint64(t0), np.uint64(t1)):
-        a = np.uint64(tris[t, 0])
-        b = np.uint64(tris[t, 1])
-        c = np.uint64(tris[t, 2])
-        ca = codes[a]
-        cb = codes[b]
-        cc = codes[c]
-        if (ca & cb & cc) or ((ca | cb | cc) & OUT_NAN):
-            owners[t] = 0
-            continue
-        if (ca | cb | cc) != 0:
-            owners[t] = every
+        a, b, c, out, rejected = assemble(tris, codes, t)
+        if rejected or out != 0:
+            owners[t] = 0 if rejected else every
             continue
         ya, yb, yc = win[1, a], win[1, b], win[1, c]
         k0 = np.int64(np.ceil(min(ya, yb, yc) * (1 / 256))) >> STRIPE_SHIFT
