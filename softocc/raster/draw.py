@@ -30,6 +30,7 @@ from .setup import (
     NWIN,
     STRIPE_SHIFT,
     attr_plane,
+    culled,
     raster_chunk,
     setup_triangle,
     to_window,
@@ -186,7 +187,7 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                      owners: np.ndarray) -> tuple:
     """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into rows
     0.. of ``isetup`` / ``fsetup``, in order, until triangle t1 or until fewer than the
-    MAX_POLY - 2 rows a clipped triangle may need are left of ``cap``; returns (rows
+    MAX_POLY rows a step may need are left of ``cap``; returns (rows
     set up, the next triangle).  Under stripes ``own`` = (T - 1, t) other than (0, 0),
     only the triangles whose ``owners`` bits (see owner_bits) hold bit t.  Arguments as
     in draw_primitives."""
@@ -194,14 +195,39 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
     nset = 0
+    # Triangles inside the clip volume are set up two at a time: two independent chains
+    # of dependent steps (the plane's division among them) overlap in the core.  The
+    # first of a pair waits in (qa, qb, qc) until the second comes, or is set up alone
+    # before a clipped triangle and at the end, so the order stays GL's.
+    pend = False
+    qa = qb = qc = np.uint64(0)
     for t in range(np.uint64(t0), np.uint64(t1)):
         if own[0] != 0 and (owners[t] >> own[1]) & 1 == 0:
             continue  # only on other threads' stripes (a parallel draw)
         a, b, c, out, rejected = assemble(tris, codes, t)
         if rejected:
             continue
-        n_tri = 1
-        if out != 0:
+        if out == 0:
+            if cull != 0 and culled(window_record(win, a), window_record(win, b),
+                                    window_record(win, c), cull, ccw_front):
+                continue  # the full setup of the pairs below does not branch on it
+            if not pend:
+                qa, qb, qc, pend = a, b, c, True
+                continue
+            first = setup_triangle(window_record(win, qa), window_record(win, qb),
+                                   window_record(win, qc), cull, ccw_front, rect)
+            second = setup_triangle(window_record(win, a), window_record(win, b),
+                                    window_record(win, c), cull, ccw_front, rect)
+            nset = store_setup(isetup, fsetup, nset, first, win, pcol, interp, qa, qb, qc)
+            nset = store_setup(isetup, fsetup, nset, second, win, pcol, interp, a, b, c)
+            pend = False
+        else:
+            if pend:
+                nset = store_setup(isetup, fsetup, nset,
+                                   setup_triangle(window_record(win, qa), window_record(win, qb),
+                                                  window_record(win, qc), cull, ccw_front, rect),
+                                   win, pcol, interp, qa, qb, qc)
+                pend = False
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
@@ -218,32 +244,46 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 if interp:
                     for j in range(4):
                         pcol[base + i, j] = poly[i, 4 + j]
-            n_tri = m - 2
-        for i in range(n_tri):
-            if out != 0:
+            for i in range(m - 2):
                 # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
                 a = np.uint64(base + i + 1)
                 b = np.uint64(base + i + 2)
                 c = np.uint64(base)
-            ok, swapped, front, ints, floats = setup_triangle(
-                window_record(win, a), window_record(win, b), window_record(win, c), cull,
-                ccw_front, rect)
-            if not ok:
-                continue
-            for j in range(13):
-                isetup[nset, j] = ints[j]
-            isetup[nset, I_FACE] = 1 if front else 0
-            for j in range(3):
-                fsetup[nset, j] = floats[j]
-            if interp:
-                # The plane vertex order of setup_triangle: (b, a, c) when counter-clockwise.
-                if not swapped:
-                    a, b = b, a
-                set_color_planes(fsetup, nset, win, pcol, a, b, c)
-            nset += 1
-        if nset > cap - (MAX_POLY - 2):
+                nset = store_setup(isetup, fsetup, nset,
+                                   setup_triangle(window_record(win, a), window_record(win, b),
+                                                  window_record(win, c), cull, ccw_front, rect),
+                                   win, pcol, interp, a, b, c)
+        if nset > cap - MAX_POLY:
             return nset, np.int64(t) + 1
+    if pend:
+        nset = store_setup(isetup, fsetup, nset,
+                           setup_triangle(window_record(win, qa), window_record(win, qb),
+                                          window_record(win, qc), cull, ccw_front, rect),
+                           win, pcol, interp, qa, qb, qc)
     return nset, t1
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def store_setup(isetup: np.ndarray, fsetup: np.ndarray, k: int, setup: tuple,
+                win: np.ndarray, pcol: np.ndarray, interp: bool, a: np.uint64, b: np.uint64,
+                c: np.uint64) -> int:
+    """Store ``setup_triangle``'s result ``setup`` for window vertices a, b, c as row
+    ``k`` of ``isetup`` / ``fsetup`` (with its color planes when ``interp``) if it makes
+    fragments; returns the next free row."""
+    ok, swapped, front, ints, floats = setup
+    if not ok:
+        return k
+    for j in range(13):
+        isetup[k, j] = ints[j]
+    isetup[k, I_FACE] = 1 if front else 0
+    for j in range(3):
+        fsetup[k, j] = floats[j]
+    if interp:
+        # The plane vertex order of setup_triangle: (b, a, c) when counter-clockwise.
+        if not swapped:
+            a, b = b, a
+        set_color_planes(fsetup, k, win, pcol, a, b, c)
+    return k + 1
 
 
 @nb.njit(**NO_ALLOC, inline="always")

@@ -162,8 +162,19 @@ def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
     A = ay - by
     B = bx - ax
     C = ax * by - ay * bx
-    owned = A > 0 or (A == 0 and B > 0)
-    return A, B, C + (1 if owned else 0)
+    owned = (A > 0) | ((A == 0) & (B > 0))
+    return A, B, C + np.int64(owned)
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def culled(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool) -> bool:
+    """Whether ``cull`` (0 none, 1 back, 2 front, 3 both) discards the triangle of window
+    records v0, v1, v2 (see ``to_window``), its facing from the snapped signed area."""
+    X0, Y0 = np.int64(v0[0]), np.int64(v0[1])
+    area = ((np.int64(v1[0]) - X0) * (np.int64(v2[1]) - Y0)
+            - (np.int64(v2[0]) - X0) * (np.int64(v1[1]) - Y0))
+    front = (area > 0) == ccw_front
+    return (cull == 3) | ((cull == 1) & (not front)) | ((cull == 2) & front)
 
 
 # Inlined into the setup loop: its records would otherwise go through the stack both ways.
@@ -184,21 +195,21 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     Y1 = np.int64(v1[1])
     X2 = np.int64(v2[0])
     Y2 = np.int64(v2[1])
-    z = np.int64(0)
-    zi = (z, z, z, z, z, z, z, z, z, z, z, z, z)
-    zf = (0.0, 0.0, 0.0)
     area = (X1 - X0) * (Y2 - Y0) - (X2 - X0) * (Y1 - Y0)
     front = (area > 0) == ccw_front
-    if area == 0 or cull == 3 or (cull == 1 and not front) or (cull == 2 and front):
-        return False, False, front, zi, zf
+    # Branch-free: everything is computed and ``ok`` says whether it counts (the setup of
+    # consecutive triangles then overlaps in the core; a zero area divides by zero into
+    # values never used).
+    discard = culled(v0, v1, v2, cull, ccw_front)
     # llvmpipe sets up its planes from (v1, v0, v2) for a counter-clockwise triangle
     # (y up; its own clockwise case), from (v0, v1, v2) otherwise.
-    p0, p1, p2 = (v1, v0, v2) if area > 0 else (v0, v1, v2)
+    ccw = area > 0
+    p0 = v1 if ccw else v0
+    p1 = v0 if ccw else v1
+    # Make the winding counter-clockwise so that inside means every edge > 0.
     swapped = area < 0
-    if swapped:
-        # Make the winding counter-clockwise so that inside means every edge > 0.
-        v1, v2 = v2, v1
-        X1, Y1, X2, Y2 = X2, Y2, X1, Y1
+    X1, X2 = (X2, X1) if swapped else (X1, X2)
+    Y1, Y2 = (Y2, Y1) if swapped else (Y1, Y2)
 
     # Bounding box of pixel centres (X = 256 i), clipped to the drawable rectangle.
     # (arithmetic shifts: floor(a / 256) = a >> 8, ceil(a / 256) = -(-a >> 8))
@@ -206,18 +217,17 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     ymin = max(-((-min(Y0, Y1, Y2)) >> 8), np.int64(rect[1]))
     xmax = min(max(X0, X1, X2) >> 8, np.int64(rect[2]))
     ymax = min(max(Y0, Y1, Y2) >> 8, np.int64(rect[3]))
-    if xmin > xmax or ymin > ymax:
-        return False, swapped, front, zi, zf
+    ok = (area != 0) & (not discard) & (xmin <= xmax) & (ymin <= ymax)
     A0, B0, C0 = edge(X1, Y1, X2, Y2)
     A1, B1, C1 = edge(X2, Y2, X0, Y0)
     A2, B2, C2 = edge(X0, Y0, X1, Y1)
 
     # Depth plane in float32 from the unsnapped window positions, origin at the centre of
     # pixel (0, 0) (llvmpipe's setup arithmetic).
-    a0, dzdx, dzdy = attr_plane(p0, p1, p2, p0[4], p1[4], p2[4])
+    a0, dzdx, dzdy = attr_plane(p0, p1, v2, p0[4], p1[4], v2[4])
     ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, xmin, xmax, ymin, ymax)
     f64 = np.float64
-    return True, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
+    return ok, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
