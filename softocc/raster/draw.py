@@ -223,10 +223,8 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
             pend = False
         else:
             if pend:
-                nset = store_setup(isetup, fsetup, nset,
-                                   setup_triangle(window_record(win, qa), window_record(win, qb),
-                                                  window_record(win, qc), cull, ccw_front, rect),
-                                   win, pcol, interp, qa, qb, qc)
+                nset = setup_one(isetup, fsetup, nset, win, pcol, interp, qa, qb, qc, cull,
+                                 ccw_front, rect)
                 pend = False
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
@@ -249,18 +247,27 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 a = np.uint64(base + i + 1)
                 b = np.uint64(base + i + 2)
                 c = np.uint64(base)
-                nset = store_setup(isetup, fsetup, nset,
-                                   setup_triangle(window_record(win, a), window_record(win, b),
-                                                  window_record(win, c), cull, ccw_front, rect),
-                                   win, pcol, interp, a, b, c)
+                nset = setup_one(isetup, fsetup, nset, win, pcol, interp, a, b, c, cull,
+                                 ccw_front, rect)
         if nset > cap - MAX_POLY:
             return nset, np.int64(t) + 1
     if pend:
-        nset = store_setup(isetup, fsetup, nset,
-                           setup_triangle(window_record(win, qa), window_record(win, qb),
-                                          window_record(win, qc), cull, ccw_front, rect),
-                           win, pcol, interp, qa, qb, qc)
+        nset = setup_one(isetup, fsetup, nset, win, pcol, interp, qa, qb, qc, cull,
+                         ccw_front, rect)
     return nset, t1
+
+
+@nb.njit(**NO_ALLOC)
+def setup_one(isetup: np.ndarray, fsetup: np.ndarray, k: int, win: np.ndarray,
+              pcol: np.ndarray, interp: bool, a: np.uint64, b: np.uint64, c: np.uint64,
+              cull: int, ccw_front: bool, rect: tuple) -> int:
+    """``store_setup`` of one triangle's setup (window vertices a, b, c); returns the next
+    free row.  Not inlined: the setup loop inlines only the pair it overlaps (compile
+    time)."""
+    return store_setup(isetup, fsetup, k,
+                       setup_triangle(window_record(win, a), window_record(win, b),
+                                      window_record(win, c), cull, ccw_front, rect),
+                       win, pcol, interp, a, b, c)
 
 
 @nb.njit(**NO_ALLOC, inline="always")
