@@ -214,10 +214,8 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
             if not pend:
                 qa, qb, qc, pend = a, b, c, True
                 continue
-            first = setup_triangle(window_record(win, qa), window_record(win, qb),
-                                   window_record(win, qc), cull, ccw_front, rect)
-            second = setup_triangle(window_record(win, a), window_record(win, b),
-                                    window_record(win, c), cull, ccw_front, rect)
+            first = setup_at(win, qa, qb, qc, cull, ccw_front, rect)
+            second = setup_at(win, a, b, c, cull, ccw_front, rect)
             nset = store_setup(isetup, fsetup, nset, first, win, pcol, interp, qa, qb, qc)
             nset = store_setup(isetup, fsetup, nset, second, win, pcol, interp, a, b, c)
             pend = False
@@ -264,10 +262,17 @@ def setup_one(isetup: np.ndarray, fsetup: np.ndarray, k: int, win: np.ndarray,
     """``store_setup`` of one triangle's setup (window vertices a, b, c); returns the next
     free row.  Not inlined: the setup loop inlines only the pair it overlaps (compile
     time)."""
-    return store_setup(isetup, fsetup, k,
-                       setup_triangle(window_record(win, a), window_record(win, b),
-                                      window_record(win, c), cull, ccw_front, rect),
-                       win, pcol, interp, a, b, c)
+    return store_setup(isetup, fsetup, k, setup_at(win, a, b, c, cull, ccw_front, rect), win,
+                       pcol, interp, a, b, c)
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def setup_at(win: np.ndarray, a: np.uint64, b: np.uint64, c: np.uint64, cull: int,
+             ccw_front: bool, rect: tuple) -> tuple:
+    """``setup_triangle`` of the triangle whose window records are columns a, b, c of
+    ``win``."""
+    return setup_triangle(window_record(win, a), window_record(win, b), window_record(win, c),
+                          cull, ccw_front, rect)
 
 
 @nb.njit(**NO_ALLOC, inline="always")
@@ -401,11 +406,12 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     n = pos.shape[0]
     nt = np.int64(n_threads)
     # each thread's vertices made by clipping go to its own MAX_POLY columns of win
-    clip, codes, win = bound_workspace(fb)[:3]
+    bws = bound_workspace(fb)
+    clip, codes, win = bws[0], bws[1], bws[2]
     for t in nb.prange(nt):
         vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win,
                      t * n // nt, (t + 1) * n // nt)
-    pcol = vertex_colors(vcol, interp, n, bound_workspace(fb)[8])
+    pcol = vertex_colors(vcol, interp, n, bws[8])
     m = tris.shape[0]
     owners = np.empty(m, dtype=np.int32)
     for t in nb.prange(nt):

@@ -284,19 +284,6 @@ def edge_walk(A: np.int64, B: np.int64, C: np.int64, y0: np.int64) -> tuple:
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def edge_bound(A: np.int64, e: np.int64, q: np.int64, lo: np.int64, hi: np.int64) -> tuple:
-    """Narrow the row's span [lo, hi] by one edge: its walk value ``q`` when A != 0, or for
-    a horizontal edge (A == 0) its value ``e`` on this row (inside iff e >= 1)."""
-    if A > 0:
-        lo = max(lo, -q)
-    elif A < 0:
-        hi = min(hi, q)
-    elif e < 1:
-        hi = lo - 1
-    return lo, hi
-
-
-@nb.njit(cache=True, nogil=True, error_model="numpy")
 def edge_step(q: np.int64, r: np.int64, qs: np.int64, rs: np.int64, Q: np.int64) -> tuple:
     """Advance an edge walk (see ``edge_walk``) by one row; returns the new (q, r)."""
     r += rs
