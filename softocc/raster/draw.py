@@ -23,23 +23,25 @@ from ..pipeline.state import (
 )
 from .borrow import NO_ALLOC, address_ptr, borrow
 from .clip import MAX_POLY, NATTR, ORIGINAL, clip_polygon
-from .fragment import F_CP, F_QP, NFSETUP
+from .fragment import CHUNK, F_CP, F_QP, FIELD, NFSETUP
 from .setup import (
-    I_FACE,
     NISETUP,
+    NSTAGE,
     NWIN,
+    SETUP_BATCH,
     STRIPE_SHIFT,
     attr_plane,
     culled,
     raster_chunk,
+    setup_batch,
     setup_triangle,
+    stage_triangle,
+    store_record,
     to_window,
     vertex_stage,
 )
 from .transform import OUT_NAN
 
-# Set-up triangles per rasterization chunk: small enough to stay in L1/L2 cache.
-CHUNK = 256
 # Threads a parallel draw may use (draw_parallel), and the window-record columns after a
 # workspace's vertices: MAX_POLY for each thread's vertices made by clipping.
 PAR_SLOTS = 16
@@ -50,18 +52,20 @@ WIN_EXTRA = PAR_SLOTS * MAX_POLY
 def workspace(n_vertices: int, rows: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices and
     framebuffers up to ``rows`` high: clip coordinates, outcodes, window records (columns;
-    WIN_EXTRA more), the clipper's two polygons, the setup chunk, the spans of a triangle
-    (a row per framebuffer row), vertex colors (rows; WIN_EXTRA more).  Draws allocate
+    WIN_EXTRA more), the clipper's two polygons, the setup chunk (field by field, see
+    fragment.FIELD), the spans of a triangle (a row per framebuffer row), vertex colors
+    (rows; WIN_EXTRA more), the setup stage (see setup.stage_triangle).  Draws allocate
     nothing: their callers keep a workspace big enough."""
     return (np.empty((4, n_vertices), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
             np.empty((NWIN, n_vertices + WIN_EXTRA), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
-            np.empty((CHUNK, NISETUP), dtype=np.int64),
-            np.empty((CHUNK, NFSETUP), dtype=np.float64),
+            np.empty(NISETUP * FIELD, dtype=np.int64),
+            np.empty(NFSETUP * FIELD, dtype=np.float64),
             np.empty((max(rows, 1), 2), dtype=np.int64),
-            np.empty((n_vertices + WIN_EXTRA, 4), dtype=np.float32))
+            np.empty((n_vertices + WIN_EXTRA, 4), dtype=np.float32),
+            np.empty(NSTAGE * SETUP_BATCH, dtype=np.float32))
 
 
 @nb.njit(**NO_ALLOC)
@@ -130,7 +134,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     st, depth, stencil, color = borrow(st), borrow(depth), borrow(stencil), borrow(color)
     record, weights = borrow(record), borrow(weights)
     ws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
+          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]), borrow(ws[9]))
     fbh, fbw = depth.shape
     rect = drawable_rect(st, fbw, fbh)
     if draws_nothing(st, tris, rect):
@@ -144,7 +148,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     pcol = vertex_colors(vcol, interp, n, ws[8])
     return draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st, depth,
                            stencil, color, record, rec_on, weights, w_on, view, rect, n,
-                           ws[3], ws[4], ws[5], ws[6], ws[7], (0, 0), codes)
+                           ws[3], ws[4], ws[5], ws[6], ws[7], ws[9], (0, 0), codes)
 
 
 @nb.njit(**NO_ALLOC)
@@ -154,14 +158,14 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
                     color: np.ndarray, record: np.ndarray, rec_on: bool,
                     weights: np.ndarray, w_on: bool, view: tuple, rect: tuple, base: int,
                     poly: np.ndarray, tmp: np.ndarray, isetup: np.ndarray,
-                    fsetup: np.ndarray, spans: np.ndarray, own: tuple,
+                    fsetup: np.ndarray, spans: np.ndarray, stage: np.ndarray, own: tuple,
                     owners: np.ndarray) -> tuple:
     """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
     stage (``clip``, ``codes``, ``win``; ``pcol`` the vertex colors): draw_mesh's result
     on the rows ``own`` names (see owns_rows; ``owners`` as in setup_primitives).
     Set-up triangles are rasterized in chunks, in order, as GL draws them.  Vertices made
     by clipping go to columns ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``,
-    ``isetup``, ``fsetup``, ``spans`` are scratch (see workspace)."""
+    ``isetup``, ``fsetup``, ``spans``, ``stage`` are scratch (see workspace)."""
     chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
     count = 0
     wsum = 0.0
@@ -169,7 +173,7 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
     while t < tris.shape[0]:
         nset, t = setup_primitives(tris, t, tris.shape[0], clip, codes, win, pcol, vcol,
                                    interp, st, view, rect, base, poly, tmp, isetup, fsetup,
-                                   chunk, own, owners)
+                                   stage, chunk, own, owners)
         if nset:
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
                                 rgba, record, rec_on, weights, w_on, spans, own)
@@ -183,24 +187,22 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                      codes: np.ndarray, win: np.ndarray, pcol: np.ndarray,
                      vcol: np.ndarray, interp: bool, st: np.ndarray, view: tuple,
                      rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
-                     isetup: np.ndarray, fsetup: np.ndarray, cap: int, own: tuple,
-                     owners: np.ndarray) -> tuple:
-    """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into rows
-    0.. of ``isetup`` / ``fsetup``, in order, until triangle t1 or until fewer than the
-    MAX_POLY rows a step may need are left of ``cap``; returns (rows
-    set up, the next triangle).  Under stripes ``own`` = (T - 1, t) other than (0, 0),
-    only the triangles whose ``owners`` bits (see owner_bits) hold bit t.  Arguments as
-    in draw_primitives."""
+                     isetup: np.ndarray, fsetup: np.ndarray, stage: np.ndarray, cap: int,
+                     own: tuple, owners: np.ndarray) -> tuple:
+    """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into records
+    0.. of ``isetup`` / ``fsetup`` (see fragment.FIELD), in order, until triangle t1 or
+    until fewer than the MAX_POLY records a step may need are left of ``cap``; returns
+    (records set up, the next triangle).  Under stripes ``own`` = (T - 1, t) other than
+    (0, 0), only the triangles whose ``owners`` bits (see owner_bits) hold bit t.
+    Arguments as in draw_primitives."""
     hw, hh, cx, cy = view
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
     nset = 0
-    # Triangles inside the clip volume are set up two at a time: two independent chains
-    # of dependent steps (the plane's division among them) overlap in the core.  The
-    # first of a pair waits in (qa, qb, qc) until the second comes, or is set up alone
-    # before a clipped triangle and at the end, so the order stays GL's.
-    pend = False
-    qa = qb = qc = np.uint64(0)
+    # Triangles inside the clip volume wait in ``stage`` (m of them) for setup_batch, which
+    # runs when the stage is full, before a clipped triangle and at the end, so that the
+    # records keep GL's order.  Color planes are set up one triangle at a time.
+    m = 0
     for t in range(np.uint64(t0), np.uint64(t1)):
         if own[0] != 0 and (owners[t] >> own[1]) & 1 == 0:
             continue  # only on other threads' stripes (a parallel draw)
@@ -210,20 +212,18 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
         if out == 0:
             if cull != 0 and culled(window_record(win, a), window_record(win, b),
                                     window_record(win, c), cull, ccw_front):
-                continue  # the full setup of the pairs below does not branch on it
-            if not pend:
-                qa, qb, qc, pend = a, b, c, True
-                continue
-            first = setup_at(win, qa, qb, qc, cull, ccw_front, rect)
-            second = setup_at(win, a, b, c, cull, ccw_front, rect)
-            nset = store_setup(isetup, fsetup, nset, first, win, pcol, interp, qa, qb, qc)
-            nset = store_setup(isetup, fsetup, nset, second, win, pcol, interp, a, b, c)
-            pend = False
-        else:
-            if pend:
-                nset = setup_one(isetup, fsetup, nset, win, pcol, interp, qa, qb, qc, cull,
+                continue  # setup_batch would make an empty record of it
+            if interp:
+                nset = setup_one(isetup, fsetup, nset, win, pcol, interp, a, b, c, cull,
                                  ccw_front, rect)
-                pend = False
+            else:
+                stage_triangle(stage, m, win, a, b, c)
+                m += 1
+                if m == SETUP_BATCH:
+                    nset, m = flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front,
+                                          rect), 0
+        else:
+            nset, m = flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect), 0
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
@@ -231,8 +231,8 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                     poly[i, j] = clip[j, v]
                     poly[i, 4 + j] = vcol[v, j] if interp else np.float32(0.0)
                 poly[i, ORIGINAL] = 1.0
-            m = clip_polygon(poly, 3, out, tmp)
-            for i in range(m):
+            n = clip_polygon(poly, 3, out, tmp)
+            for i in range(n):
                 r = to_window(poly[i, 0], poly[i, 1], poly[i, 2], poly[i, 3], hw, hh, cx, cy,
                               poly[i, ORIGINAL] != 0)
                 for j in range(NWIN):
@@ -240,59 +240,45 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 if interp:
                     for j in range(4):
                         pcol[base + i, j] = poly[i, 4 + j]
-            for i in range(m - 2):
+            for i in range(n - 2):
                 # The fan of the clipped polygon: (v[i-1], v[i], v[0]), as Mesa emits it.
                 a = np.uint64(base + i + 1)
                 b = np.uint64(base + i + 2)
                 c = np.uint64(base)
                 nset = setup_one(isetup, fsetup, nset, win, pcol, interp, a, b, c, cull,
                                  ccw_front, rect)
-        if nset > cap - MAX_POLY:
-            return nset, np.int64(t) + 1
-    if pend:
-        nset = setup_one(isetup, fsetup, nset, win, pcol, interp, qa, qb, qc, cull,
-                         ccw_front, rect)
-    return nset, t1
+        if nset + m > cap - MAX_POLY:
+            return (flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect),
+                    np.int64(t) + 1)
+    return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect), t1
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def flush_stage(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarray, k: int,
+                cull: int, ccw_front: bool, rect: tuple) -> int:
+    """``setup_batch`` of the ``m`` staged triangles into records k..k+m-1; returns the
+    next free record.  Only called when there is a triangle to set up: a small query's
+    draw rejects or clips almost every triangle."""
+    if m != 0:
+        setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect)
+    return k + m
 
 
 @nb.njit(**NO_ALLOC)
 def setup_one(isetup: np.ndarray, fsetup: np.ndarray, k: int, win: np.ndarray,
               pcol: np.ndarray, interp: bool, a: np.uint64, b: np.uint64, c: np.uint64,
               cull: int, ccw_front: bool, rect: tuple) -> int:
-    """``store_setup`` of one triangle's setup (window vertices a, b, c); returns the next
-    free row.  Not inlined: the setup loop inlines only the pair it overlaps (compile
-    time)."""
-    return store_setup(isetup, fsetup, k, setup_at(win, a, b, c, cull, ccw_front, rect), win,
-                       pcol, interp, a, b, c)
-
-
-@nb.njit(**NO_ALLOC, inline="always")
-def setup_at(win: np.ndarray, a: np.uint64, b: np.uint64, c: np.uint64, cull: int,
-             ccw_front: bool, rect: tuple) -> tuple:
-    """``setup_triangle`` of the triangle whose window records are columns a, b, c of
-    ``win``."""
-    return setup_triangle(window_record(win, a), window_record(win, b), window_record(win, c),
-                          cull, ccw_front, rect)
-
-
-@nb.njit(**NO_ALLOC, inline="always")
-def store_setup(isetup: np.ndarray, fsetup: np.ndarray, k: int, setup: tuple,
-                win: np.ndarray, pcol: np.ndarray, interp: bool, a: np.uint64, b: np.uint64,
-                c: np.uint64) -> int:
-    """Store ``setup_triangle``'s result ``setup`` for window vertices a, b, c as row
-    ``k`` of ``isetup`` / ``fsetup`` (with its color planes when ``interp``) if it makes
-    fragments; returns the next free row."""
-    ok, swapped, front, ints, floats = setup
-    if not ok:
+    """Set up the triangle of window vertices a, b, c (columns of ``win``) as record
+    ``k`` of ``isetup`` / ``fsetup``, with its color planes when ``interp``, if it makes
+    fragments; returns the next free record."""
+    setup = setup_triangle(window_record(win, a), window_record(win, b), window_record(win, c),
+                           cull, ccw_front, rect)
+    if not setup[0]:
         return k
-    for j in range(13):
-        isetup[k, j] = ints[j]
-    isetup[k, I_FACE] = 1 if front else 0
-    for j in range(3):
-        fsetup[k, j] = floats[j]
+    store_record(isetup, fsetup, np.uint64(k), setup)
     if interp:
         # The plane vertex order of setup_triangle: (b, a, c) when counter-clockwise.
-        if not swapped:
+        if not setup[1]:
             a, b = b, a
         set_color_planes(fsetup, k, win, pcol, a, b, c)
     return k + 1
@@ -321,14 +307,14 @@ def window_record(win: np.ndarray, v: np.uint64) -> tuple:
 
 
 # The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
-# addresses of depth, stencil, color and the workspace's 9 arrays, then the sizes, then a
+# addresses of depth, stencil, color and the workspace's 10 arrays, then the sizes, then a
 # draw's arguments beyond its mesh, matrix and state (addresses and flags).
 FB_DEPTH, FB_STENCIL, FB_COLOR = 0, 1, 2
-FB_WS = 3  # 3..11
-FB_H, FB_W, FB_WS_N = 12, 13, 14
-FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 15, 16, 17, 18, 19
-FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 20, 21, 22, 23
-NFB = 24
+FB_WS = 3  # 3..12
+FB_H, FB_W, FB_WS_N = 13, 14, 15
+FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 16, 17, 18, 19, 20
+FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 21, 22, 23, 24
+NFB = 25
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -374,10 +360,11 @@ def bound_workspace(fb: np.ndarray) -> tuple:
             nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + WIN_EXTRA), f32),
             nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
             nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
-            nb.carray(address_ptr(fb[FB_WS + 5]), (CHUNK, NISETUP), i64),
-            nb.carray(address_ptr(fb[FB_WS + 6]), (CHUNK, NFSETUP), f64),
+            nb.carray(address_ptr(fb[FB_WS + 5]), (NISETUP * FIELD,), i64),
+            nb.carray(address_ptr(fb[FB_WS + 6]), (NFSETUP * FIELD,), f64),
             nb.carray(address_ptr(fb[FB_WS + 7]), (max(fb[FB_H], 1), 2), i64),
-            nb.carray(address_ptr(fb[FB_WS + 8]), (n + WIN_EXTRA, 4), f32))
+            nb.carray(address_ptr(fb[FB_WS + 8]), (n + WIN_EXTRA, 4), f32),
+            nb.carray(address_ptr(fb[FB_WS + 9]), (NSTAGE * SETUP_BATCH,), f32))
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -422,7 +409,7 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
         counts[t] = draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st,
                                     depth, stencil, color, record, rec_on, weights, False,
                                     view, rect, n + t * MAX_POLY, ws[3], ws[4], ws[5],
-                                    ws[6], ws[7], (nt - 1, np.int64(t)), owners)[0]
+                                    ws[6], ws[7], ws[9], (nt - 1, np.int64(t)), owners)[0]
     return counts.sum()
 
 
@@ -464,18 +451,19 @@ def clear_depth_bound(fb: np.ndarray, zval: np.float32) -> None:
 def set_color_planes(fsetup: np.ndarray, k: int, win: np.ndarray, pcol: np.ndarray,
                      a: np.uint64, b: np.uint64, c: np.uint64) -> None:
     """Store triangle ``k``'s planes of 1/w and of color * (1/w) per channel (llvmpipe's
-    perspective-correct interpolation), from window vertices a, b, c in plane order."""
+    perspective-correct interpolation; records field by field, see fragment.FIELD), from
+    window vertices a, b, c in plane order."""
     f32 = np.float32
     wa, wb, wc = window_record(win, a), window_record(win, b), window_record(win, c)
     qa, qb, qc = f32(wa[5]), f32(wb[5]), f32(wc[5])
     p = attr_plane(wa, wb, wc, qa, qb, qc)
     for j in range(3):
-        fsetup[k, F_QP + j] = p[j]
+        fsetup[(F_QP + j) * FIELD + k] = p[j]
     for ch in range(4):
         p = attr_plane(wa, wb, wc, f32(pcol[a, ch]) * qa, f32(pcol[b, ch]) * qb,
                        f32(pcol[c, ch]) * qc)
         for j in range(3):
-            fsetup[k, F_CP + 3 * ch + j] = p[j]
+            fsetup[(F_CP + 3 * ch + j) * FIELD + k] = p[j]
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")

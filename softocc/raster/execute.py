@@ -159,7 +159,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         bres, bfrags = borrow(results), borrow(frags)
         bwimgs, bwres = borrow(wimgs), borrow(wresults)
         bws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
+               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]), borrow(ws[9]))
         for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
             if copy_depth:
                 for i in range(bd0.shape[0]):
@@ -175,6 +175,6 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                  + l_enables.size + d0.size + s0.size + c0.size + depth.size + stencil.size
                  + color.size + df.size + sf.size + cf.size + counts.size + record.size
                  + ws[0].size + ws[1].size + ws[2].size + ws[3].size + ws[4].size
-                 + ws[5].size + ws[6].size + ws[7].size + ws[8].size)
+                 + ws[5].size + ws[6].size + ws[7].size + ws[8].size + ws[9].size)
         if alive < 0:
             counts[0] = alive  # never: only keeps the owners alive past the loop

@@ -85,7 +85,13 @@ def fragment_tests(z: np.float32, d: np.float32, s: int, stencil_on: bool, depth
     return spass and dpass, s
 
 
-# Layout of a triangle's float setup record: planes (a0, d/dx, d/dy) at pixel indices, of
+# Set-up triangles per rasterization chunk: small enough to stay in L1/L2 cache.  A
+# chunk's setup records are stored field by field, field f of triangle k at f * FIELD + k:
+# the setup of a batch of triangles then stores each field as one vector.  FIELD is
+# padded: with 2 KiB between fields, every field of a record fell in the same two L1 sets.
+CHUNK = 256
+FIELD = CHUNK + 8
+# Fields of a triangle's float setup record: planes (a0, d/dx, d/dy) at pixel indices, of
 # depth, of 1/w, and of color * (1/w) per channel (see setup.attr_plane).
 F_A0, F_DZDX, F_DZDY, F_QP, F_CP = 0, 1, 2, 3, 6
 NFSETUP = 24
@@ -93,12 +99,13 @@ NFSETUP = 24
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def interpolate_color(fsetup: np.ndarray, k: int, x: int, y: int, c: int) -> float:
-    """Perspective-correct color channel ``c`` of triangle ``k`` at pixel (x, y), as
-    llvmpipe computes it: plane(c/w) * (1 / plane(1/w)), in float32."""
-    wq = np.float32(1.0) / plane_at(fsetup[k, F_QP], fsetup[k, F_QP + 1], fsetup[k, F_QP + 2],
-                                    x, y)
-    b = F_CP + 3 * c
-    return float(np.float32(plane_at(fsetup[k, b], fsetup[k, b + 1], fsetup[k, b + 2], x, y)
+    """Perspective-correct color channel ``c`` of triangle ``k`` of the float setup
+    records ``fsetup`` (see FIELD) at pixel (x, y), as llvmpipe computes it:
+    plane(c/w) * (1 / plane(1/w)), in float32."""
+    q = F_QP * FIELD + k
+    wq = np.float32(1.0) / plane_at(fsetup[q], fsetup[q + FIELD], fsetup[q + 2 * FIELD], x, y)
+    b = (F_CP + 3 * c) * FIELD + k
+    return float(np.float32(plane_at(fsetup[b], fsetup[b + FIELD], fsetup[b + 2 * FIELD], x, y)
                             * wq))
 
 

@@ -39,6 +39,7 @@ from .fragment import (
     F_A0,
     F_DZDX,
     F_DZDY,
+    FIELD,
     fragment_depth,
     fragment_tests,
     interpolate_color,
@@ -156,14 +157,30 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
         win[5, v] = q
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(**NO_ALLOC, inline="always")
+def i32(v) -> np.int64:  # noqa: ANN001 - numba scalar
+    """``v`` (an integer, or a float32 holding one, inside the int32 range) as an int64
+    known to fit in 32 bits: a product of two becomes one 32 x 32 -> 64-bit multiply,
+    which vectorises (AVX2 has no 64 x 64-bit one).  Subpixel coordinates and their
+    differences stay far inside the int32 range: a vertex inside the clip volume lies in
+    the viewport, |x| <= 4 * MAX_SIZE pixels."""
+    return np.int64(np.int32(v))
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def mul32(a: np.int64, b: np.int64) -> np.int64:
+    """a * b, exact in int64, for a and b inside the int32 range (see ``i32``)."""
+    return i32(a) * i32(b)
+
+
+@nb.njit(**NO_ALLOC, inline="always")
 def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
     """Edge a->b of a counter-clockwise triangle: (A, B, C') with a pixel centre
     (X, Y) inside iff A X + B Y + C' >= 1.  C' folds in the fill rule: a left edge (A > 0)
     or a bottom edge (A == 0, B > 0) owns the centres lying exactly on it."""
     A = ay - by
     B = bx - ax
-    C = ax * by - ay * bx
+    C = mul32(ax, by) - mul32(ay, bx)
     owned = (A > 0) | ((A == 0) & (B > 0))
     return A, B, C + np.int64(owned)
 
@@ -172,10 +189,15 @@ def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
 def culled(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool) -> bool:
     """Whether ``cull`` (0 none, 1 back, 2 front, 3 both) discards the triangle of window
     records v0, v1, v2 (see ``to_window``), its facing from the snapped signed area."""
-    X0, Y0 = np.int64(v0[0]), np.int64(v0[1])
-    area = ((np.int64(v1[0]) - X0) * (np.int64(v2[1]) - Y0)
-            - (np.int64(v2[0]) - X0) * (np.int64(v1[1]) - Y0))
-    front = (area > 0) == ccw_front
+    X0, Y0 = i32(v0[0]), i32(v0[1])
+    area = mul32(i32(v1[0]) - X0, i32(v2[1]) - Y0) - mul32(i32(v2[0]) - X0, i32(v1[1]) - Y0)
+    return discards(cull, (area > 0) == ccw_front)
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def discards(cull: int, front: bool) -> bool:
+    """Whether ``cull`` (0 none, 1 back, 2 front, 3 both) discards a triangle facing
+    ``front``."""
     return (cull == 3) | ((cull == 1) & (not front)) | ((cull == 2) & front)
 
 
@@ -183,7 +205,8 @@ def culled(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool) -> bool:
 @nb.njit(**NO_ALLOC, inline="always")
 def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
                    rect: tuple) -> tuple:
-    """Triangle setup from three window-vertex records (see ``to_window``).
+    """Triangle setup from three window-vertex records (see ``to_window``; only their first
+    five fields are read).
 
     Returns (ok, swapped, front, ints, floats): ``ok`` False when the triangle makes no
     fragment (zero snapped area, culled, or no pixel centre in ``rect`` = (x0, y0, x1, y1),
@@ -191,18 +214,18 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     ``ints`` = (A, B, C') of the three edges opposite v0, v1, v2, then the pixel bounding
     box (x0, x1, y0, y1); ``floats`` = depth plane (a0, dz/dx, dz/dy) at pixel indices.
     """
-    X0 = np.int64(v0[0])
-    Y0 = np.int64(v0[1])
-    X1 = np.int64(v1[0])
-    Y1 = np.int64(v1[1])
-    X2 = np.int64(v2[0])
-    Y2 = np.int64(v2[1])
-    area = (X1 - X0) * (Y2 - Y0) - (X2 - X0) * (Y1 - Y0)
+    X0 = i32(v0[0])
+    Y0 = i32(v0[1])
+    X1 = i32(v1[0])
+    Y1 = i32(v1[1])
+    X2 = i32(v2[0])
+    Y2 = i32(v2[1])
+    area = mul32(X1 - X0, Y2 - Y0) - mul32(X2 - X0, Y1 - Y0)
     front = (area > 0) == ccw_front
     # Branch-free: everything is computed and ``ok`` says whether it counts (the setup of
     # consecutive triangles then overlaps in the core; a zero area divides by zero into
     # values never used).
-    discard = culled(v0, v1, v2, cull, ccw_front)
+    discard = discards(cull, front)
     # llvmpipe sets up its planes from (v1, v0, v2) for a counter-clockwise triangle
     # (y up; its own clockwise case), from (v0, v1, v2) otherwise.
     ccw = area > 0
@@ -215,10 +238,11 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
 
     # Bounding box of pixel centres (X = 256 i), clipped to the drawable rectangle.
     # (arithmetic shifts: floor(a / 256) = a >> 8, ceil(a / 256) = -(-a >> 8))
-    xmin = max(-((-min(X0, X1, X2)) >> 8), np.int64(rect[0]))
-    ymin = max(-((-min(Y0, Y1, Y2)) >> 8), np.int64(rect[1]))
-    xmax = min(max(X0, X1, X2) >> 8, np.int64(rect[2]))
-    ymax = min(max(Y0, Y1, Y2) >> 8, np.int64(rect[3]))
+    # (in int32: 64-bit arithmetic shifts do not vectorise)
+    xmin = max(i32(-(i32(-min(X0, X1, X2)) >> 8)), np.int64(rect[0]))
+    ymin = max(i32(-(i32(-min(Y0, Y1, Y2)) >> 8)), np.int64(rect[1]))
+    xmax = min(i32(i32(max(X0, X1, X2)) >> 8), np.int64(rect[2]))
+    ymax = min(i32(i32(max(Y0, Y1, Y2)) >> 8), np.int64(rect[3]))
     ok = (area != 0) & (not discard) & (xmin <= xmax) & (ymin <= ymax)
     A0, B0, C0 = edge(X1, Y1, X2, Y2)
     A1, B1, C1 = edge(X2, Y2, X0, Y0)
@@ -230,6 +254,74 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, xmin, xmax, ymin, ymax)
     f64 = np.float64
     return ok, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
+
+
+# Triangles inside the clip volume are set up SETUP_BATCH at a time: the assembly loop
+# copies their window records to a stage, field by field, and one branch-free loop over
+# the stage sets them all up, which LLVM vectorises (several triangles per instruction).
+SETUP_BATCH = 32
+# A staged triangle: (X, Y, x, y, z) of each vertex (see ``to_window``).
+NSTAGE = 15
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def stage_triangle(stage: np.ndarray, i: int, win: np.ndarray, a: np.uint64, b: np.uint64,
+                   c: np.uint64) -> None:
+    """Copy the window records of vertices a, b, c (columns of ``win``) to slot ``i`` of
+    ``stage`` (NSTAGE * SETUP_BATCH float32: field f of slot i at f * SETUP_BATCH + i)."""
+    for r in range(3):
+        v = (a, b, c)[r]
+        for f in range(5):
+            stage[(5 * r + f) * SETUP_BATCH + i] = win[f, v]
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def staged_record(stage: np.ndarray, r: int, i: np.uint64) -> tuple:
+    """The window record (X, Y, x, y, z) of vertex ``r`` of the triangle in slot ``i``."""
+    o = 5 * r * SETUP_BATCH + i
+    return (stage[o], stage[o + SETUP_BATCH], stage[o + 2 * SETUP_BATCH],
+            stage[o + 3 * SETUP_BATCH], stage[o + 4 * SETUP_BATCH])
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def store_record(isetup: np.ndarray, fsetup: np.ndarray, k: np.uint64, setup: tuple) -> None:
+    """Store ``setup_triangle``'s result ``setup`` as record ``k`` of ``isetup`` /
+    ``fsetup`` (see fragment.FIELD), a triangle that makes no fragment with no rows (y1 = y0 - 1).
+    One statement per field: a loop over the tuple would keep setup_batch's loop scalar."""
+    ok, _, front, ints, floats = setup
+    isetup[I_EDGES * FIELD + k] = ints[0]
+    isetup[(I_EDGES + 1) * FIELD + k] = ints[1]
+    isetup[(I_EDGES + 2) * FIELD + k] = ints[2]
+    isetup[(I_EDGES + 3) * FIELD + k] = ints[3]
+    isetup[(I_EDGES + 4) * FIELD + k] = ints[4]
+    isetup[(I_EDGES + 5) * FIELD + k] = ints[5]
+    isetup[(I_EDGES + 6) * FIELD + k] = ints[6]
+    isetup[(I_EDGES + 7) * FIELD + k] = ints[7]
+    isetup[(I_EDGES + 8) * FIELD + k] = ints[8]
+    isetup[I_X0 * FIELD + k] = ints[9]
+    isetup[I_X1 * FIELD + k] = ints[10]
+    isetup[I_Y0 * FIELD + k] = ints[11]
+    isetup[I_Y1 * FIELD + k] = ints[12] if ok else ints[11] - 1
+    isetup[I_FACE * FIELD + k] = np.int64(front)
+    fsetup[F_A0 * FIELD + k] = floats[0]
+    fsetup[F_DZDX * FIELD + k] = floats[1]
+    fsetup[F_DZDY * FIELD + k] = floats[2]
+
+
+@nb.njit(**NO_ALLOC)
+def setup_batch(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarray, k: int,
+                cull: int, ccw_front: bool, rect: tuple) -> None:
+    """``setup_triangle`` of the triangles in slots 0..m-1 of ``stage`` (see
+    stage_triangle) into records k..k+m-1 of ``isetup`` / ``fsetup`` (see store_record),
+    in one branch-free loop that vectorises."""
+    # Views from record k: with k added to the loop's index, LLVM could no longer bound
+    # the stores' addresses, and the loop stayed scalar.
+    isetup = isetup[k:]
+    fsetup = fsetup[k:]
+    for i in range(np.uint64(m)):
+        setup = setup_triangle(staged_record(stage, 0, i), staged_record(stage, 1, i),
+                               staged_record(stage, 2, i), cull, ccw_front, rect)
+        store_record(isetup, fsetup, i, setup)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -442,17 +534,21 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     fbw = depth.shape[1]
     count = 0
     wsum = 0.0
-    if n == 0:
-        return count, wsum
     weighted_fast = variant == WEIGHTED_DEPTH_ONLY
-    # Rows of the chunk, and whether its triangles are tall enough to band.
-    ylo = isetup[0, I_Y0]
-    yhi = isetup[0, I_Y1]
+    # Rows of the chunk (of its triangles with rows: see store_record), and whether its
+    # triangles are tall enough to band.
+    ylo = depth.shape[0]
+    yhi = -1
     rows = 0
     for k in range(n):
-        ylo = min(ylo, isetup[k, I_Y0])
-        yhi = max(yhi, isetup[k, I_Y1])
-        rows += isetup[k, I_Y1] - isetup[k, I_Y0] + 1
+        y0 = isetup[I_Y0 * FIELD + k]
+        y1 = isetup[I_Y1 * FIELD + k]
+        live = y0 <= y1
+        ylo = min(ylo, y0) if live else ylo
+        yhi = max(yhi, y1) if live else yhi
+        rows += y1 - y0 + 1
+    if ylo > yhi:
+        return count, wsum
     bh = max(1, BAND_BYTES // (4 * fbw))
     if w_on or rows <= n * bh:
         bh = yhi - ylo + 1
@@ -461,25 +557,25 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     # caller's ``spans`` has a row per framebuffer row.
     for b0 in range(ylo, yhi + 1, bh):
         for k in range(n):
-            ty0 = max(isetup[k, I_Y0], b0)
-            ty1 = min(isetup[k, I_Y1], b0 + bh - 1)
+            ty0 = max(isetup[I_Y0 * FIELD + k], b0)
+            ty1 = min(isetup[I_Y1 * FIELD + k], b0 + bh - 1)
             if ty0 > ty1:
                 continue
-            A0 = isetup[k, I_EDGES]
-            B0 = isetup[k, I_EDGES + 1]
-            C0 = isetup[k, I_EDGES + 2]
-            A1 = isetup[k, I_EDGES + 3]
-            B1 = isetup[k, I_EDGES + 4]
-            C1 = isetup[k, I_EDGES + 5]
-            A2 = isetup[k, I_EDGES + 6]
-            B2 = isetup[k, I_EDGES + 7]
-            C2 = isetup[k, I_EDGES + 8]
-            x0 = isetup[k, I_X0]
-            x1 = isetup[k, I_X1]
-            zr0 = np.float32(fsetup[k, F_A0])
-            dzdx = np.float32(fsetup[k, F_DZDX])
-            dzdy = np.float32(fsetup[k, F_DZDY])
-            fb = S_FRONT if isetup[k, I_FACE] else S_BACK
+            A0 = isetup[I_EDGES * FIELD + k]
+            B0 = isetup[(I_EDGES + 1) * FIELD + k]
+            C0 = isetup[(I_EDGES + 2) * FIELD + k]
+            A1 = isetup[(I_EDGES + 3) * FIELD + k]
+            B1 = isetup[(I_EDGES + 4) * FIELD + k]
+            C1 = isetup[(I_EDGES + 5) * FIELD + k]
+            A2 = isetup[(I_EDGES + 6) * FIELD + k]
+            B2 = isetup[(I_EDGES + 7) * FIELD + k]
+            C2 = isetup[(I_EDGES + 8) * FIELD + k]
+            x0 = isetup[I_X0 * FIELD + k]
+            x1 = isetup[I_X1 * FIELD + k]
+            zr0 = np.float32(fsetup[F_A0 * FIELD + k])
+            dzdx = np.float32(fsetup[F_DZDX * FIELD + k])
+            dzdy = np.float32(fsetup[F_DZDY * FIELD + k])
+            fb = S_FRONT if isetup[I_FACE * FIELD + k] else S_BACK
             face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
                     st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
             plane = (zr0, dzdx, dzdy)

@@ -9,7 +9,7 @@ the viewport, whose edges fall between pixel centres.
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import assume, given
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import softocc
@@ -205,6 +205,10 @@ def test_grid_through_pixel_centres(size: int, offset: tuple, cols: set, rows: s
                          rng)
 
 
+# Fine grids on small viewports often snap a cell inside out (no longer a tiling, so
+# ``snapped_ok`` filters them): at random, that sometimes filtered enough examples for
+# hypothesis to stop the test.
+@settings(suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
 @given(fbvp=viewports, n=st.integers(1, 8), a=st.floats(-0.5, 0.5), b=st.floats(-0.5, 0.5),
        r=st.floats(-0.9, 0.9), seed=st.integers(0, 2**32 - 1))
 def test_grid_crossing_the_near_plane(fbvp: tuple, n: int, a: float, b: float, r: float,
