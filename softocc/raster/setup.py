@@ -174,14 +174,16 @@ def mul32(a: np.int64, b: np.int64) -> np.int64:
 
 
 @nb.njit(**NO_ALLOC, inline="always")
-def edge(ax: np.int64, ay: np.int64, bx: np.int64, by: np.int64) -> tuple:
-    """Edge a->b of a counter-clockwise triangle: (A, B, C') with a pixel centre
-    (X, Y) inside iff A X + B Y + C' >= 1.  C' folds in the fill rule: a left edge (A > 0)
-    or a bottom edge (A == 0, B > 0) owns the centres lying exactly on it."""
-    A = ay - by
-    B = bx - ax
-    C = mul32(ax, by) - mul32(ay, bx)
-    owned = (A > 0) | ((A == 0) & (B > 0))
+def edge(ax: np.float32, ay: np.float32, bx: np.float32, by: np.float32) -> tuple:
+    """Edge a->b of a counter-clockwise triangle, from snapped coordinates (integers held
+    in float32): (A, B, C') with a pixel centre (X, Y) inside iff A X + B Y + C' >= 1.
+    C' folds in the fill rule: a left edge (A > 0) or a bottom edge (A == 0, B > 0) owns
+    the centres lying exactly on it (decided in float32: a difference of two floats has
+    the sign of the exact one, and is zero only when they are equal)."""
+    A = i32(ay) - i32(by)
+    B = i32(bx) - i32(ax)
+    C = mul32(i32(ax), i32(by)) - mul32(i32(ay), i32(bx))
+    owned = (ay > by) | ((ay == by) & (bx > ax))
     return A, B, C + np.int64(owned)
 
 
@@ -214,17 +216,13 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     ``ints`` = (A, B, C') of the three edges opposite v0, v1, v2, then the pixel bounding
     box (x0, x1, y0, y1); ``floats`` = depth plane (a0, dz/dx, dz/dy) at pixel indices.
     """
-    X0 = i32(v0[0])
-    Y0 = i32(v0[1])
-    X1 = i32(v1[0])
-    Y1 = i32(v1[1])
-    X2 = i32(v2[0])
-    Y2 = i32(v2[1])
-    area = mul32(X1 - X0, Y2 - Y0) - mul32(X2 - X0, Y1 - Y0)
+    f32 = np.float32
+    X0, Y0, X1, Y1, X2, Y2 = v0[0], v0[1], v1[0], v1[1], v2[0], v2[1]
+    x0, y0 = i32(X0), i32(Y0)
+    area = mul32(i32(X1) - x0, i32(Y2) - y0) - mul32(i32(X2) - x0, i32(Y1) - y0)
     front = (area > 0) == ccw_front
-    # Branch-free: everything is computed and ``ok`` says whether it counts (the setup of
-    # consecutive triangles then overlaps in the core; a zero area divides by zero into
-    # values never used).
+    # Branch-free: everything is computed and ``ok`` says whether it counts (setup_batch's
+    # loop vectorises; a zero area divides by zero into values never used).
     discard = discards(cull, front)
     # llvmpipe sets up its planes from (v1, v0, v2) for a counter-clockwise triangle
     # (y up; its own clockwise case), from (v0, v1, v2) otherwise.
@@ -236,13 +234,14 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     X1, X2 = (X2, X1) if swapped else (X1, X2)
     Y1, Y2 = (Y2, Y1) if swapped else (Y1, Y2)
 
-    # Bounding box of pixel centres (X = 256 i), clipped to the drawable rectangle.
-    # (arithmetic shifts: floor(a / 256) = a >> 8, ceil(a / 256) = -(-a >> 8))
-    # (in int32: 64-bit arithmetic shifts do not vectorise)
-    xmin = max(i32(-(i32(-min(X0, X1, X2)) >> 8)), np.int64(rect[0]))
-    ymin = max(i32(-(i32(-min(Y0, Y1, Y2)) >> 8)), np.int64(rect[1]))
-    xmax = min(i32(i32(max(X0, X1, X2)) >> 8), np.int64(rect[2]))
-    ymax = min(i32(i32(max(Y0, Y1, Y2)) >> 8), np.int64(rect[3]))
+    # Bounding box of pixel centres (X = 256 i), clipped to the drawable rectangle, in
+    # float32 (exact: the coordinates are integers below 2**26, / 256 is exact), which
+    # vectorises twice as wide as int64 and with min/max instructions.
+    s = f32(1.0 / 256.0)
+    xmin = max(np.ceil(min(X0, X1, X2) * s), f32(rect[0]))
+    ymin = max(np.ceil(min(Y0, Y1, Y2) * s), f32(rect[1]))
+    xmax = min(np.floor(max(X0, X1, X2) * s), f32(rect[2]))
+    ymax = min(np.floor(max(Y0, Y1, Y2) * s), f32(rect[3]))
     ok = (area != 0) & (not discard) & (xmin <= xmax) & (ymin <= ymax)
     A0, B0, C0 = edge(X1, Y1, X2, Y2)
     A1, B1, C1 = edge(X2, Y2, X0, Y0)
@@ -251,7 +250,7 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     # Depth plane in float32 from the unsnapped window positions, origin at the centre of
     # pixel (0, 0) (llvmpipe's setup arithmetic).
     a0, dzdx, dzdy = attr_plane(p0, p1, v2, p0[4], p1[4], v2[4])
-    ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, xmin, xmax, ymin, ymax)
+    ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, i32(xmin), i32(xmax), i32(ymin), i32(ymax))
     f64 = np.float64
     return ok, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
 
