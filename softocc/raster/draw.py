@@ -173,7 +173,7 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
     while t < tris.shape[0]:
         nset, t = setup_primitives(tris, t, tris.shape[0], clip, codes, win, pcol, vcol,
                                    interp, st, view, rect, base, poly, tmp, isetup, fsetup,
-                                   stage, chunk, own, owners)
+                                   stage, chunk, own, owners, depth.shape[1])
         if nset:
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
                                 rgba, record, rec_on, weights, w_on, spans, own)
@@ -188,13 +188,13 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                      vcol: np.ndarray, interp: bool, st: np.ndarray, view: tuple,
                      rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
                      isetup: np.ndarray, fsetup: np.ndarray, stage: np.ndarray, cap: int,
-                     own: tuple, owners: np.ndarray) -> tuple:
+                     own: tuple, owners: np.ndarray, fbw: int) -> tuple:
     """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into records
     0.. of ``isetup`` / ``fsetup`` (see fragment.FIELD), in order, until triangle t1 or
     until fewer than the MAX_POLY records a step may need are left of ``cap``; returns
     (records set up, the next triangle).  Under stripes ``own`` = (T - 1, t) other than
-    (0, 0), only the triangles whose ``owners`` bits (see owner_bits) hold bit t.
-    Arguments as in draw_primitives."""
+    (0, 0), only the triangles whose ``owners`` bits (see owner_bits) hold bit t; ``fbw``
+    the framebuffer's width.  Arguments as in draw_primitives."""
     hw, hh, cx, cy = view
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
@@ -215,15 +215,16 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 continue  # setup_batch would make an empty record of it
             if interp:
                 nset = setup_one(isetup, fsetup, nset, win, pcol, interp, a, b, c, cull,
-                                 ccw_front, rect)
+                                 ccw_front, rect, fbw)
             else:
                 stage_triangle(stage, m, win, a, b, c)
                 m += 1
                 if m == SETUP_BATCH:
                     nset, m = flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front,
-                                          rect), 0
+                                          rect, fbw), 0
         else:
-            nset, m = flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect), 0
+            nset, m = flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect,
+                                  fbw), 0
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
@@ -246,33 +247,33 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
                 b = np.uint64(base + i + 2)
                 c = np.uint64(base)
                 nset = setup_one(isetup, fsetup, nset, win, pcol, interp, a, b, c, cull,
-                                 ccw_front, rect)
+                                 ccw_front, rect, fbw)
         if nset + m > cap - MAX_POLY:
-            return (flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect),
+            return (flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw),
                     np.int64(t) + 1)
-    return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect), t1
+    return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw), t1
 
 
 @nb.njit(**NO_ALLOC, inline="always")
 def flush_stage(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarray, k: int,
-                cull: int, ccw_front: bool, rect: tuple) -> int:
+                cull: int, ccw_front: bool, rect: tuple, fbw: int) -> int:
     """``setup_batch`` of the ``m`` staged triangles into records k..k+m-1; returns the
     next free record.  Only called when there is a triangle to set up: a small query's
     draw rejects or clips almost every triangle."""
     if m != 0:
-        setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect)
+        setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect, fbw)
     return k + m
 
 
 @nb.njit(**NO_ALLOC)
 def setup_one(isetup: np.ndarray, fsetup: np.ndarray, k: int, win: np.ndarray,
               pcol: np.ndarray, interp: bool, a: np.uint64, b: np.uint64, c: np.uint64,
-              cull: int, ccw_front: bool, rect: tuple) -> int:
+              cull: int, ccw_front: bool, rect: tuple, fbw: int) -> int:
     """Set up the triangle of window vertices a, b, c (columns of ``win``) as record
     ``k`` of ``isetup`` / ``fsetup``, with its color planes when ``interp``, if it makes
     fragments; returns the next free record."""
     setup = setup_triangle(window_record(win, a), window_record(win, b), window_record(win, c),
-                           cull, ccw_front, rect)
+                           cull, ccw_front, rect, fbw)
     if not setup[0]:
         return k
     store_record(isetup, fsetup, np.uint64(k), setup)

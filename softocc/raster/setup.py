@@ -52,9 +52,10 @@ from .transform import N_PLANES, OUT_NAN
 # they were rounded from), then the unsnapped window x, y, z, and 1/w.
 NWIN = 6
 # A triangle's integer setup record: three edges (A, B, C'), the pixel bounding box,
-# and 1 if front-facing.
-I_EDGES, I_X0, I_X1, I_Y0, I_Y1, I_FACE = 0, 9, 10, 11, 12, 13
-NISETUP = 14
+# 1 if front-facing, then the block path's start (see setup_triangle): the three edge
+# values at its first pixel and that pixel's column, or -1 (the triangle takes the spans).
+I_EDGES, I_X0, I_X1, I_Y0, I_Y1, I_FACE, I_BLOCK, I_XS = 0, 9, 10, 11, 12, 13, 14, 17
+NISETUP = 18
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -203,18 +204,32 @@ def discards(cull: int, front: bool) -> bool:
     return (cull == 3) | ((cull == 1) & (not front)) | ((cull == 2) & front)
 
 
-# Inlined into the setup loop: its records would otherwise go through the stack both ways.
+# The block path takes a triangle whose snapped box is at most BLOCK_COLS pixels wide
+# and BLOCK_ROWS rows tall, and whose box in the drawable rectangle fits one block of
+# LANES pixels: on its block's pixels (at most LANES - 1 columns left of its box, where
+# a block is pushed left to end inside the row), every edge value A X + B Y + C' then
+# stays below 2**28 in magnitude (|A| <= the box's height, |B| <= its width, in
+# subpixels, and each is 0 at the edge's own vertices), far inside int32.
+BLOCK_COLS = 16
+BLOCK_ROWS = 64
+
+
+# Inlined into setup_batch's loop and setup_one.
 @nb.njit(**NO_ALLOC, inline="always")
 def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
-                   rect: tuple) -> tuple:
+                   rect: tuple, fbw: int) -> tuple:
     """Triangle setup from three window-vertex records (see ``to_window``; only their first
     five fields are read).
 
     Returns (ok, swapped, front, ints, floats): ``ok`` False when the triangle makes no
     fragment (zero snapped area, culled, or no pixel centre in ``rect`` = (x0, y0, x1, y1),
     inclusive); ``swapped`` when v1 and v2 were exchanged to make it counter-clockwise;
-    ``ints`` = (A, B, C') of the three edges opposite v0, v1, v2, then the pixel bounding
-    box (x0, x1, y0, y1); ``floats`` = depth plane (a0, dz/dx, dz/dy) at pixel indices.
+    ``ints`` = (A, B, C') of the three edges opposite v0, v1, v2, the pixel bounding
+    box (x0, x1, y0, y1), then the block path's start on a framebuffer ``fbw`` pixels wide:
+    the edge values at pixel (xs, y0) and xs, the first column of the LANES pixels that
+    hold the box (pushed left to end inside the row), or -1 when the triangle is too big
+    for the block path (see BLOCK_COLS);
+    ``floats`` = depth plane (a0, dz/dx, dz/dy) at pixel indices.
     """
     f32 = np.float32
     X0, Y0, X1, Y1, X2, Y2 = v0[0], v0[1], v1[0], v1[1], v2[0], v2[1]
@@ -250,7 +265,16 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     # Depth plane in float32 from the unsnapped window positions, origin at the centre of
     # pixel (0, 0) (llvmpipe's setup arithmetic).
     a0, dzdx, dzdy = attr_plane(p0, p1, v2, p0[4], p1[4], v2[4])
-    ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, i32(xmin), i32(xmax), i32(ymin), i32(ymax))
+    bx0, bx1, by0, by1 = i32(xmin), i32(xmax), i32(ymin), i32(ymax)
+    xs = max(min(bx0, np.int64(fbw - LANES)), np.int64(0))
+    e0 = (mul32(A0, xs) + mul32(B0, by0)) * 256 + C0
+    e1 = (mul32(A1, xs) + mul32(B1, by0)) * 256 + C1
+    e2 = (mul32(A2, xs) + mul32(B2, by0)) * 256 + C2
+    small = ((max(X0, X1, X2) - min(X0, X1, X2) <= f32(256 * BLOCK_COLS))
+             & (max(Y0, Y1, Y2) - min(Y0, Y1, Y2) <= f32(256 * BLOCK_ROWS)))
+    block = small & (bx1 - bx0 < LANES) & (by1 - by0 < BLOCK_ROWS) & (fbw >= LANES)
+    ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, bx0, bx1, by0, by1, e0, e1, e2,
+            xs if block else np.int64(-1))
     f64 = np.float64
     return ok, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
 
@@ -302,6 +326,10 @@ def store_record(isetup: np.ndarray, fsetup: np.ndarray, k: np.uint64, setup: tu
     isetup[I_Y0 * FIELD + k] = ints[11]
     isetup[I_Y1 * FIELD + k] = ints[12] if ok else ints[11] - 1
     isetup[I_FACE * FIELD + k] = np.int64(front)
+    isetup[I_BLOCK * FIELD + k] = ints[13]
+    isetup[(I_BLOCK + 1) * FIELD + k] = ints[14]
+    isetup[(I_BLOCK + 2) * FIELD + k] = ints[15]
+    isetup[I_XS * FIELD + k] = ints[16]
     fsetup[F_A0 * FIELD + k] = floats[0]
     fsetup[F_DZDX * FIELD + k] = floats[1]
     fsetup[F_DZDY * FIELD + k] = floats[2]
@@ -309,7 +337,7 @@ def store_record(isetup: np.ndarray, fsetup: np.ndarray, k: np.uint64, setup: tu
 
 @nb.njit(**NO_ALLOC)
 def setup_batch(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarray, k: int,
-                cull: int, ccw_front: bool, rect: tuple) -> None:
+                cull: int, ccw_front: bool, rect: tuple, fbw: int) -> None:
     """``setup_triangle`` of the triangles in slots 0..m-1 of ``stage`` (see
     stage_triangle) into records k..k+m-1 of ``isetup`` / ``fsetup`` (see store_record),
     in one branch-free loop that vectorises."""
@@ -319,7 +347,7 @@ def setup_batch(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarra
     fsetup = fsetup[k:]
     for i in range(np.uint64(m)):
         setup = setup_triangle(staged_record(stage, 0, i), staged_record(stage, 1, i),
-                               staged_record(stage, 2, i), cull, ccw_front, rect)
+                               staged_record(stage, 2, i), cull, ccw_front, rect, fbw)
         store_record(isetup, fsetup, i, setup)
 
 
@@ -404,17 +432,6 @@ BAND_BYTES = 32768
 GENERAL = -1
 DEPTH_ONLY = 8
 WEIGHTED_DEPTH_ONLY = 24
-
-
-# Rows a narrow triangle may span to take the block path (its edge values then fit int32).
-BLOCK_ROWS = 64
-
-
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def fits_block(e: np.int64, A: np.int64, B: np.int64, rows: np.int64) -> bool:
-    """Whether an edge function with value ``e`` at a block's first pixel stays in int32
-    over LANES pixels and ``rows`` more rows (steps 256 A per pixel, 256 B per row)."""
-    return abs(e) + (abs(A) * LANES + abs(B) * rows) * 256 < 2 ** 31
 
 
 @nb.njit(**NO_ALLOC)
@@ -578,39 +595,39 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
             face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
                     st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
             plane = (zr0, dzdx, dzdy)
-            if variant >= 0 and x1 - x0 < LANES and ty1 - ty0 < BLOCK_ROWS:
+            xs = isetup[I_XS * FIELD + k]
+            if variant >= 0 and xs >= 0:
                 # A narrow triangle: one block of LANES pixels per row of its box, covered
                 # where every edge function is >= 1 (the span's own test, without its
-                # walk; a row outside a horizontal edge covers nothing).
-                xs = max(min(x0, fbw - LANES), 0)
-                e0 = (A0 * xs + B0 * ty0) * 256 + C0
-                e1 = (A1 * xs + B1 * ty0) * 256 + C1
-                e2 = (A2 * xs + B2 * ty0) * 256 + C2
-                if (fits_block(e0, A0, B0, ty1 - ty0) and fits_block(e1, A1, B1, ty1 - ty0)
-                        and fits_block(e2, A2, B2, ty1 - ty0)):
-                    lanes = (x0 - xs, x1 - xs)
-                    if not weighted_fast:  # compile-time constant
-                        count += depth_rows(depth, xs, lanes, (ty0, ty1), plane, dfunc,
-                                            depth_write, (e0, A0 * 256, B0 * 256, e1, A1 * 256,
-                                                          B1 * 256, e2, A2 * 256, B2 * 256),
-                                            (STRIPE_SHIFT, own[0], own[1]))
-                        continue
-                    # A weighted query sums each row's passing weights in x order.
-                    for y in range(ty0, ty1 + 1):
-                        if not owns_row(y, own):
-                            e0 += B0 * 256
-                            e1 += B1 * 256
-                            e2 += B2 * 256
-                            continue
-                        c, bits = depth_block(depth, y * fbw + xs, xs, lanes, y, plane, dfunc,
-                                              depth_write,
-                                              (e0, A0 * 256, e1, A1 * 256, e2, A2 * 256))
-                        count += c
-                        wsum += masked_sum(weights[y], bits, xs)
+                # walk; a row outside a horizontal edge covers nothing).  Its edge values
+                # at (xs, y0) came from the setup; a band starts dy rows lower.
+                dy = (ty0 - isetup[I_Y0 * FIELD + k]) * 256
+                e0 = isetup[I_BLOCK * FIELD + k] + B0 * dy
+                e1 = isetup[(I_BLOCK + 1) * FIELD + k] + B1 * dy
+                e2 = isetup[(I_BLOCK + 2) * FIELD + k] + B2 * dy
+                lanes = (x0 - xs, x1 - xs)
+                if not weighted_fast:  # compile-time constant
+                    count += depth_rows(depth, xs, lanes, (ty0, ty1), plane, dfunc,
+                                        depth_write, (e0, A0 * 256, B0 * 256, e1, A1 * 256,
+                                                      B1 * 256, e2, A2 * 256, B2 * 256),
+                                        (STRIPE_SHIFT, own[0], own[1]))
+                    continue
+                # A weighted query sums each row's passing weights in x order.
+                for y in range(ty0, ty1 + 1):
+                    if not owns_row(y, own):
                         e0 += B0 * 256
                         e1 += B1 * 256
                         e2 += B2 * 256
-                    continue
+                        continue
+                    c, bits = depth_block(depth, y * fbw + xs, xs, lanes, y, plane, dfunc,
+                                          depth_write,
+                                          (e0, A0 * 256, e1, A1 * 256, e2, A2 * 256))
+                    count += c
+                    wsum += masked_sum(weights[y], bits, xs)
+                    e0 += B0 * 256
+                    e1 += B1 * 256
+                    e2 += B2 * 256
+                continue
             ty0, ty1 = row_bounds(A0, B0, C0, ty0, ty1)
             ty0, ty1 = row_bounds(A1, B1, C1, ty0, ty1)
             ty0, ty1 = row_bounds(A2, B2, C2, ty0, ty1)

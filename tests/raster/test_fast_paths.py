@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import softocc
-from softocc.raster.setup import BLOCK_ROWS, fits_block
+from softocc.raster.setup import BLOCK_COLS, BLOCK_ROWS, setup_triangle, to_window
 from softocc.raster.simd import LANES
 
 FUNCS = ["<", "<=", ">", ">=", "==", "!=", "always"]
@@ -66,19 +66,35 @@ def test_fast_paths_equal_the_general_loop(seed: int, func: str, write: bool, wi
     assert fast == general
 
 
+def block_start(pos: np.ndarray, width: int, height: int, box: tuple | None) -> int:
+    """The block path's first column that the setup gives the triangle ``pos`` (3 NDC
+    vertices) on a width x height framebuffer cut by the scissor ``box``: -1 for the
+    spans."""
+    f = np.float32
+    recs = [to_window(f(x), f(y), f(z), f(1), f(width / 2), f(height / 2), f(width / 2),
+                      f(height / 2), True) for x, y, z in pos]
+    x0, y0, w, h = box if box is not None else (0, 0, width, height)
+    ok, _, _, ints, _ = setup_triangle(recs[0], recs[1], recs[2], 0, True,
+                                       (x0, y0, x0 + w - 1, y0 + h - 1), width)
+    assert ok
+    return ints[-1]  # the setup's ints end with the block's first column
+
+
 def test_triangles_outside_the_block_limits_take_the_spans_and_agree() -> None:
     """A sliver 4 pixels wide and taller than BLOCK_ROWS rows; a triangle across a
-    4096-pixel row that a scissor box narrows to 3 columns, whose edge values would not
-    fit int32 in a block (fits_block says so): the spans take both, with the general
-    loop's result."""
+    4096-pixel row (wider than BLOCK_COLS) that a scissor box narrows to 3 columns: the
+    setup sends both to the spans, with the general loop's result; a small triangle
+    takes the block path."""
     h = BLOCK_ROWS + 40
     sliver = np.array([[-1.0, -1.0, 0.0], [-1.0 + 8.0 / 64, -1.0, 0.0], [-1.0, 1.0, 0.5]],
                       np.float32)
     wide = np.array([[-1.0, -1.0, 0.2], [1.0, -1.0, 0.2], [-1.0, 1.0, 0.2]], np.float32)
+    small = np.array([[-1.0, -1.0, 0.2], [-1.0 + 2.0 * BLOCK_COLS / 4096 / 4, -1.0, 0.2],
+                      [-1.0, -0.5, 0.2]], np.float32)
+    assert block_start(small, 4096, 16, None) == 0
     tris = np.array([[0, 1, 2]], np.int32)
-    # The wide triangle's hypotenuse: A = -16 * 256, B = -4096 * 256, over 16 rows.
-    assert not fits_block(0, -16 * 256, -4096 * 256, 15)
     for (w, hh), pos, box in (((64, h), sliver, None), ((4096, 16), wide, (1000, 0, 3, 16))):
+        assert block_start(pos, w, hh, box) == -1
         fast = _run(w, hh, pos, tris, "<", True, box, None, False)
         general = _run(w, hh, pos, tris, "<", True, box, None, True)
         assert fast == general

@@ -9,10 +9,12 @@ from hypothesis import strategies as st
 
 from softocc.raster.fragment import CHUNK, FIELD, NFSETUP
 from softocc.raster.setup import (
+    I_BLOCK,
     I_EDGES,
     I_FACE,
     I_X0,
     I_X1,
+    I_XS,
     I_Y0,
     I_Y1,
     NISETUP,
@@ -41,10 +43,10 @@ def window_records(rng: np.random.Generator, m: int, span: float) -> np.ndarray:
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, SETUP_BATCH), k=st.integers(0, 200),
        cull=st.integers(0, 3), ccw_front=st.booleans(),
-       span=st.sampled_from([16.0, 300.0, 60000.0]))
+       span=st.sampled_from([16.0, 300.0, 60000.0]), fbw=st.sampled_from([5, 8, 41, 4096]))
 def test_setup_batch_stores_the_records_of_setup_triangle(seed: int, m: int, k: int,
                                                           cull: int, ccw_front: bool,
-                                                          span: float) -> None:
+                                                          span: float, fbw: int) -> None:
     """Every field of records k..k+m-1 as setup_triangle gives it (a triangle that makes
     no fragment: its rows emptied, y1 = y0 - 1), across the vector lanes and the scalar
     remainder of the loop, every cull mode and both windings; other records untouched."""
@@ -58,18 +60,20 @@ def test_setup_batch_stores_the_records_of_setup_triangle(seed: int, m: int, k: 
                 stage[(5 * r + f) * SETUP_BATCH + i] = recs[i, r, f]
     isetup = np.full(NISETUP * FIELD, -7, dtype=np.int64)
     fsetup = np.full(NFSETUP * FIELD, -7.0)
-    setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect)
+    setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect, fbw)
     ints = isetup.reshape(NISETUP, FIELD)
     floats = fsetup.reshape(NFSETUP, FIELD)
     n_ok = 0
     for i in range(m):
         v = [tuple(recs[i, r]) for r in range(3)]
-        ok, _, front, want, planes = setup_triangle(v[0], v[1], v[2], cull, ccw_front, rect)
+        ok, _, front, want, planes = setup_triangle(v[0], v[1], v[2], cull, ccw_front, rect,
+                                                    fbw)
         got = ints[:, k + i]
         assert list(got[I_EDGES:I_EDGES + 9]) == list(want[:9])
         assert (got[I_X0], got[I_X1], got[I_Y0]) == (want[9], want[10], want[11])
         assert got[I_Y1] == (want[12] if ok else want[11] - 1)
         assert got[I_FACE] == int(front)
+        assert list(got[I_BLOCK:I_BLOCK + 3]) == list(want[13:16]) and got[I_XS] == want[16]
         assert np.array(planes).view(np.int64).tolist() == floats[:3, k + i].view(
             np.int64).tolist()
         n_ok += ok
@@ -81,13 +85,15 @@ def test_setup_batch_stores_the_records_of_setup_triangle(seed: int, m: int, k: 
 
 
 def test_the_cases_above_are_not_vacuous() -> None:
-    """The generator makes triangles with fragments and without, facing either way."""
+    """The generator makes triangles with fragments and without, facing either way, on
+    the block path and off it."""
     rng = np.random.default_rng(5)
     recs = window_records(rng, 200, 300.0)
-    oks, fronts = set(), set()
+    oks, fronts, blocks = set(), set(), set()
     for i in range(200):
         v = [tuple(recs[i, r]) for r in range(3)]
-        ok, _, front, _, _ = setup_triangle(v[0], v[1], v[2], 0, True, (3, 2, 40, 29))
+        ok, _, front, ints, _ = setup_triangle(v[0], v[1], v[2], 0, True, (3, 2, 40, 29), 41)
         oks.add(bool(ok))
         fronts.add(bool(front))
-    assert oks == {True, False} and fronts == {True, False}
+        blocks.add(bool(ints[16] >= 0))
+    assert oks == fronts == blocks == {True, False}
