@@ -30,6 +30,7 @@ from .setup import (
     NWIN,
     SETUP_BATCH,
     STRIPE_SHIFT,
+    VBLOCK,
     attr_plane,
     culled,
     raster_chunk,
@@ -40,7 +41,7 @@ from .setup import (
     to_window,
     vertex_stage,
 )
-from .transform import OUT_NAN
+from .transform import OUT_NAN, matrix, transform
 
 # Threads a parallel draw may use (draw_parallel), and the window-record columns after a
 # workspace's vertices: MAX_POLY for each thread's vertices made by clipping.
@@ -51,12 +52,13 @@ WIN_EXTRA = PAR_SLOTS * MAX_POLY
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def workspace(n_vertices: int, rows: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices and
-    framebuffers up to ``rows`` high: clip coordinates, outcodes, window records (columns;
+    framebuffers up to ``rows`` high: the vertex stage's buffers (one per thread of a
+    parallel draw, see setup.vertex_stage), outcodes, window records (columns;
     WIN_EXTRA more), the clipper's two polygons, the setup chunk (field by field, see
     fragment.FIELD), the spans of a triangle (a row per framebuffer row), vertex colors
     (rows; WIN_EXTRA more), the setup stage (see setup.stage_triangle).  Draws allocate
     nothing: their callers keep a workspace big enough."""
-    return (np.empty((4, n_vertices), dtype=np.float32),
+    return (np.empty((PAR_SLOTS, 4, VBLOCK), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
             np.empty((NWIN, n_vertices + WIN_EXTRA), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
@@ -143,26 +145,28 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
 
     # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
     n = pos.shape[0]
-    clip, codes, win = ws[0], ws[1], ws[2]
-    vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win, 0, n)
+    codes, win = ws[1], ws[2]
+    vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], ws[0][0], codes, win,
+                 0, n)
     pcol = vertex_colors(vcol, interp, n, ws[8])
-    return draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st, depth,
-                           stencil, color, record, rec_on, weights, w_on, view, rect, n,
-                           ws[3], ws[4], ws[5], ws[6], ws[7], ws[9], (0, 0), codes)
+    return draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp, rgba,
+                           st, depth, stencil, color, record, rec_on, weights, w_on, view,
+                           rect, n, ws[3], ws[4], ws[5], ws[6], ws[7], ws[9], (0, 0), codes)
 
 
 @nb.njit(**NO_ALLOC)
-def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: np.ndarray,
-                    pcol: np.ndarray, vcol: np.ndarray, interp: bool, rgba: np.ndarray,
-                    st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
-                    color: np.ndarray, record: np.ndarray, rec_on: bool,
+def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp: bool,
+                    codes: np.ndarray, win: np.ndarray, pcol: np.ndarray, vcol: np.ndarray,
+                    interp: bool, rgba: np.ndarray, st: np.ndarray, depth: np.ndarray,
+                    stencil: np.ndarray, color: np.ndarray, record: np.ndarray, rec_on: bool,
                     weights: np.ndarray, w_on: bool, view: tuple, rect: tuple, base: int,
                     poly: np.ndarray, tmp: np.ndarray, isetup: np.ndarray,
                     fsetup: np.ndarray, spans: np.ndarray, stage: np.ndarray, own: tuple,
                     owners: np.ndarray) -> tuple:
     """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
-    stage (``clip``, ``codes``, ``win``; ``pcol`` the vertex colors): draw_mesh's result
-    on the rows ``own`` names (see owns_rows; ``owners`` as in setup_primitives).
+    stage (``codes``, ``win``; ``pcol`` the vertex colors; ``pos``, ``mvp``, ``has_mvp``
+    as in draw_mesh, for the clipper): draw_mesh's result on the rows ``own`` names (see
+    owns_rows; ``owners`` as in setup_primitives).
     Set-up triangles are rasterized in chunks, in order, as GL draws them.  Vertices made
     by clipping go to columns ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``,
     ``isetup``, ``fsetup``, ``spans``, ``stage`` are scratch (see workspace)."""
@@ -171,9 +175,9 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
     wsum = 0.0
     t = 0
     while t < tris.shape[0]:
-        nset, t = setup_primitives(tris, t, tris.shape[0], clip, codes, win, pcol, vcol,
-                                   interp, st, view, rect, base, poly, tmp, isetup, fsetup,
-                                   stage, chunk, own, owners, depth.shape[1])
+        nset, t = setup_primitives(tris, t, tris.shape[0], pos, mvp, has_mvp, codes, win,
+                                   pcol, vcol, interp, st, view, rect, base, poly, tmp,
+                                   isetup, fsetup, stage, chunk, own, owners, depth.shape[1])
         if nset:
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
                                 rgba, record, rec_on, weights, w_on, spans, own)
@@ -183,9 +187,10 @@ def draw_primitives(tris: np.ndarray, clip: np.ndarray, codes: np.ndarray, win: 
 
 
 @nb.njit(**NO_ALLOC)
-def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
-                     codes: np.ndarray, win: np.ndarray, pcol: np.ndarray,
-                     vcol: np.ndarray, interp: bool, st: np.ndarray, view: tuple,
+def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
+                     mvp: np.ndarray, has_mvp: bool, codes: np.ndarray, win: np.ndarray,
+                     pcol: np.ndarray, vcol: np.ndarray, interp: bool, st: np.ndarray,
+                     view: tuple,
                      rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
                      isetup: np.ndarray, fsetup: np.ndarray, stage: np.ndarray, cap: int,
                      own: tuple, owners: np.ndarray, fbw: int) -> tuple:
@@ -196,6 +201,7 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
     (0, 0), only the triangles whose ``owners`` bits (see owner_bits) hold bit t; ``fbw``
     the framebuffer's width.  Arguments as in draw_primitives."""
     hw, hh, cx, cy = view
+    mat = matrix(mvp)  # for the clipper
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
     nset = 0
@@ -228,8 +234,9 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, clip: np.ndarray,
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
+                p = transform(mat, has_mvp, pos[v, 0], pos[v, 1], pos[v, 2], pos[v, 3])
                 for j in range(4):
-                    poly[i, j] = clip[j, v]
+                    poly[i, j] = p[j]
                     poly[i, 4 + j] = vcol[v, j] if interp else np.float32(0.0)
                 poly[i, ORIGINAL] = 1.0
             n = clip_polygon(poly, 3, out, tmp)
@@ -356,7 +363,7 @@ def bound_workspace(fb: np.ndarray) -> tuple:
     """Views of the workspace (see ``workspace``) whose addresses ``fb`` holds."""
     n = fb[FB_WS_N]
     f32, i32, i64, f64 = np.float32, np.int32, np.int64, np.float64
-    return (nb.carray(address_ptr(fb[FB_WS]), (4, n), f32),
+    return (nb.carray(address_ptr(fb[FB_WS]), (PAR_SLOTS, 4, VBLOCK), f32),
             nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
             nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + WIN_EXTRA), f32),
             nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
@@ -395,10 +402,10 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     nt = np.int64(n_threads)
     # each thread's vertices made by clipping go to its own MAX_POLY columns of win
     bws = bound_workspace(fb)
-    clip, codes, win = bws[0], bws[1], bws[2]
+    codes, win = bws[1], bws[2]
     for t in nb.prange(nt):
-        vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], clip, codes, win,
-                     t * n // nt, (t + 1) * n // nt)
+        vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], bws[0][t], codes,
+                     win, t * n // nt, (t + 1) * n // nt)
     pcol = vertex_colors(vcol, interp, n, bws[8])
     m = tris.shape[0]
     owners = np.empty(m, dtype=np.int32)
@@ -407,9 +414,9 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     counts = np.zeros(nt, dtype=np.int64)
     for t in nb.prange(nt):
         ws = workspace(0, fbh)
-        counts[t] = draw_primitives(tris, clip, codes, win, pcol, vcol, interp, rgba, st,
-                                    depth, stencil, color, record, rec_on, weights, False,
-                                    view, rect, n + t * MAX_POLY, ws[3], ws[4], ws[5],
+        counts[t] = draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp,
+                                    rgba, st, depth, stencil, color, record, rec_on, weights,
+                                    False, view, rect, n + t * MAX_POLY, ws[3], ws[4], ws[5],
                                     ws[6], ws[7], ws[9], (nt - 1, np.int64(t)), owners)[0]
     return counts.sum()
 

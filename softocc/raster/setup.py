@@ -46,7 +46,7 @@ from .fragment import (
     to_unorm8,
 )
 from .simd import LANES, depth_block, depth_rows, depth_span
-from .transform import N_PLANES, OUT_NAN
+from .transform import N_PLANES, OUT_NAN, matrix, transform
 
 # Window-vertex record, float32: X, Y (subpixels: integers, exact as the float32 values
 # they were rounded from), then the unsnapped window x, y, z, and 1/w.
@@ -91,71 +91,63 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
     return snap_f(xw), snap_f(yw), xw, yw, zw, q
 
 
+# Vertices per block of the vertex stage: a block's positions are transposed into a small
+# buffer (component by component: the vector loop then reads unit strides), which stays
+# in the L1 cache; clip coordinates are not stored (the clipper recomputes them).
+VBLOCK = 256
+
+
 @nb.njit(**NO_ALLOC)
 def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32,
-                 hh: np.float32, cx: np.float32, cy: np.float32, clip: np.ndarray,
+                 hh: np.float32, cx: np.float32, cy: np.float32, buf: np.ndarray,
                  codes: np.ndarray, win: np.ndarray, v0: int, v1: int) -> None:
     """Transform, outcodes and window records of vertices v0..v1-1 in one branch-free
-    loop (it vectorises): ``clip`` (4, N) float32 clip coordinates (see transform.py),
-    ``codes`` (N,) their outcodes, ``win`` (NWIN, N + ...) the window records (columns)
-    of the vertices inside the clip volume (to_window, fused); the columns of the
-    others hold garbage and are never read."""
-    m00, m01, m02, m03 = mvp[0, 0], mvp[0, 1], mvp[0, 2], mvp[0, 3]
-    m10, m11, m12, m13 = mvp[1, 0], mvp[1, 1], mvp[1, 2], mvp[1, 3]
-    m20, m21, m22, m23 = mvp[2, 0], mvp[2, 1], mvp[2, 2], mvp[2, 3]
-    m30, m31, m32, m33 = mvp[3, 0], mvp[3, 1], mvp[3, 2], mvp[3, 3]
+    loop per VBLOCK vertices (it vectorises): ``codes`` (N,) the outcodes of their clip
+    coordinates (transform.transform), ``win`` (NWIN, N + ...) the window records
+    (columns) of the vertices inside the clip volume (to_window, fused); the columns of
+    the others hold garbage and are never read.  ``buf`` (4, VBLOCK) float32 is scratch."""
     # Outcode bit p (OUT_NAN = bit N_PLANES) as a float32.
     bit = (np.float32(1), np.float32(2), np.float32(4), np.float32(8), np.float32(16),
            np.float32(32), np.float32(OUT_NAN))
-    # The positions, component by component first (a vector loop reads unit strides).
-    # Unsigned indices in both loops: a signed index's negative-index wrap-around kept
-    # them scalar (15.7 -> 4.8 ns per vertex).
-    for v in range(np.uint64(v0), np.uint64(v1)):
-        for j in range(4):
-            clip[j, v] = pos[v, j]
-    for v in range(np.uint64(v0), np.uint64(v1)):
-        px = clip[0, v]
-        py = clip[1, v]
-        pz = clip[2, v]
-        pw = clip[3, v]
-        x = ((m00 * px + m01 * py) + m02 * pz) + m03 * pw
-        y = ((m10 * px + m11 * py) + m12 * pz) + m13 * pw
-        z = ((m20 * px + m21 * py) + m22 * pz) + m23 * pw
-        w = ((m30 * px + m31 * py) + m32 * pz) + m33 * pw
-        x = x if has_mvp else px
-        y = y if has_mvp else py
-        z = z if has_mvp else pz
-        w = w if has_mvp else pw
-        clip[0, v] = x
-        clip[1, v] = y
-        clip[2, v] = z
-        clip[3, v] = w
-        # Outcodes, branch-free (transform.plane_distance's planes): bit p when outside
-        # plane p; a NaN distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
-        d0 = w - x
-        d1 = x + w
-        d2 = w - y
-        d3 = y + w
-        d4 = z + w
-        d5 = w - z
-        # The bits are summed as float32 (exact small integers): numba's integer
-        # arithmetic is 64-bit, which would halve the vector width.
-        f0 = np.float32(0.0)
-        code = (((bit[0] if d0 < 0 else f0) + (bit[1] if d1 < 0 else f0))
-                + ((bit[2] if d2 < 0 else f0) + (bit[3] if d3 < 0 else f0))
-                + ((bit[4] if d4 < 0 else f0) + (bit[5] if d5 < 0 else f0)))
-        nan = (d0 != d0) | (d1 != d1) | (d2 != d2) | (d3 != d3) | (d4 != d4) | (d5 != d5)
-        code = code + (bit[N_PLANES] if nan else f0)
-        code = code if (code != 0) | (w > 0) else bit[N_PLANES]
-        codes[v] = np.int32(code)
-        X, Y, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
-        # One statement per field (indexing the tuple in a loop keeps the loop scalar).
-        win[0, v] = X
-        win[1, v] = Y
-        win[2, v] = xw
-        win[3, v] = yw
-        win[4, v] = zw
-        win[5, v] = q
+    m = matrix(mvp)
+    for b0 in range(v0, v1, VBLOCK):
+        # Views from vertex b0, unsigned indices: with b0 added to the index, or with a
+        # signed index (its negative-index wrap-around), the loops stay scalar.
+        bpos, bcodes = pos[b0:], codes[b0:]
+        bX, bY, bx, by, bz, bq = (win[0, b0:], win[1, b0:], win[2, b0:], win[3, b0:],
+                                  win[4, b0:], win[5, b0:])
+        nv = np.uint64(min(VBLOCK, v1 - b0))
+        for v in range(nv):
+            for j in range(4):
+                buf[j, v] = bpos[v, j]
+        for v in range(nv):
+            x, y, z, w = transform(m, has_mvp, buf[0, v], buf[1, v], buf[2, v], buf[3, v])
+            # Outcodes, branch-free (transform.plane_distance's planes): bit p when outside
+            # plane p; a NaN distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
+            d0 = w - x
+            d1 = x + w
+            d2 = w - y
+            d3 = y + w
+            d4 = z + w
+            d5 = w - z
+            # The bits are summed as float32 (exact small integers): numba's integer
+            # arithmetic is 64-bit, which would halve the vector width.
+            f0 = np.float32(0.0)
+            code = (((bit[0] if d0 < 0 else f0) + (bit[1] if d1 < 0 else f0))
+                    + ((bit[2] if d2 < 0 else f0) + (bit[3] if d3 < 0 else f0))
+                    + ((bit[4] if d4 < 0 else f0) + (bit[5] if d5 < 0 else f0)))
+            nan = (d0 != d0) | (d1 != d1) | (d2 != d2) | (d3 != d3) | (d4 != d4) | (d5 != d5)
+            code = code + (bit[N_PLANES] if nan else f0)
+            code = code if (code != 0) | (w > 0) else bit[N_PLANES]
+            bcodes[v] = np.int32(code)
+            X, Y, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
+            # One statement per field (indexing the tuple in a loop keeps the loop scalar).
+            bX[v] = X
+            bY[v] = Y
+            bx[v] = xw
+            by[v] = yw
+            bz[v] = zw
+            bq[v] = q
 
 
 @nb.njit(**NO_ALLOC, inline="always")
