@@ -201,7 +201,6 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
     (0, 0), only the triangles whose ``owners`` bits (see owner_bits) hold bit t; ``fbw``
     the framebuffer's width.  Arguments as in draw_primitives."""
     hw, hh, cx, cy = view
-    mat = matrix(mvp)  # for the clipper
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
     nset = 0
@@ -234,7 +233,8 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
-                p = transform(mat, has_mvp, pos[v, 0], pos[v, 1], pos[v, 2], pos[v, 3])
+                p = transform(matrix(mvp), has_mvp, pos[v, 0], pos[v, 1], pos[v, 2],
+                              pos[v, 3])
                 for j in range(4):
                     poly[i, j] = p[j]
                     poly[i, 4 + j] = vcol[v, j] if interp else np.float32(0.0)
