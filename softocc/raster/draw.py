@@ -208,12 +208,13 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
     # runs when the stage is full, before a clipped triangle and at the end, so that the
     # records keep GL's order.  Color planes are set up one triangle at a time.
     m = 0
-    for t in range(np.uint64(t0), np.uint64(t1)):
-        if own[0] != 0 and (owners[t] >> own[1]) & 1 == 0:
-            continue  # only on other threads' stripes (a parallel draw)
-        a, b, c, out, rejected = assemble(tris, codes, t)
-        if rejected:
-            continue
+    end = np.uint64(t1)
+    t = np.uint64(t0)
+    while True:
+        t, a, b, c, out = next_drawn(tris, codes, t, end, own, owners)
+        if t >= end:
+            break
+        t += np.uint64(1)  # the next triangle to look at (the body may continue)
         if out == 0:
             if cull != 0 and culled(window_record(win, a), window_record(win, b),
                                     window_record(win, c), cull, ccw_front):
@@ -257,8 +258,25 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
                                  ccw_front, rect, fbw)
         if nset + m > cap - MAX_POLY:
             return (flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw),
-                    np.int64(t) + 1)
+                    np.int64(t))
     return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw), t1
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def next_drawn(tris: np.ndarray, codes: np.ndarray, t: np.uint64, end: np.uint64, own: tuple,
+               owners: np.ndarray) -> tuple:
+    """The first triangle from ``t`` on (before ``end``) that this thread draws (see
+    setup_primitives) and the clip volume does not reject whole, with its vertices and
+    the OR of their outcodes (see assemble); ``end`` when there is none.  Its own tight
+    loop: a small query's draws reject almost every triangle, and inside the setup loop
+    the rejection had its counters spilled to the stack."""
+    while t < end:
+        if own[0] == 0 or (owners[t] >> own[1]) & 1 != 0:
+            a, b, c, out, rejected = assemble(tris, codes, t)
+            if not rejected:
+                return t, a, b, c, np.int64(out)
+        t += np.uint64(1)
+    return end, np.uint64(0), np.uint64(0), np.uint64(0), np.int64(0)
 
 
 @nb.njit(**NO_ALLOC, inline="always")
