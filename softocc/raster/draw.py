@@ -54,19 +54,29 @@ def workspace(n_vertices: int, rows: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices and
     framebuffers up to ``rows`` high: the vertex stage's buffers (one per thread of a
     parallel draw, see setup.vertex_stage), outcodes, window records (columns;
-    WIN_EXTRA more), the clipper's two polygons, the setup chunk (field by field, see
-    fragment.FIELD), the spans of a triangle (a row per framebuffer row), vertex colors
-    (rows; WIN_EXTRA more), the setup stage (see setup.stage_triangle).  Draws allocate
-    nothing: their callers keep a workspace big enough."""
+    WIN_EXTRA more), then ``primitive_scratch``'s first five arrays, vertex colors (rows;
+    WIN_EXTRA more), and its last one.  Draws allocate nothing: their callers keep a
+    workspace big enough."""
+    ps = primitive_scratch(rows)
     return (np.empty((PAR_SLOTS, 4, VBLOCK), dtype=np.float32),
             np.empty(n_vertices, dtype=np.int32),
             np.empty((NWIN, n_vertices + WIN_EXTRA), dtype=np.float32),
-            np.empty((MAX_POLY, NATTR), dtype=np.float32),
+            ps[0], ps[1], ps[2], ps[3], ps[4],
+            np.empty((n_vertices + WIN_EXTRA, 4), dtype=np.float32),
+            ps[5])
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def primitive_scratch(rows: int) -> tuple:
+    """The scratch of ``draw_primitives`` for framebuffers up to ``rows`` high: the
+    clipper's two polygons, the setup chunk (field by field, see fragment.FIELD), the
+    spans of a triangle (a row per framebuffer row), the setup stage (see
+    setup.stage_triangle).  A parallel draw gives each thread its own."""
+    return (np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty(NISETUP * FIELD, dtype=np.int64),
             np.empty(NFSETUP * FIELD, dtype=np.float64),
             np.empty((max(rows, 1), 2), dtype=np.int64),
-            np.empty((n_vertices + WIN_EXTRA, 4), dtype=np.float32),
             np.empty(NSTAGE * SETUP_BATCH, dtype=np.float32))
 
 
@@ -431,11 +441,11 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
         owner_bits(tris, codes, win, t * m // nt, (t + 1) * m // nt, nt, owners)
     counts = np.zeros(nt, dtype=np.int64)
     for t in nb.prange(nt):
-        ws = workspace(0, fbh)
+        ps = primitive_scratch(fbh)
         counts[t] = draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp,
                                     rgba, st, depth, stencil, color, record, rec_on, weights,
-                                    False, view, rect, n + t * MAX_POLY, ws[3], ws[4], ws[5],
-                                    ws[6], ws[7], ws[9], (nt - 1, np.int64(t)), owners)[0]
+                                    False, view, rect, n + t * MAX_POLY, ps[0], ps[1], ps[2],
+                                    ps[3], ps[4], ps[5], (nt - 1, np.int64(t)), owners)[0]
     return counts.sum()
 
 
