@@ -36,10 +36,12 @@ from .setup import (
     raster_chunk,
     setup_batch,
     setup_triangle,
+    snap_f,
     stage_triangle,
     store_record,
     to_window,
     vertex_stage,
+    window_vertex,
 )
 from .transform import OUT_NAN, matrix, transform
 
@@ -255,7 +257,7 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
                 r = to_window(poly[i, 0], poly[i, 1], poly[i, 2], poly[i, 3], hw, hh, cx, cy,
                               poly[i, ORIGINAL] != 0)
                 for j in range(NWIN):
-                    win[j, base + i] = r[j]
+                    win[j, base + i] = r[2 + j]
                 if interp:
                     for j in range(4):
                         pcol[base + i, j] = poly[i, 4 + j]
@@ -338,8 +340,8 @@ def assemble(tris: np.ndarray, codes: np.ndarray, t: np.uint64) -> tuple:
 
 @nb.njit(**NO_ALLOC, inline="always")
 def window_record(win: np.ndarray, v: np.uint64) -> tuple:
-    """Column ``v`` of the window records ``win``: the record of ``to_window``."""
-    return win[0, v], win[1, v], win[2, v], win[3, v], win[4, v], win[5, v]
+    """The record of ``to_window`` of vertex ``v`` (a column of the window records ``win``)."""
+    return window_vertex(win[0, v], win[1, v], win[2, v], win[3, v])
 
 
 # The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
@@ -462,7 +464,7 @@ def owner_bits(tris: np.ndarray, codes: np.ndarray, win: np.ndarray, t0: int, t1
         if rejected or out != 0:
             owners[t] = 0 if rejected else every
             continue
-        ya, yb, yc = win[1, a], win[1, b], win[1, c]
+        ya, yb, yc = snap_f(win[1, a]), snap_f(win[1, b]), snap_f(win[1, c])
         k0 = np.int64(np.ceil(min(ya, yb, yc) * (1 / 256))) >> STRIPE_SHIFT
         k1 = np.int64(np.floor(max(ya, yb, yc) * (1 / 256))) >> STRIPE_SHIFT
         bits = 0

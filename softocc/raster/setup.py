@@ -48,9 +48,11 @@ from .fragment import (
 from .simd import LANES, depth_block, depth_rows, depth_span
 from .transform import N_PLANES, OUT_NAN, matrix, transform
 
-# Window-vertex record, float32: X, Y (subpixels: integers, exact as the float32 values
-# they were rounded from), then the unsnapped window x, y, z, and 1/w.
-NWIN = 6
+# A vertex's columns of the window records (``win``), float32: the window x, y, z and 1/w
+# of to_window's record.  Its snapped X, Y are recomputed from x, y where they are read
+# (window_vertex): storing them too had cost a mesh of separate vertices a third more
+# memory traffic, and the snap is two vector instructions.
+NWIN = 4
 # A triangle's integer setup record: three edges (A, B, C'), the pixel bounding box,
 # 1 if front-facing, then the block path's start (see setup_triangle): the three edge
 # values at its first pixel and that pixel's column, or -1 (the triangle takes the spans).
@@ -91,6 +93,13 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
     return snap_f(xw), snap_f(yw), xw, yw, zw, q
 
 
+@nb.njit(**NO_ALLOC, inline="always")
+def window_vertex(x: np.float32, y: np.float32, z: np.float32, q: np.float32) -> tuple:
+    """The record of ``to_window`` (X, Y, x, y, z, 1/w) of a vertex whose window x, y,
+    z and 1/w were stored: the snap is a function of x, y, so the bits are the same."""
+    return snap_f(x), snap_f(y), x, y, z, q
+
+
 # Vertices per block of the vertex stage: a block's positions are transposed into a small
 # buffer (component by component: the vector loop then reads unit strides), which stays
 # in the L1 cache; clip coordinates are not stored (the clipper recomputes them).
@@ -104,7 +113,7 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
     """Transform, outcodes and window records of vertices v0..v1-1 in one branch-free
     loop per VBLOCK vertices (it vectorises): ``codes`` (N,) the outcodes of their clip
     coordinates (transform.transform), ``win`` (NWIN, N + ...) the window records
-    (columns) of the vertices inside the clip volume (to_window, fused); the columns of
+    (columns: see NWIN) of the vertices inside the clip volume (to_window, fused); the columns of
     the others hold garbage and are never read.  ``buf`` (4, VBLOCK) float32 is scratch."""
     # Outcode bit p (OUT_NAN = bit N_PLANES) as a float32.
     bit = (np.float32(1), np.float32(2), np.float32(4), np.float32(8), np.float32(16),
@@ -114,8 +123,7 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
         # Views from vertex b0, unsigned indices: with b0 added to the index, or with a
         # signed index (its negative-index wrap-around), the loops stay scalar.
         bpos, bcodes = pos[b0:], codes[b0:]
-        bX, bY, bx, by, bz, bq = (win[0, b0:], win[1, b0:], win[2, b0:], win[3, b0:],
-                                  win[4, b0:], win[5, b0:])
+        bx, by, bz, bq = win[0, b0:], win[1, b0:], win[2, b0:], win[3, b0:]
         nv = np.uint64(min(VBLOCK, v1 - b0))
         for v in range(nv):
             for j in range(4):
@@ -140,10 +148,8 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
             code = code + (bit[N_PLANES] if nan else f0)
             code = code if (code != 0) | (w > 0) else bit[N_PLANES]
             bcodes[v] = np.int32(code)
-            X, Y, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
+            _, _, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
             # One statement per field (indexing the tuple in a loop keeps the loop scalar).
-            bX[v] = X
-            bY[v] = Y
             bx[v] = xw
             by[v] = yw
             bz[v] = zw
@@ -275,27 +281,27 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
 # copies their window records to a stage, field by field, and one branch-free loop over
 # the stage sets them all up, which LLVM vectorises (several triangles per instruction).
 SETUP_BATCH = 32
-# A staged triangle: (X, Y, x, y, z) of each vertex (see ``to_window``).
-NSTAGE = 15
+# A staged triangle: (x, y, z) of each vertex (see ``to_window``).
+NSTAGE = 9
 
 
 @nb.njit(**NO_ALLOC, inline="always")
 def stage_triangle(stage: np.ndarray, i: int, win: np.ndarray, a: np.uint64, b: np.uint64,
                    c: np.uint64) -> None:
-    """Copy the window records of vertices a, b, c (columns of ``win``) to slot ``i`` of
+    """Copy the window x, y, z of vertices a, b, c (columns of ``win``) to slot ``i`` of
     ``stage`` (NSTAGE * SETUP_BATCH float32: field f of slot i at f * SETUP_BATCH + i)."""
     for r in range(3):
         v = (a, b, c)[r]
-        for f in range(5):
-            stage[(5 * r + f) * SETUP_BATCH + i] = win[f, v]
+        for f in range(3):
+            stage[(3 * r + f) * SETUP_BATCH + i] = win[f, v]
 
 
 @nb.njit(**NO_ALLOC, inline="always")
 def staged_record(stage: np.ndarray, r: int, i: np.uint64) -> tuple:
     """The window record (X, Y, x, y, z) of vertex ``r`` of the triangle in slot ``i``."""
-    o = 5 * r * SETUP_BATCH + i
-    return (stage[o], stage[o + SETUP_BATCH], stage[o + 2 * SETUP_BATCH],
-            stage[o + 3 * SETUP_BATCH], stage[o + 4 * SETUP_BATCH])
+    o = 3 * r * SETUP_BATCH + i
+    x, y = stage[o], stage[o + SETUP_BATCH]
+    return snap_f(x), snap_f(y), x, y, stage[o + 2 * SETUP_BATCH]
 
 
 @nb.njit(**NO_ALLOC, inline="always")

@@ -19,10 +19,12 @@ from softocc.raster.setup import (
     I_Y1,
     NISETUP,
     NSTAGE,
+    NWIN,
     SETUP_BATCH,
     setup_batch,
     setup_triangle,
     snap_f,
+    stage_triangle,
 )
 
 
@@ -53,11 +55,14 @@ def test_setup_batch_stores_the_records_of_setup_triangle(seed: int, m: int, k: 
     rng = np.random.default_rng(seed)
     recs = window_records(rng, m, span)
     rect = (3, 2, 40, 29)
+    # The vertices' columns of the window records (x, y, z; 1/w unused), staged as the
+    # assembly stages them.
+    win = np.zeros((NWIN, 3 * m), dtype=np.float32)
+    win[:3] = recs[:, :, 2:].reshape(3 * m, 3).T
     stage = np.zeros(NSTAGE * SETUP_BATCH, dtype=np.float32)
     for i in range(m):
-        for r in range(3):
-            for f in range(5):
-                stage[(5 * r + f) * SETUP_BATCH + i] = recs[i, r, f]
+        stage_triangle(stage, i, win, np.uint64(3 * i), np.uint64(3 * i + 1),
+                       np.uint64(3 * i + 2))
     isetup = np.full(NISETUP * FIELD, -7, dtype=np.int64)
     fsetup = np.full(NFSETUP * FIELD, -7.0)
     setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect, fbw)
