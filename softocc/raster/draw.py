@@ -459,21 +459,18 @@ def owner_bits(tris: np.ndarray, codes: np.ndarray, win: np.ndarray, t0: int, t1
     between its snapped vertices (exact integers: / 256 is exact); 0 for a triangle
     outside the clip volume, every bit for one the clipper cuts."""
     every = (1 << nt) - 1
+    s = np.float32(1 / 256)
     for t in range(np.uint64(t0), np.uint64(t1)):
         a, b, c, out, rejected = assemble(tris, codes, t)
-        if rejected or out != 0:
-            owners[t] = 0 if rejected else every
-            continue
         ya, yb, yc = snap_f(win[1, a]), snap_f(win[1, b]), snap_f(win[1, c])
-        k0 = np.int64(np.ceil(min(ya, yb, yc) * (1 / 256))) >> STRIPE_SHIFT
-        k1 = np.int64(np.floor(max(ya, yb, yc) * (1 / 256))) >> STRIPE_SHIFT
-        bits = 0
-        if k1 - k0 + 1 >= nt:
-            bits = every
-        else:
-            for k in range(k0, k1 + 1):
-                bits |= 1 << (k & (nt - 1))
-        owners[t] = bits
+        # Branch-free: the stripes k0..k1 (at most nt of them, none when k1 < k0) as a run
+        # of bits rotated to thread k0 mod nt (a branch per triangle mispredicted often).
+        k0 = np.int64(np.ceil(min(ya, yb, yc) * s)) >> STRIPE_SHIFT
+        k1 = np.int64(np.floor(max(ya, yb, yc) * s)) >> STRIPE_SHIFT
+        run = (np.int64(1) << min(max(k1 - k0 + 1, 0), nt)) - 1
+        r = k0 & (nt - 1)
+        bits = ((run << r) | (run >> (nt - r))) & every
+        owners[t] = 0 if rejected else (every if out != 0 else bits)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
