@@ -61,7 +61,7 @@ def workspace(n_vertices: int, rows: int) -> tuple:
     workspace big enough."""
     ps = primitive_scratch(rows)
     return (np.empty((PAR_SLOTS, 4, VBLOCK), dtype=np.float32),
-            np.empty(n_vertices, dtype=np.int32),
+            np.empty(n_vertices, dtype=np.int8),
             np.empty((NWIN, n_vertices + WIN_EXTRA), dtype=np.float32),
             ps[0], ps[1], ps[2], ps[3], ps[4],
             np.empty((n_vertices + WIN_EXTRA, 4), dtype=np.float32),
@@ -163,7 +163,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     pcol = vertex_colors(vcol, interp, n, ws[8])
     return draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp, rgba,
                            st, depth, stencil, color, record, rec_on, weights, w_on, view,
-                           rect, n, ws[3], ws[4], ws[5], ws[6], ws[7], ws[9], (0, 0), codes)
+                           rect, n, ws[3], ws[4], ws[5], ws[6], ws[7], ws[9], (0, 0), tris[0])
 
 
 @nb.njit(**NO_ALLOC)
@@ -392,9 +392,9 @@ def bound_arrays(fb: np.ndarray) -> tuple:
 def bound_workspace(fb: np.ndarray) -> tuple:
     """Views of the workspace (see ``workspace``) whose addresses ``fb`` holds."""
     n = fb[FB_WS_N]
-    f32, i32, i64, f64 = np.float32, np.int32, np.int64, np.float64
+    f32, i8, i64, f64 = np.float32, np.int8, np.int64, np.float64
     return (nb.carray(address_ptr(fb[FB_WS]), (PAR_SLOTS, 4, VBLOCK), f32),
-            nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i32),
+            nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i8),
             nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + WIN_EXTRA), f32),
             nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
             nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),

@@ -111,7 +111,7 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
                  hh: np.float32, cx: np.float32, cy: np.float32, buf: np.ndarray,
                  codes: np.ndarray, win: np.ndarray, v0: int, v1: int) -> None:
     """Transform, outcodes and window records of vertices v0..v1-1 in one branch-free
-    loop per VBLOCK vertices (it vectorises): ``codes`` (N,) the outcodes of their clip
+    loop per VBLOCK vertices (it vectorises): ``codes`` (N,) int8 the outcodes of their clip
     coordinates (transform.transform), ``win`` (NWIN, N + ...) the window records
     (columns: see NWIN) of the vertices inside the clip volume (to_window, fused); the columns of
     the others hold garbage and are never read.  ``buf`` (4, VBLOCK) float32 is scratch."""
@@ -147,7 +147,7 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
             nan = (d0 != d0) | (d1 != d1) | (d2 != d2) | (d3 != d3) | (d4 != d4) | (d5 != d5)
             code = code + (bit[N_PLANES] if nan else f0)
             code = code if (code != 0) | (w > 0) else bit[N_PLANES]
-            bcodes[v] = np.int32(code)
+            bcodes[v] = np.int8(code)
             _, _, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
             # One statement per field (indexing the tuple in a loop keeps the loop scalar).
             bx[v] = xw

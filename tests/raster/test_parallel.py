@@ -91,7 +91,7 @@ def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
     win = np.zeros((NWIN, 3), np.float32)
     win[1] = np.array(ys, np.float64) / 256 + 0.5  # window y that snaps to ys (exact)
     owners = np.full(1, -1, np.int32)
-    owner_bits(np.array([[0, 1, 2]], np.int32), np.array(codes, np.int32), win, 0, 1, threads,
+    owner_bits(np.array([[0, 1, 2]], np.int32), np.array(codes, np.int8), win, 0, 1, threads,
                owners)
     every = (1 << threads) - 1
     if codes[0] & codes[1] & codes[2] or OUT_NAN in codes:
