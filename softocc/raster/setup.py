@@ -50,8 +50,8 @@ from .transform import N_PLANES, OUT_NAN, matrix, transform
 
 # A vertex's columns of the window records (``win``), float32: the window x, y, z and 1/w
 # of to_window's record.  Its snapped X, Y are recomputed from x, y where they are read
-# (window_vertex): storing them too had cost a mesh of separate vertices a third more
-# memory traffic, and the snap is two vector instructions.
+# (window_vertex): storing them too wrote half as many bytes again per vertex, and the
+# snap is two vector instructions.  Outcodes (``codes``) are int8 for the same reason.
 NWIN = 4
 # A triangle's integer setup record: three edges (A, B, C'), the pixel bounding box,
 # 1 if front-facing, then the block path's start (see setup_triangle): the three edge
@@ -111,10 +111,11 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
                  hh: np.float32, cx: np.float32, cy: np.float32, buf: np.ndarray,
                  codes: np.ndarray, win: np.ndarray, v0: int, v1: int) -> None:
     """Transform, outcodes and window records of vertices v0..v1-1 in one branch-free
-    loop per VBLOCK vertices (it vectorises): ``codes`` (N,) int8 the outcodes of their clip
-    coordinates (transform.transform), ``win`` (NWIN, N + ...) the window records
-    (columns: see NWIN) of the vertices inside the clip volume (to_window, fused); the columns of
-    the others hold garbage and are never read.  ``buf`` (4, VBLOCK) float32 is scratch."""
+    loop per VBLOCK vertices (it vectorises): ``codes`` (N,) int8 the outcodes of their
+    clip coordinates (transform.transform), ``win`` (NWIN, N + ...) the window records
+    (columns: see NWIN) of the vertices inside the clip volume (to_window, fused); the
+    columns of the others hold garbage and are never read.  ``buf`` (4, VBLOCK) float32
+    is scratch."""
     # Outcode bit p (OUT_NAN = bit N_PLANES) as a float32.
     bit = (np.float32(1), np.float32(2), np.float32(4), np.float32(8), np.float32(16),
            np.float32(32), np.float32(OUT_NAN))
