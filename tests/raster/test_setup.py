@@ -1,5 +1,6 @@
-"""The batched triangle setup (one vectorised loop over staged triangles) against the
-setup of one triangle at a time: the same record, field for field, bit for bit."""
+"""The vertex stage's outcodes and window records against a per-vertex reference, and
+the batched triangle setup (one vectorised loop over staged triangles) against the setup
+of one triangle at a time: the same record, field for field, bit for bit."""
 
 from __future__ import annotations
 
@@ -21,11 +22,73 @@ from softocc.raster.setup import (
     NSTAGE,
     NWIN,
     SETUP_BATCH,
+    VBLOCK,
     setup_batch,
     setup_triangle,
     snap_f,
     stage_triangle,
+    to_window,
+    vertex_stage,
+    window_vertex,
 )
+from softocc.raster.transform import N_PLANES, OUT_NAN
+from tests import slowref
+
+
+def expected_outcode(v: np.ndarray) -> int:
+    """The vertex stage's outcode of clip vertex ``v`` (4,) float32, one plane at a time:
+    bit p outside plane p (slowref.distance), OUT_NAN when a distance is NaN, and OUT_NAN
+    alone for a vertex inside every plane with w <= 0 (the origin)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = [slowref.distance(p, tuple(v)) for p in range(N_PLANES)]
+    code = sum(1 << p for p in range(N_PLANES) if d[p] < 0)
+    code |= OUT_NAN if any(np.isnan(x) for x in d) else 0
+    return OUT_NAN if code == 0 and not v[3] > 0 else code
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), v0=st.integers(0, 300),
+       n=st.integers(1, 2 * VBLOCK + 40))
+def test_vertex_stage_stores_each_vertex_outcode_and_window_record(seed: int, v0: int,
+                                                                 n: int) -> None:
+    """Vertices v0..v0+n-1 (across blocks, vector lanes and the remainder) of clip
+    coordinates that mix the inside, every plane, w <= 0, infinities and NaN: each
+    int8 outcode is the per-vertex reference's (every plane at once, 63, and NaN with
+    the four planes it leaves, 124, included), each inside vertex's stored x, y, z, 1/w
+    give to_window's record bit for bit (window_vertex), and vertices outside the range
+    are untouched."""
+    rng = np.random.default_rng(seed)
+    m = v0 + n + 5
+    pos = rng.uniform(-2, 2, (m, 4)).astype(np.float32)
+    pos[:, 3] = rng.uniform(0.1, 2, m).astype(np.float32)
+    pick = rng.random((m, 4))
+    special = np.array([np.nan, np.inf, -np.inf, 0.0, -1.0], np.float32)
+    pos[pick < 0.05] = rng.choice(special, (pick < 0.05).sum())
+    pos[pick[:, 0] > 0.97] = [0.0, 0.0, 0.0, -1.0]  # outside every plane: code 63
+    pos[pick[:, 0] < 0.03] = [np.nan, 0.0, 0.0, -1.0]  # NaN and planes 2-5: code 124
+    codes = np.full(m, 99, np.int8)
+    win = np.full((4, m), -7.0, np.float32)
+    buf = np.empty((4, VBLOCK), np.float32)
+    f = np.float32
+    hw, hh, cx, cy = f(20.5), f(11.0), f(21.0), f(13.5)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        vertex_stage(pos, np.eye(4, dtype=np.float32), False, hw, hh, cx, cy, buf, codes,
+                     win, v0, v0 + n)
+        for v in range(m):
+            if not v0 <= v < v0 + n:
+                assert codes[v] == 99 and np.all(win[:, v] == -7.0)
+                continue
+            assert codes[v] == expected_outcode(pos[v]), (v, pos[v])
+            if codes[v] == 0:
+                want = to_window(*(f(c) for c in pos[v]), hw, hh, cx, cy, True)
+                got = window_vertex(*win[:, v])
+                assert np.array(got, np.float32).view(np.int32).tolist() == np.array(
+                    want, np.float32).view(np.int32).tolist()
+    assert codes.dtype == np.int8
+    inside = np.zeros(m, bool)
+    inside[v0:v0 + n] = True
+    for code, picked in ((63, pick[:, 0] > 0.97), (124, pick[:, 0] < 0.03)):
+        assert np.all(codes[picked & inside] == code)  # by hand, beside the reference
 
 
 def window_records(rng: np.random.Generator, m: int, span: float) -> np.ndarray:
