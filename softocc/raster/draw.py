@@ -202,8 +202,7 @@ def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp:
 def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
                      mvp: np.ndarray, has_mvp: bool, codes: np.ndarray, win: np.ndarray,
                      pcol: np.ndarray, vcol: np.ndarray, interp: bool, st: np.ndarray,
-                     view: tuple,
-                     rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
+                     view: tuple, rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
                      isetup: np.ndarray, fsetup: np.ndarray, stage: np.ndarray, cap: int,
                      own: tuple, owners: np.ndarray, fbw: int) -> tuple:
     """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into records
@@ -246,6 +245,9 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
+                # The matrix is loaded here, per vertex: held any longer its 16 values
+                # cost the batched query about 3 % (before the setup loop) or 4 % (before
+                # this one), as measured.
                 p = transform(matrix(mvp), has_mvp, pos[v, 0], pos[v, 1], pos[v, 2],
                               pos[v, 3])
                 for j in range(4):
@@ -295,8 +297,8 @@ def next_drawn(tris: np.ndarray, codes: np.ndarray, t: np.uint64, end: np.uint64
 def flush_stage(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarray, k: int,
                 cull: int, ccw_front: bool, rect: tuple, fbw: int) -> int:
     """``setup_batch`` of the ``m`` staged triangles into records k..k+m-1; returns the
-    next free record.  Only called when there is a triangle to set up: a small query's
-    draw rejects or clips almost every triangle."""
+    next free record.  Nothing when ``m`` is 0: a small query's draw rejects or clips
+    almost every triangle, and the vector loop's entry would cost more than its work."""
     if m != 0:
         setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect, fbw)
     return k + m

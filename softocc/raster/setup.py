@@ -191,9 +191,15 @@ def edge(ax: np.float32, ay: np.float32, bx: np.float32, by: np.float32) -> tupl
 def culled(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool) -> bool:
     """Whether ``cull`` (0 none, 1 back, 2 front, 3 both) discards the triangle of window
     records v0, v1, v2 (see ``to_window``), its facing from the snapped signed area."""
-    X0, Y0 = i32(v0[0]), i32(v0[1])
-    area = mul32(i32(v1[0]) - X0, i32(v2[1]) - Y0) - mul32(i32(v2[0]) - X0, i32(v1[1]) - Y0)
-    return discards(cull, (area > 0) == ccw_front)
+    return discards(cull, (signed_area(v0, v1, v2) > 0) == ccw_front)
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def signed_area(v0: tuple, v1: tuple, v2: tuple) -> np.int64:
+    """Twice the signed area of the triangle of window records v0, v1, v2, from their
+    snapped coordinates, in subpixels squared (exact; > 0 counter-clockwise, y up)."""
+    x0, y0 = i32(v0[0]), i32(v0[1])
+    return mul32(i32(v1[0]) - x0, i32(v2[1]) - y0) - mul32(i32(v2[0]) - x0, i32(v1[1]) - y0)
 
 
 @nb.njit(**NO_ALLOC, inline="always")
@@ -232,8 +238,7 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     """
     f32 = np.float32
     X0, Y0, X1, Y1, X2, Y2 = v0[0], v0[1], v1[0], v1[1], v2[0], v2[1]
-    x0, y0 = i32(X0), i32(Y0)
-    area = mul32(i32(X1) - x0, i32(Y2) - y0) - mul32(i32(X2) - x0, i32(Y1) - y0)
+    area = signed_area(v0, v1, v2)
     front = (area > 0) == ccw_front
     # Branch-free: everything is computed and ``ok`` says whether it counts (setup_batch's
     # loop vectorises; a zero area divides by zero into values never used).

@@ -38,7 +38,6 @@ def plane_distance(p: int, x: np.float32, y: np.float32, z: np.float32,
     return w - z
 
 
-
 @nb.njit(**NO_ALLOC, inline="always")
 def matrix(mvp: np.ndarray) -> tuple:
     """The 16 entries of the (4, 4) float32 ``mvp``, row by row, for ``transform``: loaded
