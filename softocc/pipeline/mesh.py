@@ -116,8 +116,12 @@ class Mesh:
                 f"triangle indices must lie in [0, {pos.shape[0] - 1}], "
                 f"got range [{tri.min()}, {tri.max()}]"
             )
-        self.positions = pos
-        self.positions.flags.writeable = False
+        # The software kernels read the components row by row (4, N): the vertex stage
+        # then loads unit strides (see raster.setup.vertex_stage); ``positions`` is the
+        # (N, 4) view of the same memory.
+        self._soa = np.ascontiguousarray(pos.T)
+        self._soa.flags.writeable = False
+        self.positions = self._soa.T
         self._nv = pos.shape[0]  # n_vertices, as a plain attribute for the draw path
         self._big = tri.shape[0] >= PARALLEL_TRIS  # drawn on every thread when it can be
         self.triangles = np.ascontiguousarray(tri, dtype=np.int32)

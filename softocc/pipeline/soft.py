@@ -148,10 +148,10 @@ class SoftContext(BaseContext):
                     if packed is None:
                         packed = self._state.pack()
                     if q is None:
-                        _draw_bound(mesh.positions, mesh.triangles, mvp, packed, self._fb)
+                        _draw_bound(mesh._soa, mesh.triangles, mvp, packed, self._fb)
                         return
                     if not (q.record or self.log_queries) and q.weights is None:
-                        q._count += _draw_bound(mesh.positions, mesh.triangles, mvp, packed,
+                        q._count += _draw_bound(mesh._soa, mesh.triangles, mvp, packed,
                                                 self._fb)[0]
                         q.draws += 1
                         return
@@ -169,7 +169,7 @@ class SoftContext(BaseContext):
         if cond is not None and cond._count == 0:
             return
         q = self._active
-        pos = mesh.positions
+        pos = mesh._soa
         if self._ws_n < mesh._nv:
             self._ws = workspace(mesh._nv, self.height)
             self._ws_n = mesh._nv
@@ -333,7 +333,7 @@ class SoftContext(BaseContext):
                 if mesh.id not in meshes:
                     meshes[mesh.id] = len(mesh_rows)
                     mesh_rows.append((nv, nv + mesh.n_vertices, nt, nt + mesh.n_triangles))
-                    pos.append(mesh.positions)
+                    pos.append(mesh._soa.ravel())
                     tris.append(mesh.triangles)
                     nv += mesh.n_vertices
                     nt += mesh.n_triangles
@@ -402,7 +402,7 @@ class SoftContext(BaseContext):
         ex.run_jobs(
             J, workers, np.array(cmds, dtype=np.int64).reshape(-1, ex.CMD_WIDTH),
             np.array(mesh_rows, dtype=np.int64).reshape(-1, 4),
-            cat(pos, (0, 4), np.float32), cat(tris, (0, 3), np.int32),
+            cat(pos, (0,), np.float32), cat(tris, (0, 3), np.int32),
             np.array(colspans, dtype=np.int64).reshape(-1, 2), cat(cols, (1, 4), np.float32),
             np.ascontiguousarray(np.concatenate(mvps)), np.array(state_rows, np.int32).reshape(
                 -1, len(self._state.pack())),

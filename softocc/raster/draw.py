@@ -30,7 +30,6 @@ from .setup import (
     NWIN,
     SETUP_BATCH,
     STRIPE_SHIFT,
-    VBLOCK,
     attr_plane,
     culled,
     raster_chunk,
@@ -54,14 +53,12 @@ WIN_EXTRA = PAR_SLOTS * MAX_POLY
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def workspace(n_vertices: int, rows: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices and
-    framebuffers up to ``rows`` high: the vertex stage's buffers (one per thread of a
-    parallel draw, see setup.vertex_stage), outcodes, window records (columns;
-    WIN_EXTRA more), then ``primitive_scratch``'s first five arrays, vertex colors (rows;
+    framebuffers up to ``rows`` high: outcodes, window records (columns; WIN_EXTRA
+    more), then ``primitive_scratch``'s first five arrays, vertex colors (rows;
     WIN_EXTRA more), and its last one.  Draws allocate nothing: their callers keep a
     workspace big enough."""
     ps = primitive_scratch(rows)
-    return (np.empty((PAR_SLOTS, 4, VBLOCK), dtype=np.float32),
-            np.empty(n_vertices, dtype=np.int8),
+    return (np.empty(n_vertices, dtype=np.int8),
             np.empty((NWIN, n_vertices + WIN_EXTRA), dtype=np.float32),
             ps[0], ps[1], ps[2], ps[3], ps[4],
             np.empty((n_vertices + WIN_EXTRA, 4), dtype=np.float32),
@@ -132,7 +129,8 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
               record: np.ndarray, rec_on: bool, weights: np.ndarray, w_on: bool,
               ws: tuple) -> tuple:
-    """Draw triangles ``tris`` (M, 3) int32 of vertices ``pos`` (N, 4) float32 under the
+    """Draw triangles ``tris`` (M, 3) int32 of vertices ``pos`` (4, N) float32 (the
+    components row by row: a mesh's ``_soa``) under the
     packed state ``st``; returns (the number of fragments that passed every test, the
     float64 sum of their ``weights`` (H, W) float32 pixel values when ``w_on``, else 0).
 
@@ -148,7 +146,7 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     st, depth, stencil, color = borrow(st), borrow(depth), borrow(stencil), borrow(color)
     record, weights = borrow(record), borrow(weights)
     ws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]), borrow(ws[9]))
+          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
     fbh, fbw = depth.shape
     rect = drawable_rect(st, fbw, fbh)
     if draws_nothing(st, tris, rect):
@@ -156,14 +154,13 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     view = viewport_transform(st)
 
     # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
-    n = pos.shape[0]
-    codes, win = ws[1], ws[2]
-    vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], ws[0][0], codes, win,
-                 0, n)
-    pcol = vertex_colors(vcol, interp, n, ws[8])
+    n = pos.shape[1]
+    codes, win = ws[0], ws[1]
+    vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], codes, win, 0, n)
+    pcol = vertex_colors(vcol, interp, n, ws[7])
     return draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp, rgba,
                            st, depth, stencil, color, record, rec_on, weights, w_on, view,
-                           rect, n, ws[3], ws[4], ws[5], ws[6], ws[7], ws[9], (0, 0), tris[0])
+                           rect, n, ws[2], ws[3], ws[4], ws[5], ws[6], ws[8], (0, 0), tris[0])
 
 
 @nb.njit(**NO_ALLOC)
@@ -248,8 +245,8 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
                 # The matrix is loaded here, per vertex: held any longer its 16 values
                 # cost the batched query about 3 % (before the setup loop) or 4 % (before
                 # this one), as measured.
-                p = transform(matrix(mvp), has_mvp, pos[v, 0], pos[v, 1], pos[v, 2],
-                              pos[v, 3])
+                p = transform(matrix(mvp), has_mvp, pos[0, v], pos[1, v], pos[2, v],
+                              pos[3, v])
                 for j in range(4):
                     poly[i, j] = p[j]
                     poly[i, 4 + j] = vcol[v, j] if interp else np.float32(0.0)
@@ -347,21 +344,21 @@ def window_record(win: np.ndarray, v: np.uint64) -> tuple:
 
 
 # The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
-# addresses of depth, stencil, color and the workspace's 10 arrays, then the sizes, then a
+# addresses of depth, stencil, color and the workspace's 9 arrays, then the sizes, then a
 # draw's arguments beyond its mesh, matrix and state (addresses and flags).
 FB_DEPTH, FB_STENCIL, FB_COLOR = 0, 1, 2
-FB_WS = 3  # 3..12
-FB_H, FB_W, FB_WS_N = 13, 14, 15
-FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 16, 17, 18, 19, 20
-FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 21, 22, 23, 24
-NFB = 25
+FB_WS = 3  # 3..11
+FB_H, FB_W, FB_WS_N = 12, 13, 14
+FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 15, 16, 17, 18, 19
+FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 20, 21, 22, 23
+NFB = 24
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarray,
                fb: np.ndarray) -> tuple:
     """``draw_mesh`` on the arrays whose addresses ``fb`` holds (see ``FB_DEPTH``): five
-    arrays for the native entry point to unbox instead of seventeen, and one compiled
+    arrays for the native entry point to unbox instead of sixteen, and one compiled
     caller of ``draw_mesh`` for every draw of a context.  ``fb``'s vertex colors
     (FB_VCOL_N, 4) float32, RGBA8 color, record and weights (H, W when on, else 1, 1) are
     draw_mesh's arguments.  The caller keeps every array ``fb`` names alive for the call
@@ -395,16 +392,15 @@ def bound_workspace(fb: np.ndarray) -> tuple:
     """Views of the workspace (see ``workspace``) whose addresses ``fb`` holds."""
     n = fb[FB_WS_N]
     f32, i8, i64, f64 = np.float32, np.int8, np.int64, np.float64
-    return (nb.carray(address_ptr(fb[FB_WS]), (PAR_SLOTS, 4, VBLOCK), f32),
-            nb.carray(address_ptr(fb[FB_WS + 1]), (n,), i8),
-            nb.carray(address_ptr(fb[FB_WS + 2]), (NWIN, n + WIN_EXTRA), f32),
+    return (nb.carray(address_ptr(fb[FB_WS]), (n,), i8),
+            nb.carray(address_ptr(fb[FB_WS + 1]), (NWIN, n + WIN_EXTRA), f32),
+            nb.carray(address_ptr(fb[FB_WS + 2]), (MAX_POLY, NATTR), f32),
             nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
-            nb.carray(address_ptr(fb[FB_WS + 4]), (MAX_POLY, NATTR), f32),
-            nb.carray(address_ptr(fb[FB_WS + 5]), (NISETUP * FIELD,), i64),
-            nb.carray(address_ptr(fb[FB_WS + 6]), (NFSETUP * FIELD,), f64),
-            nb.carray(address_ptr(fb[FB_WS + 7]), (max(fb[FB_H], 1), 2), i64),
-            nb.carray(address_ptr(fb[FB_WS + 8]), (n + WIN_EXTRA, 4), f32),
-            nb.carray(address_ptr(fb[FB_WS + 9]), (NSTAGE * SETUP_BATCH,), f32))
+            nb.carray(address_ptr(fb[FB_WS + 4]), (NISETUP * FIELD,), i64),
+            nb.carray(address_ptr(fb[FB_WS + 5]), (NFSETUP * FIELD,), f64),
+            nb.carray(address_ptr(fb[FB_WS + 6]), (max(fb[FB_H], 1), 2), i64),
+            nb.carray(address_ptr(fb[FB_WS + 7]), (n + WIN_EXTRA, 4), f32),
+            nb.carray(address_ptr(fb[FB_WS + 8]), (NSTAGE * SETUP_BATCH,), f32))
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -430,15 +426,15 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     if draws_nothing(st, tris, rect):
         return 0
     view = viewport_transform(st)
-    n = pos.shape[0]
+    n = pos.shape[1]
     nt = np.int64(n_threads)
     # each thread's vertices made by clipping go to its own MAX_POLY columns of win
     bws = bound_workspace(fb)
-    codes, win = bws[1], bws[2]
+    codes, win = bws[0], bws[1]
     for t in nb.prange(nt):
-        vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], bws[0][t], codes,
-                     win, t * n // nt, (t + 1) * n // nt)
-    pcol = vertex_colors(vcol, interp, n, bws[8])
+        vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], codes, win,
+                     t * n // nt, (t + 1) * n // nt)
+    pcol = vertex_colors(vcol, interp, n, bws[7])
     m = tris.shape[0]
     owners = np.empty(m, dtype=np.int32)
     for t in nb.prange(nt):

@@ -58,7 +58,9 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             interp = ci >= 0
             vcol = cols[colspans[ci, 0]:colspans[ci, 1]] if interp else dummy_col
             m = mvps[cmds[c, 3] + cmds[c, 4] * j]
-            passed, wpassed = draw_mesh(pos[v0:v1], tris[t0:t1], m, cmds[c, 5] != 0, vcol,
+            # A mesh's components lie row by row (4, n) in its span of the flat ``pos``.
+            mpos = pos[4 * v0:4 * v1].reshape((4, v1 - v0))
+            passed, wpassed = draw_mesh(mpos, tris[t0:t1], m, cmds[c, 5] != 0, vcol,
                                         interp, rgbas[cmds[c, 6]], states[cmds[c, 2]], depth,
                                         stencil, color, record, rec >= 0,
                                         wimgs[max(wimg, 0)], wimg >= 0, ws)
@@ -104,7 +106,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              color0: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
              wresults: np.ndarray, copy_depth: bool, copy_stencil: bool) -> None:
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
-    a contiguous block of jobs.  The split changes nothing but speed.  ``wimgs`` (K, H, W)
+    a contiguous block of jobs.  The split changes nothing but speed.  Mesh i's vertices
+    are ``meshes[i]``'s span v0..v1 of ``pos``, its components row by row (4, v1 - v0)
+    in pos[4 v0:4 v1] (see Mesh._soa).  ``wimgs`` (K, H, W)
     float32 are the weight images of weighted queries (read-only, shared: copying per-job
     images per worker would cost more than the reference counting it avoids).
 
@@ -159,7 +163,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         bres, bfrags = borrow(results), borrow(frags)
         bwimgs, bwres = borrow(wimgs), borrow(wresults)
         bws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]), borrow(ws[9]))
+               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
         for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
             if copy_depth:
                 for i in range(bd0.shape[0]):
@@ -175,6 +179,6 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                  + l_enables.size + d0.size + s0.size + c0.size + depth.size + stencil.size
                  + color.size + df.size + sf.size + cf.size + counts.size + record.size
                  + ws[0].size + ws[1].size + ws[2].size + ws[3].size + ws[4].size
-                 + ws[5].size + ws[6].size + ws[7].size + ws[8].size + ws[9].size)
+                 + ws[5].size + ws[6].size + ws[7].size + ws[8].size)
         if alive < 0:
             counts[0] = alive  # never: only keeps the owners alive past the loop

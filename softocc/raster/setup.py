@@ -100,61 +100,53 @@ def window_vertex(x: np.float32, y: np.float32, z: np.float32, q: np.float32) ->
     return snap_f(x), snap_f(y), x, y, z, q
 
 
-# Vertices per block of the vertex stage: a block's positions are transposed into a small
-# buffer (component by component: the vector loop then reads unit strides), which stays
-# in the L1 cache; clip coordinates are not stored (the clipper recomputes them).
-VBLOCK = 256
-
-
 @nb.njit(**NO_ALLOC)
 def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32,
-                 hh: np.float32, cx: np.float32, cy: np.float32, buf: np.ndarray,
-                 codes: np.ndarray, win: np.ndarray, v0: int, v1: int) -> None:
-    """Transform, outcodes and window records of vertices v0..v1-1 in one branch-free
-    loop per VBLOCK vertices (it vectorises): ``codes`` (N,) int8 the outcodes of their
-    clip coordinates (transform.transform), ``win`` (NWIN, N + ...) the window records
+                 hh: np.float32, cx: np.float32, cy: np.float32, codes: np.ndarray,
+                 win: np.ndarray, v0: int, v1: int) -> None:
+    """Transform, outcodes and window records of vertices v0..v1-1 of ``pos`` (4, N)
+    float32, the components of the positions row by row (a mesh's ``_soa``), in one
+    branch-free loop that vectorises: ``codes`` (N,) int8 the outcodes of their clip
+    coordinates (transform.transform), ``win`` (NWIN, N + ...) the window records
     (columns: see NWIN) of the vertices inside the clip volume (to_window, fused); the
-    columns of the others hold garbage and are never read.  ``buf`` (4, VBLOCK) float32
-    is scratch."""
+    columns of the others hold garbage and are never read.  The positions come component
+    by component so that the loop reads unit strides: transposing (N, 4) rows into a
+    buffer first cost 40 % of this stage (four scalar stores a vertex)."""
     # Outcode bit p (OUT_NAN = bit N_PLANES) as a float32.
     bit = (np.float32(1), np.float32(2), np.float32(4), np.float32(8), np.float32(16),
            np.float32(32), np.float32(OUT_NAN))
     m = matrix(mvp)
-    for b0 in range(v0, v1, VBLOCK):
-        # Views from vertex b0, unsigned indices: with b0 added to the index, or with a
-        # signed index (its negative-index wrap-around), the loops stay scalar.
-        bpos, bcodes = pos[b0:], codes[b0:]
-        bx, by, bz, bq = win[0, b0:], win[1, b0:], win[2, b0:], win[3, b0:]
-        nv = np.uint64(min(VBLOCK, v1 - b0))
-        for v in range(nv):
-            for j in range(4):
-                buf[j, v] = bpos[v, j]
-        for v in range(nv):
-            x, y, z, w = transform(m, has_mvp, buf[0, v], buf[1, v], buf[2, v], buf[3, v])
-            # Outcodes, branch-free (transform.plane_distance's planes): bit p when outside
-            # plane p; a NaN distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
-            d0 = w - x
-            d1 = x + w
-            d2 = w - y
-            d3 = y + w
-            d4 = z + w
-            d5 = w - z
-            # The bits are summed as float32 (exact small integers): numba's integer
-            # arithmetic is 64-bit, which would halve the vector width.
-            f0 = np.float32(0.0)
-            code = (((bit[0] if d0 < 0 else f0) + (bit[1] if d1 < 0 else f0))
-                    + ((bit[2] if d2 < 0 else f0) + (bit[3] if d3 < 0 else f0))
-                    + ((bit[4] if d4 < 0 else f0) + (bit[5] if d5 < 0 else f0)))
-            nan = (d0 != d0) | (d1 != d1) | (d2 != d2) | (d3 != d3) | (d4 != d4) | (d5 != d5)
-            code = code + (bit[N_PLANES] if nan else f0)
-            code = code if (code != 0) | (w > 0) else bit[N_PLANES]
-            bcodes[v] = np.int8(code)
-            _, _, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
-            # One statement per field (indexing the tuple in a loop keeps the loop scalar).
-            bx[v] = xw
-            by[v] = yw
-            bz[v] = zw
-            bq[v] = q
+    # Views from vertex v0, unsigned indices: with v0 added to the index, or with a
+    # signed index (its negative-index wrap-around), the loop stays scalar.
+    px, py, pz, pw = pos[0, v0:], pos[1, v0:], pos[2, v0:], pos[3, v0:]
+    bcodes = codes[v0:]
+    bx, by, bz, bq = win[0, v0:], win[1, v0:], win[2, v0:], win[3, v0:]
+    for v in range(np.uint64(max(v1 - v0, 0))):
+        x, y, z, w = transform(m, has_mvp, px[v], py[v], pz[v], pw[v])
+        # Outcodes, branch-free (transform.plane_distance's planes): bit p when outside
+        # plane p; a NaN distance, or w <= 0 inside every plane (the origin), is OUT_NAN.
+        d0 = w - x
+        d1 = x + w
+        d2 = w - y
+        d3 = y + w
+        d4 = z + w
+        d5 = w - z
+        # The bits are summed as float32 (exact small integers): numba's integer
+        # arithmetic is 64-bit, which would halve the vector width.
+        f0 = np.float32(0.0)
+        code = (((bit[0] if d0 < 0 else f0) + (bit[1] if d1 < 0 else f0))
+                + ((bit[2] if d2 < 0 else f0) + (bit[3] if d3 < 0 else f0))
+                + ((bit[4] if d4 < 0 else f0) + (bit[5] if d5 < 0 else f0)))
+        nan = (d0 != d0) | (d1 != d1) | (d2 != d2) | (d3 != d3) | (d4 != d4) | (d5 != d5)
+        code = code + (bit[N_PLANES] if nan else f0)
+        code = code if (code != 0) | (w > 0) else bit[N_PLANES]
+        bcodes[v] = np.int8(code)
+        _, _, xw, yw, zw, q = to_window(x, y, z, w, hw, hh, cx, cy, True)
+        # One statement per field (indexing the tuple in a loop keeps the loop scalar).
+        bx[v] = xw
+        by[v] = yw
+        bz[v] = zw
+        bq[v] = q
 
 
 @nb.njit(**NO_ALLOC, inline="always")

@@ -22,7 +22,6 @@ from softocc.raster.setup import (
     NSTAGE,
     NWIN,
     SETUP_BATCH,
-    VBLOCK,
     setup_batch,
     setup_triangle,
     snap_f,
@@ -48,10 +47,10 @@ def expected_outcode(v: np.ndarray) -> int:
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), v0=st.integers(0, 300),
-       n=st.integers(1, 2 * VBLOCK + 40))
+       n=st.integers(1, 600))
 def test_vertex_stage_stores_each_vertex_outcode_and_window_record(seed: int, v0: int,
                                                                  n: int) -> None:
-    """Vertices v0..v0+n-1 (across blocks, vector lanes and the remainder) of clip
+    """Vertices v0..v0+n-1 (across vector lanes and the remainder) of clip
     coordinates that mix the inside, every plane, w <= 0, infinities and NaN: each
     int8 outcode is the per-vertex reference's (every plane at once, 63, and NaN with
     the four planes it leaves, 124, included), each inside vertex's stored x, y, z, 1/w
@@ -68,12 +67,11 @@ def test_vertex_stage_stores_each_vertex_outcode_and_window_record(seed: int, v0
     pos[pick[:, 0] < 0.03] = [np.nan, 0.0, 0.0, -1.0]  # NaN and planes 2-5: code 124
     codes = np.full(m, 99, np.int8)
     win = np.full((4, m), -7.0, np.float32)
-    buf = np.empty((4, VBLOCK), np.float32)
     f = np.float32
     hw, hh, cx, cy = f(20.5), f(11.0), f(21.0), f(13.5)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        vertex_stage(pos, np.eye(4, dtype=np.float32), False, hw, hh, cx, cy, buf, codes,
-                     win, v0, v0 + n)
+        vertex_stage(np.ascontiguousarray(pos.T), np.eye(4, dtype=np.float32), False, hw, hh,
+                     cx, cy, codes, win, v0, v0 + n)
         for v in range(m):
             if not v0 <= v < v0 + n:
                 assert codes[v] == 99 and np.all(win[:, v] == -7.0)
