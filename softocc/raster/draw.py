@@ -73,7 +73,7 @@ def primitive_scratch(rows: int) -> tuple:
     setup.stage_triangle).  A parallel draw gives each thread its own."""
     return (np.empty((MAX_POLY, NATTR), dtype=np.float32),
             np.empty((MAX_POLY, NATTR), dtype=np.float32),
-            np.empty(NISETUP * FIELD, dtype=np.int64),
+            np.empty(NISETUP * FIELD, dtype=np.int32),
             np.empty(NFSETUP * FIELD, dtype=np.float64),
             np.empty((max(rows, 1), 2), dtype=np.int64),
             np.empty(NSTAGE * SETUP_BATCH, dtype=np.float32))
@@ -391,12 +391,12 @@ def bound_arrays(fb: np.ndarray) -> tuple:
 def bound_workspace(fb: np.ndarray) -> tuple:
     """Views of the workspace (see ``workspace``) whose addresses ``fb`` holds."""
     n = fb[FB_WS_N]
-    f32, i8, i64, f64 = np.float32, np.int8, np.int64, np.float64
+    f32, i8, i32, i64, f64 = np.float32, np.int8, np.int32, np.int64, np.float64
     return (nb.carray(address_ptr(fb[FB_WS]), (n,), i8),
             nb.carray(address_ptr(fb[FB_WS + 1]), (NWIN, n + WIN_EXTRA), f32),
             nb.carray(address_ptr(fb[FB_WS + 2]), (MAX_POLY, NATTR), f32),
             nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
-            nb.carray(address_ptr(fb[FB_WS + 4]), (NISETUP * FIELD,), i64),
+            nb.carray(address_ptr(fb[FB_WS + 4]), (NISETUP * FIELD,), i32),
             nb.carray(address_ptr(fb[FB_WS + 5]), (NFSETUP * FIELD,), f64),
             nb.carray(address_ptr(fb[FB_WS + 6]), (max(fb[FB_H], 1), 2), i64),
             nb.carray(address_ptr(fb[FB_WS + 7]), (n + WIN_EXTRA, 4), f32),

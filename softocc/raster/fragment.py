@@ -92,8 +92,9 @@ def fragment_tests(z: np.float32, d: np.float32, s: int, stencil_on: bool, depth
 CHUNK = 256
 FIELD = CHUNK + 8
 # Fields of a triangle's float setup record: planes (a0, d/dx, d/dy) at pixel indices, of
-# depth, of 1/w, and of color * (1/w) per channel (see setup.attr_plane).
-F_A0, F_DZDX, F_DZDY, F_QP, F_CP = 0, 1, 2, 3, 6
+# depth, of 1/w, and of color * (1/w) per channel (see setup.attr_plane), then the C' of
+# its three edges (exact integers below 2**51; see setup.edge).
+F_A0, F_DZDX, F_DZDY, F_QP, F_CP, F_C = 0, 1, 2, 3, 6, 18
 NFSETUP = 24
 
 

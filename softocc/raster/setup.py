@@ -37,6 +37,7 @@ from .borrow import NO_ALLOC
 from .fma import fma32
 from .fragment import (
     F_A0,
+    F_C,
     F_DZDX,
     F_DZDY,
     FIELD,
@@ -47,17 +48,20 @@ from .fragment import (
 )
 from .simd import LANES, depth_block, depth_rows, depth_span
 from .transform import N_PLANES, OUT_NAN, matrix, transform
+from .wrap import wadd, wmul, wsub
 
 # A vertex's columns of the window records (``win``), float32: the window x, y, z and 1/w
 # of to_window's record.  Its snapped X, Y are recomputed from x, y where they are read
 # (window_vertex): storing them too wrote half as many bytes again per vertex, and the
 # snap is two vector instructions.  Outcodes (``codes``) are int8 for the same reason.
 NWIN = 4
-# A triangle's integer setup record: three edges (A, B, C'), the pixel bounding box,
-# 1 if front-facing, then the block path's start (see setup_triangle): the three edge
+# A triangle's integer setup record, int32: (A, B) of its three edges, the pixel bounding
+# box, 1 if front-facing, then the block path's start (see setup_triangle): the three edge
 # values at its first pixel and that pixel's column, or -1 (the triangle takes the spans).
-I_EDGES, I_X0, I_X1, I_Y0, I_Y1, I_FACE, I_BLOCK, I_XS = 0, 9, 10, 11, 12, 13, 14, 17
-NISETUP = 18
+# The edges' C' (up to 2**51) are in its float setup record, exact (fragment.F_C): int32
+# fields halve the setup's vector work and stores against int64 ones.
+I_EDGES, I_X0, I_X1, I_Y0, I_Y1, I_FACE, I_BLOCK, I_XS = 0, 6, 7, 8, 9, 10, 11, 14
+NISETUP = 15
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -168,15 +172,29 @@ def mul32(a: np.int64, b: np.int64) -> np.int64:
 @nb.njit(**NO_ALLOC, inline="always")
 def edge(ax: np.float32, ay: np.float32, bx: np.float32, by: np.float32) -> tuple:
     """Edge a->b of a counter-clockwise triangle, from snapped coordinates (integers held
-    in float32): (A, B, C') with a pixel centre (X, Y) inside iff A X + B Y + C' >= 1.
-    C' folds in the fill rule: a left edge (A > 0) or a bottom edge (A == 0, B > 0) owns
-    the centres lying exactly on it (decided in float32: a difference of two floats has
-    the sign of the exact one, and is zero only when they are equal)."""
-    A = i32(ay) - i32(by)
-    B = i32(bx) - i32(ax)
-    C = mul32(i32(ax), i32(by)) - mul32(i32(ay), i32(bx))
+    in float32): (A, B, C', owned) with a pixel centre (X, Y) inside iff A X + B Y + C'
+    >= 1; A, B int32, C' a float64 holding the exact integer (|C'| < 2**51).  C' folds
+    in the fill rule, ``owned``: a left edge (A > 0) or a bottom edge (A == 0, B > 0)
+    owns the centres lying exactly on it (decided in float32: a difference of two floats
+    has the sign of the exact one, and is zero only when they are equal)."""
+    A = wsub(np.int32(ay), np.int32(by))
+    B = wsub(np.int32(bx), np.int32(ax))
+    # Each product is below 2**50, and exact in float64, as is their difference.
+    f64 = np.float64
     owned = (ay > by) | ((ay == by) & (bx > ax))
-    return A, B, C + np.int64(owned)
+    C = f64(ax) * f64(by) - f64(ay) * f64(bx) + f64(owned)
+    return A, B, C, np.int32(owned)
+
+
+@nb.njit(**NO_ALLOC, inline="always")
+def edge_at(A: np.int32, B: np.int32, owned: np.int32, ax: np.float32, ay: np.float32,
+            x: np.int32, y: np.int32) -> np.int32:
+    """The value A X + B Y + C' of the edge from vertex a (see ``edge``) at the centre of
+    pixel (x, y), as A (X - ax) + B (Y - ay) + owned modulo 2**32: exact when the value
+    lies in the int32 range (the block path's, see BLOCK_COLS), garbage otherwise."""
+    dx = wsub(wmul(x, 256), np.int32(ax))
+    dy = wsub(wmul(y, 256), np.int32(ay))
+    return wadd(wadd(wmul(A, dx), wmul(B, dy)), owned)
 
 
 @nb.njit(**NO_ALLOC, inline="always")
@@ -221,12 +239,13 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     Returns (ok, swapped, front, ints, floats): ``ok`` False when the triangle makes no
     fragment (zero snapped area, culled, or no pixel centre in ``rect`` = (x0, y0, x1, y1),
     inclusive); ``swapped`` when v1 and v2 were exchanged to make it counter-clockwise;
-    ``ints`` = (A, B, C') of the three edges opposite v0, v1, v2, the pixel bounding
-    box (x0, x1, y0, y1), then the block path's start on a framebuffer ``fbw`` pixels wide:
-    the edge values at pixel (xs, y0) and xs, the first column of the LANES pixels that
-    hold the box (pushed left to end inside the row), or -1 when the triangle is too big
-    for the block path (see BLOCK_COLS);
-    ``floats`` = depth plane (a0, dz/dx, dz/dy) at pixel indices.
+    ``ints`` (int32) = (A, B) of the three edges opposite v0, v1, v2 (see ``edge``), the
+    pixel bounding box (x0, x1, y0, y1), then the block path's start on a framebuffer
+    ``fbw`` pixels wide: the edge values at pixel (xs, y0) and xs, the first column of the
+    LANES pixels that hold the box (pushed left to end inside the row), or -1 when the
+    triangle is too big for the block path (see BLOCK_COLS);
+    ``floats`` (float64) = depth plane (a0, dz/dx, dz/dy) at pixel indices, then the
+    three edges' C' (exact integers).
     """
     f32 = np.float32
     X0, Y0, X1, Y1, X2, Y2 = v0[0], v0[1], v1[0], v1[1], v2[0], v2[1]
@@ -254,25 +273,27 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     xmax = min(np.floor(max(X0, X1, X2) * s), f32(rect[2]))
     ymax = min(np.floor(max(Y0, Y1, Y2) * s), f32(rect[3]))
     ok = (area != 0) & (not discard) & (xmin <= xmax) & (ymin <= ymax)
-    A0, B0, C0 = edge(X1, Y1, X2, Y2)
-    A1, B1, C1 = edge(X2, Y2, X0, Y0)
-    A2, B2, C2 = edge(X0, Y0, X1, Y1)
+    A0, B0, C0, o0 = edge(X1, Y1, X2, Y2)
+    A1, B1, C1, o1 = edge(X2, Y2, X0, Y0)
+    A2, B2, C2, o2 = edge(X0, Y0, X1, Y1)
 
     # Depth plane in float32 from the unsnapped window positions, origin at the centre of
     # pixel (0, 0) (llvmpipe's setup arithmetic).
     a0, dzdx, dzdy = attr_plane(p0, p1, v2, p0[4], p1[4], v2[4])
-    bx0, bx1, by0, by1 = i32(xmin), i32(xmax), i32(ymin), i32(ymax)
-    xs = max(min(bx0, np.int64(fbw - LANES)), np.int64(0))
-    e0 = (mul32(A0, xs) + mul32(B0, by0)) * 256 + C0
-    e1 = (mul32(A1, xs) + mul32(B1, by0)) * 256 + C1
-    e2 = (mul32(A2, xs) + mul32(B2, by0)) * 256 + C2
+    xs = np.int32(max(min(xmin, f32(fbw - LANES)), f32(0.0)))
+    by0 = np.int32(ymin)
+    # Each edge from its first vertex (edge's a): v1, v2, v0.
+    e0 = edge_at(A0, B0, o0, X1, Y1, xs, by0)
+    e1 = edge_at(A1, B1, o1, X2, Y2, xs, by0)
+    e2 = edge_at(A2, B2, o2, X0, Y0, xs, by0)
     small = ((max(X0, X1, X2) - min(X0, X1, X2) <= f32(256 * BLOCK_COLS))
              & (max(Y0, Y1, Y2) - min(Y0, Y1, Y2) <= f32(256 * BLOCK_ROWS)))
-    block = small & (bx1 - bx0 < LANES) & (by1 - by0 < BLOCK_ROWS) & (fbw >= LANES)
-    ints = (A0, B0, C0, A1, B1, C1, A2, B2, C2, bx0, bx1, by0, by1, e0, e1, e2,
-            xs if block else np.int64(-1))
+    block = (small & (xmax - xmin < f32(LANES)) & (ymax - ymin < f32(BLOCK_ROWS))
+             & (fbw >= LANES))
+    ints = (A0, B0, A1, B1, A2, B2, np.int32(xmin), np.int32(xmax), by0, np.int32(ymax),
+            e0, e1, e2, xs if block else np.int32(-1))
     f64 = np.float64
-    return ok, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy))
+    return ok, swapped, front, ints, (f64(a0), f64(dzdx), f64(dzdy), C0, C1, C2)
 
 
 # Triangles inside the clip volume are set up SETUP_BATCH at a time: the assembly loop
@@ -314,21 +335,21 @@ def store_record(isetup: np.ndarray, fsetup: np.ndarray, k: np.uint64, setup: tu
     isetup[(I_EDGES + 3) * FIELD + k] = ints[3]
     isetup[(I_EDGES + 4) * FIELD + k] = ints[4]
     isetup[(I_EDGES + 5) * FIELD + k] = ints[5]
-    isetup[(I_EDGES + 6) * FIELD + k] = ints[6]
-    isetup[(I_EDGES + 7) * FIELD + k] = ints[7]
-    isetup[(I_EDGES + 8) * FIELD + k] = ints[8]
-    isetup[I_X0 * FIELD + k] = ints[9]
-    isetup[I_X1 * FIELD + k] = ints[10]
-    isetup[I_Y0 * FIELD + k] = ints[11]
-    isetup[I_Y1 * FIELD + k] = ints[12] if ok else ints[11] - 1
-    isetup[I_FACE * FIELD + k] = np.int64(front)
-    isetup[I_BLOCK * FIELD + k] = ints[13]
-    isetup[(I_BLOCK + 1) * FIELD + k] = ints[14]
-    isetup[(I_BLOCK + 2) * FIELD + k] = ints[15]
-    isetup[I_XS * FIELD + k] = ints[16]
+    isetup[I_X0 * FIELD + k] = ints[6]
+    isetup[I_X1 * FIELD + k] = ints[7]
+    isetup[I_Y0 * FIELD + k] = ints[8]
+    isetup[I_Y1 * FIELD + k] = ints[9] if ok else wsub(ints[8], 1)
+    isetup[I_FACE * FIELD + k] = np.int32(front)
+    isetup[I_BLOCK * FIELD + k] = ints[10]
+    isetup[(I_BLOCK + 1) * FIELD + k] = ints[11]
+    isetup[(I_BLOCK + 2) * FIELD + k] = ints[12]
+    isetup[I_XS * FIELD + k] = ints[13]
     fsetup[F_A0 * FIELD + k] = floats[0]
     fsetup[F_DZDX * FIELD + k] = floats[1]
     fsetup[F_DZDY * FIELD + k] = floats[2]
+    fsetup[F_C * FIELD + k] = floats[3]
+    fsetup[(F_C + 1) * FIELD + k] = floats[4]
+    fsetup[(F_C + 2) * FIELD + k] = floats[5]
 
 
 @nb.njit(**NO_ALLOC)
@@ -553,8 +574,8 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     yhi = -1
     rows = 0
     for k in range(n):
-        y0 = isetup[I_Y0 * FIELD + k]
-        y1 = isetup[I_Y1 * FIELD + k]
+        y0 = np.int64(isetup[I_Y0 * FIELD + k])
+        y1 = np.int64(isetup[I_Y1 * FIELD + k])
         live = y0 <= y1
         ylo = min(ylo, y0) if live else ylo
         yhi = max(yhi, y1) if live else yhi
@@ -573,17 +594,14 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
             ty1 = min(isetup[I_Y1 * FIELD + k], b0 + bh - 1)
             if ty0 > ty1:
                 continue
-            A0 = isetup[I_EDGES * FIELD + k]
-            B0 = isetup[(I_EDGES + 1) * FIELD + k]
-            C0 = isetup[(I_EDGES + 2) * FIELD + k]
-            A1 = isetup[(I_EDGES + 3) * FIELD + k]
-            B1 = isetup[(I_EDGES + 4) * FIELD + k]
-            C1 = isetup[(I_EDGES + 5) * FIELD + k]
-            A2 = isetup[(I_EDGES + 6) * FIELD + k]
-            B2 = isetup[(I_EDGES + 7) * FIELD + k]
-            C2 = isetup[(I_EDGES + 8) * FIELD + k]
-            x0 = isetup[I_X0 * FIELD + k]
-            x1 = isetup[I_X1 * FIELD + k]
+            A0 = np.int64(isetup[I_EDGES * FIELD + k])
+            B0 = np.int64(isetup[(I_EDGES + 1) * FIELD + k])
+            A1 = np.int64(isetup[(I_EDGES + 2) * FIELD + k])
+            B1 = np.int64(isetup[(I_EDGES + 3) * FIELD + k])
+            A2 = np.int64(isetup[(I_EDGES + 4) * FIELD + k])
+            B2 = np.int64(isetup[(I_EDGES + 5) * FIELD + k])
+            x0 = np.int64(isetup[I_X0 * FIELD + k])
+            x1 = np.int64(isetup[I_X1 * FIELD + k])
             zr0 = np.float32(fsetup[F_A0 * FIELD + k])
             dzdx = np.float32(fsetup[F_DZDX * FIELD + k])
             dzdy = np.float32(fsetup[F_DZDY * FIELD + k])
@@ -591,7 +609,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
             face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
                     st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
             plane = (zr0, dzdx, dzdy)
-            xs = isetup[I_XS * FIELD + k]
+            xs = np.int64(isetup[I_XS * FIELD + k])
             if variant >= 0 and xs >= 0:
                 # A narrow triangle: one block of LANES pixels per row of its box, covered
                 # where every edge function is >= 1 (the span's own test, without its
@@ -624,6 +642,10 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                     e1 += B1 * 256
                     e2 += B2 * 256
                 continue
+            # The span path's edges need C' (exact integers held in float64).
+            C0 = np.int64(fsetup[F_C * FIELD + k])
+            C1 = np.int64(fsetup[(F_C + 1) * FIELD + k])
+            C2 = np.int64(fsetup[(F_C + 2) * FIELD + k])
             ty0, ty1 = row_bounds(A0, B0, C0, ty0, ty1)
             ty0, ty1 = row_bounds(A1, B1, C1, ty0, ty1)
             ty0, ty1 = row_bounds(A2, B2, C2, ty0, ty1)

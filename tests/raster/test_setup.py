@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from softocc.raster.fragment import CHUNK, FIELD, NFSETUP
+from softocc.raster.fragment import CHUNK, F_C, FIELD, NFSETUP
 from softocc.raster.setup import (
     I_BLOCK,
     I_EDGES,
@@ -22,6 +22,8 @@ from softocc.raster.setup import (
     NSTAGE,
     NWIN,
     SETUP_BATCH,
+    edge,
+    edge_at,
     setup_batch,
     setup_triangle,
     snap_f,
@@ -124,7 +126,7 @@ def test_setup_batch_stores_the_records_of_setup_triangle(seed: int, m: int, k: 
     for i in range(m):
         stage_triangle(stage, i, win, np.uint64(3 * i), np.uint64(3 * i + 1),
                        np.uint64(3 * i + 2))
-    isetup = np.full(NISETUP * FIELD, -7, dtype=np.int64)
+    isetup = np.full(NISETUP * FIELD, -7, dtype=np.int32)
     fsetup = np.full(NFSETUP * FIELD, -7.0)
     setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect, fbw)
     ints = isetup.reshape(NISETUP, FIELD)
@@ -135,18 +137,19 @@ def test_setup_batch_stores_the_records_of_setup_triangle(seed: int, m: int, k: 
         ok, _, front, want, planes = setup_triangle(v[0], v[1], v[2], cull, ccw_front, rect,
                                                     fbw)
         got = ints[:, k + i]
-        assert list(got[I_EDGES:I_EDGES + 9]) == list(want[:9])
-        assert (got[I_X0], got[I_X1], got[I_Y0]) == (want[9], want[10], want[11])
-        assert got[I_Y1] == (want[12] if ok else want[11] - 1)
+        assert list(got[I_EDGES:I_EDGES + 6]) == list(want[:6])
+        assert (got[I_X0], got[I_X1], got[I_Y0]) == (want[6], want[7], want[8])
+        assert got[I_Y1] == (want[9] if ok else want[8] - 1)
         assert got[I_FACE] == int(front)
-        assert list(got[I_BLOCK:I_BLOCK + 3]) == list(want[13:16]) and got[I_XS] == want[16]
-        assert np.array(planes).view(np.int64).tolist() == floats[:3, k + i].view(
+        assert list(got[I_BLOCK:I_BLOCK + 3]) == list(want[10:13]) and got[I_XS] == want[13]
+        assert np.array(planes[:3]).view(np.int64).tolist() == floats[:3, k + i].view(
             np.int64).tolist()
+        assert list(floats[F_C:F_C + 3, k + i]) == list(planes[3:])  # the edges' C'
         n_ok += ok
     untouched = np.ones(FIELD, dtype=bool)
     untouched[k:k + m] = False
     assert np.all(ints[:, untouched] == -7) and np.all(floats[:, untouched] == -7.0)
-    assert np.all(floats[3:] == -7.0)  # no color planes
+    assert np.all(floats[3:F_C] == -7.0)  # no color planes
     assert k + m <= CHUNK
 
 
@@ -161,5 +164,26 @@ def test_the_cases_above_are_not_vacuous() -> None:
         ok, _, front, ints, _ = setup_triangle(v[0], v[1], v[2], 0, True, (3, 2, 40, 29), 41)
         oks.add(bool(ok))
         fronts.add(bool(front))
-        blocks.add(bool(ints[16] >= 0))
+        blocks.add(bool(ints[-1] >= 0))
     assert oks == fronts == blocks == {True, False}
+
+
+@settings(max_examples=300, deadline=None)
+@given(pts=st.lists(st.integers(-(2**24), 2**24), min_size=4, max_size=4),
+       px=st.integers(-(2**16), 2**16), py=st.integers(-(2**16), 2**16))
+def test_edge_coefficients_are_exact_and_its_int32_values_wrap_exactly(
+        pts: list[int], px: int, py: int) -> None:
+    """edge's A, B and C' (a float64) against Python integers, for snapped coordinates up
+    to 2**24 (products near 2**49); edge_at's int32 value at pixel (px, py) is the exact
+    A X + B Y + C' modulo 2**32, hence the exact value whenever that fits in int32."""
+    ax, ay, bx, by = pts
+    f = np.float32
+    A, B, C, owned = edge(f(ax), f(ay), f(bx), f(by))
+    own = int(ay > by or (ay == by and bx > ax))
+    assert (int(A), int(B), int(owned)) == (ay - by, bx - ax, own)
+    assert isinstance(C, float) and int(C) == ax * by - ay * bx + own
+    exact = (ay - by) * 256 * px + (bx - ax) * 256 * py + ax * by - ay * bx + own
+    got = int(edge_at(A, B, owned, f(ax), f(ay), np.int32(px), np.int32(py)))
+    assert got == (exact + 2**31) % 2**32 - 2**31
+    if -(2**31) <= exact < 2**31:
+        assert got == exact
