@@ -175,7 +175,7 @@ def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp:
     """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
     stage (``codes``, ``win``; ``pcol`` the vertex colors; ``pos``, ``mvp``, ``has_mvp``
     as in draw_mesh, for the clipper): draw_mesh's result on the rows ``own`` names (see
-    owns_rows; ``owners`` as in setup_primitives).
+    owns_row; ``owners`` as in setup_primitives).
     Set-up triangles are rasterized in chunks, in order, as GL draws them.  Vertices made
     by clipping go to columns ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``,
     ``isetup``, ``fsetup``, ``spans``, ``stage`` are scratch (see workspace)."""

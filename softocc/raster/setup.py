@@ -474,13 +474,18 @@ def owns_row(y: int, own: tuple) -> bool:
     return ((y >> STRIPE_SHIFT) & own[0]) == own[1]
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def owns_rows(y0: int, y1: int, own: tuple) -> bool:
-    """Whether rows y0..y1 hold a row of the stripes ``own`` = (T - 1, t) (see
-    STRIPE_SHIFT); (0, 0) owns every row."""
+@nb.njit(**NO_ALLOC, inline="always")
+def owned_run(y0: int, y1: int, own: tuple) -> tuple:
+    """The rows of y0..y1 (at most 2**STRIPE_SHIFT of them, so in two stripes at most)
+    that lie in the stripes ``own`` = (T - 1, t), as (first, last); empty when last <
+    first.  One run: with two threads or more, two stripes in a row have two owners."""
     k = y0 >> STRIPE_SHIFT
-    k += (own[1] - k) & own[0]
-    return (k << STRIPE_SHIFT) <= y1
+    nxt = (k + 1) << STRIPE_SHIFT  # the next stripe's first row
+    if (k & own[0]) == own[1]:
+        return y0, (y1 if own[0] == 0 else min(y1, nxt - 1))
+    if ((k + 1) & own[0]) == own[1]:
+        return max(y0, nxt), y1
+    return y0, y0 - 1
 
 
 @nb.njit(**NO_ALLOC)
@@ -499,7 +504,7 @@ def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                  rgba: np.ndarray, record: np.ndarray, rec_on: bool, weights: np.ndarray,
                  w_on: bool, spans: np.ndarray, own: tuple) -> tuple:
     """Rasterize set-up triangles 0..n-1 with the variant of ``raster_triangles`` that
-    fits the state (see ``raster_variant``) on the rows ``own`` names (see owns_rows);
+    fits the state (see ``raster_variant``) on the rows ``own`` names (see owns_row);
     returns (count, weight sum)."""
     v = raster_variant(st, depth.shape[1], rec_on, w_on)
     n = np.int64(n)  # never a literal: one compiled raster_triangles per variant
@@ -621,10 +626,12 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 e2 = isetup[(I_BLOCK + 2) * FIELD + k] + B2 * dy
                 lanes = (x0 - xs, x1 - xs)
                 if not weighted_fast:  # compile-time constant
-                    count += depth_rows(depth, xs, lanes, (ty0, ty1), plane, dfunc,
-                                        depth_write, (e0, A0 * 256, B0 * 256, e1, A1 * 256,
-                                                      B1 * 256, e2, A2 * 256, B2 * 256),
-                                        (STRIPE_SHIFT, own[0], own[1]))
+                    r0, r1 = owned_run(ty0, ty1, own)
+                    dr = (r0 - ty0) * 256
+                    count += depth_rows(depth, xs, lanes, (r0, r1), plane, dfunc,
+                                        depth_write, (e0 + B0 * dr, A0 * 256, B0 * 256,
+                                                      e1 + B1 * dr, A1 * 256, B1 * 256,
+                                                      e2 + B2 * dr, A2 * 256, B2 * 256))
                     continue
                 # A weighted query sums each row's passing weights in x order.
                 for y in range(ty0, ty1 + 1):

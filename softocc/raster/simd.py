@@ -272,21 +272,20 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
 
 
 @intrinsic
-def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edges,  # noqa: ANN001, ANN201, PLR0913
-               stripes):
+def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edges):  # noqa: ANN001, ANN201, PLR0913
     """A narrow triangle's block, pixels x .. x+LANES-1 (x + LANES <= the row width), on
     rows rows[0] .. rows[1]: lanes lanes[0] .. lanes[1] (relative to x) that are inside
     every edge, ``edges`` = (r0, a0, b0, r1, a1, b1, r2, a2, b2): value r_k + i a_k at lane
     i of the first row, + b_k per row (int32).  ``plane``, ``dfunc``, ``depth_write`` as in
-    depth_block; only rows y with (y >> s) & m == t are drawn, ``stripes`` = (s, m, t).
-    Returns the number of fragments that passed.  The plane's x part, the lane mask and
-    the edge values are vectors carried from row to row."""
+    depth_block.  Returns the number of fragments that passed.  The plane's x part, the
+    lane mask and the edge values are vectors carried from row to row; one loop with the
+    depth stores and one without (the flag tested once, not per row)."""
     if not _is_depth(depth):
         return None
-    sig = types.int64(depth, x, lanes, rows, plane, dfunc, depth_write, edges, stripes)
+    sig = types.int64(depth, x, lanes, rows, plane, dfunc, depth_write, edges)
 
     def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
-        ary, x_v, lanes_v, rows_v, plane_v, dfunc_v, dw_v, edges_v, stripes_v = args
+        ary, x_v, lanes_v, rows_v, plane_v, dfunc_v, dw_v, edges_v = args
         y0, y1 = (builder.extract_value(rows_v, k) for k in (0, 1))
         row = _Row(context, builder, signature.args[0], ary, y0, plane_v, dfunc_v, dw_v)
         width = builder.extract_value(context.make_array(signature.args[0])(
@@ -297,50 +296,51 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
         first = _edge_lanes(builder, edges_v, 3)
         steps = [_splat(builder, builder.trunc(builder.extract_value(edges_v, 3 * k + 2), _I32))
                  for k in range(3)]
-        shift, smask, sown = (builder.extract_value(stripes_v, k) for k in range(3))
-        one = ir.Constant(_VF, [1.0] * LANES)
-        entry = builder.block
-        loop = builder.append_basic_block("rows.loop")
-        body = builder.append_basic_block("rows.body")
-        work = builder.append_basic_block("rows.work")
-        step = builder.append_basic_block("rows.step")
-        out = builder.append_basic_block("rows.out")
-        builder.branch(loop)
-
-        builder.position_at_end(loop)
-        y = builder.phi(_I64)
-        yf = builder.phi(_VF)
-        acc = builder.phi(_VI)
-        es = [builder.phi(_VI) for _ in range(3)]
-        y.add_incoming(y0, entry)
-        yf.add_incoming(row.y, entry)
-        acc.add_incoming(ir.Constant(_VI, [0] * LANES), entry)
-        for e, e0 in zip(es, first, strict=True):
-            e.add_incoming(e0, entry)
-        builder.cbranch(builder.icmp_signed("<=", y, y1), body, out)
-
-        builder.position_at_end(body)
-        owned = builder.icmp_signed("==", builder.and_(builder.ashr(y, shift), smask), sown)
-        builder.cbranch(owned, work, step)
-
-        builder.position_at_end(work)
-        mask = builder.and_(lanes, _inside(builder, es))
-        passed = _block(builder, row, builder.add(builder.mul(y, width), x_v), inner, yf, mask,
-                        None)
-        counted = builder.sub(acc, builder.sext(passed, _VI))
-        work_end = builder.block
-        builder.branch(step)
-
-        builder.position_at_end(step)
-        acc_next = _phi(builder, _VI, [(acc, body), (counted, work_end)])
-        acc.add_incoming(acc_next, step)
-        y.add_incoming(builder.add(y, ir.Constant(_I64, 1)), step)
-        yf.add_incoming(builder.fadd(yf, one), step)  # exact: row indices < 2**24
-        for e, b in zip(es, steps, strict=True):
-            e.add_incoming(builder.add(e, b), step)
-        builder.branch(loop)
-
-        builder.position_at_end(out)
-        return _reduce(builder, acc)
+        results = []
+        with builder.if_else(row.write) as (writes, reads):
+            for branch, write in ((writes, True), (reads, False)):
+                with branch:
+                    results.append((_rows_loop(builder, row, x_v, y0, y1, width, inner, lanes,
+                                               first, steps, write), builder.block))
+        return _phi(builder, _I64, results)
 
     return sig, codegen
+
+
+def _rows_loop(builder: ir.IRBuilder, row: _Row, x: ir.Value, y0: ir.Value, y1: ir.Value,
+               width: ir.Value, inner: ir.Value, lanes: ir.Value, first: list,
+               steps: list, write: bool) -> ir.Value:
+    """depth_rows' loop over rows y0..y1, storing the passing depths when ``write``;
+    returns the count (int64)."""
+    one = ir.Constant(_VF, [1.0] * LANES)
+    entry = builder.block
+    loop = builder.append_basic_block("rows.loop")
+    body = builder.append_basic_block("rows.body")
+    out = builder.append_basic_block("rows.out")
+    builder.branch(loop)
+
+    builder.position_at_end(loop)
+    y = builder.phi(_I64)
+    yf = builder.phi(_VF)
+    acc = builder.phi(_VI)
+    es = [builder.phi(_VI) for _ in range(3)]
+    y.add_incoming(y0, entry)
+    yf.add_incoming(row.y, entry)
+    acc.add_incoming(ir.Constant(_VI, [0] * LANES), entry)
+    for e, e0 in zip(es, first, strict=True):
+        e.add_incoming(e0, entry)
+    builder.cbranch(builder.icmp_signed("<=", y, y1), body, out)
+
+    builder.position_at_end(body)
+    mask = builder.and_(lanes, _inside(builder, es))
+    passed = _block(builder, row, builder.add(builder.mul(y, width), x), inner, yf, mask,
+                    write)
+    acc.add_incoming(builder.sub(acc, builder.sext(passed, _VI)), builder.block)
+    y.add_incoming(builder.add(y, ir.Constant(_I64, 1)), builder.block)
+    yf.add_incoming(builder.fadd(yf, one), builder.block)  # exact: row indices < 2**24
+    for e, b in zip(es, steps, strict=True):
+        e.add_incoming(builder.add(e, b), builder.block)
+    builder.branch(loop)
+
+    builder.position_at_end(out)
+    return _reduce(builder, acc)

@@ -13,7 +13,7 @@ import softocc
 from softocc.pipeline import soft
 from softocc.pipeline.mesh import PARALLEL_TRIS
 from softocc.raster.draw import owner_bits
-from softocc.raster.setup import NWIN, STRIPE_SHIFT, owns_row, owns_rows
+from softocc.raster.setup import NWIN, STRIPE_SHIFT, owned_run, owns_row
 from softocc.raster.transform import OUT_NAN
 
 
@@ -65,17 +65,19 @@ def test_parallel_draws_equal_the_serial_draw(setup: str,
         assert _draw(threads, monkeypatch, setup) == serial, threads
 
 
-@settings(max_examples=200, deadline=None)
-@given(y0=st.integers(0, 1000), span=st.integers(0, 200), log_t=st.integers(0, 3),
-       data=st.data())
-def test_owns_rows_says_whether_a_stripe_row_lies_in_the_range(y0: int, span: int,
-                                                               log_t: int, data) -> None:  # noqa: ANN001
-    """owns_rows(y0, y1) is exactly 'some row of y0..y1 is owned', row by row."""
+@settings(max_examples=300, deadline=None)
+@given(y0=st.integers(0, 1000), span=st.integers(0, (1 << STRIPE_SHIFT) - 1),
+       log_t=st.integers(0, 3), data=st.data())
+def test_owned_run_is_the_owned_rows_of_a_short_range(y0: int, span: int, log_t: int,
+                                                      data) -> None:  # noqa: ANN001
+    """owned_run(y0, y1) of a range of at most one stripe's height is exactly its rows
+    that owns_row owns, row by row, and owns_row is stripe y >> STRIPE_SHIFT modulo T."""
     threads = 1 << log_t
     t = data.draw(st.integers(0, threads - 1))
     own = (threads - 1, t)
-    rows = range(y0, y0 + span + 1)
-    assert owns_rows(y0, y0 + span, own) == any(owns_row(y, own) for y in rows)
+    owned = [y for y in range(y0, y0 + span + 1) if owns_row(y, own)]
+    r0, r1 = owned_run(y0, y0 + span, own)
+    assert list(range(r0, r1 + 1)) == owned
     assert owns_row(y0, own) == ((y0 >> STRIPE_SHIFT) % threads == t)
 
 
@@ -85,8 +87,10 @@ def test_owns_rows_says_whether_a_stripe_row_lies_in_the_range(y0: int, span: in
                                                        (0, OUT_NAN, 0)]))
 def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
         ys: list[int], log_t: int, codes: tuple[int, int, int]) -> None:
-    """owner_bits: bit t iff some row of pixel centres between the snapped vertices lies
-    in thread t's stripes; none for a rejected triangle, all for a clipped one."""
+    """owner_bits: bit t iff thread t owns one of the stripes from the first row of pixel
+    centres between the snapped vertices to the last (a triangle between two centre rows
+    keeps its stripe's bit: the raster then finds no row); none for a rejected triangle,
+    all for a clipped one."""
     threads = 1 << log_t
     win = np.zeros((NWIN, 3), np.float32)
     win[1] = np.array(ys, np.float64) / 256 + 0.5  # window y that snaps to ys (exact)
@@ -100,5 +104,7 @@ def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
         assert owners[0] == every
     else:
         y0, y1 = -(-min(ys) // 256), max(ys) // 256  # ceil, floor
-        expect = sum(1 << t for t in range(threads) if owns_rows(y0, y1, (threads - 1, t)))
+        # The stripes from the first centre row's to the last's (none when they cross).
+        stripes = range(y0 >> STRIPE_SHIFT, (y1 >> STRIPE_SHIFT) + 1)
+        expect = sum(1 << t for t in range(threads) if any(k % threads == t for k in stripes))
         assert owners[0] == expect
