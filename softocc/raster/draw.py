@@ -171,22 +171,24 @@ def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp:
                     weights: np.ndarray, w_on: bool, view: tuple, rect: tuple, base: int,
                     poly: np.ndarray, tmp: np.ndarray, isetup: np.ndarray,
                     fsetup: np.ndarray, spans: np.ndarray, stage: np.ndarray, own: tuple,
-                    owners: np.ndarray) -> tuple:
+                    order: np.ndarray) -> tuple:
     """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
     stage (``codes``, ``win``; ``pcol`` the vertex colors; ``pos``, ``mvp``, ``has_mvp``
     as in draw_mesh, for the clipper): draw_mesh's result on the rows ``own`` names (see
-    owns_row; ``owners`` as in setup_primitives).
+    owns_row), of every triangle when ``own`` is (0, 0), else of those ``order`` lists
+    (int32 indices, in order: see thread_list).
     Set-up triangles are rasterized in chunks, in order, as GL draws them.  Vertices made
     by clipping go to columns ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``,
     ``isetup``, ``fsetup``, ``spans``, ``stage`` are scratch (see workspace)."""
-    chunk = min(tris.shape[0] + MAX_POLY, CHUNK)
+    n = order.shape[0] if own[0] != 0 else tris.shape[0]
+    chunk = min(n + MAX_POLY, CHUNK)
     count = 0
     wsum = 0.0
-    t = 0
-    while t < tris.shape[0]:
-        nset, t = setup_primitives(tris, t, tris.shape[0], pos, mvp, has_mvp, codes, win,
-                                   pcol, vcol, interp, st, view, rect, base, poly, tmp,
-                                   isetup, fsetup, stage, chunk, own, owners, depth.shape[1])
+    i = 0
+    while i < n:
+        nset, i = setup_primitives(tris, i, n, pos, mvp, has_mvp, codes, win, pcol, vcol,
+                                   interp, st, view, rect, base, poly, tmp, isetup, fsetup,
+                                   stage, chunk, own, order, depth.shape[1])
         if nset:
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
                                 rgba, record, rec_on, weights, w_on, spans, own)
@@ -196,18 +198,18 @@ def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp:
 
 
 @nb.njit(**NO_ALLOC)
-def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
+def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
                      mvp: np.ndarray, has_mvp: bool, codes: np.ndarray, win: np.ndarray,
                      pcol: np.ndarray, vcol: np.ndarray, interp: bool, st: np.ndarray,
                      view: tuple, rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
                      isetup: np.ndarray, fsetup: np.ndarray, stage: np.ndarray, cap: int,
-                     own: tuple, owners: np.ndarray, fbw: int) -> tuple:
-    """Primitive assembly, clipping and setup of triangles t0.. of ``tris`` into records
-    0.. of ``isetup`` / ``fsetup`` (see fragment.FIELD), in order, until triangle t1 or
-    until fewer than the MAX_POLY records a step may need are left of ``cap``; returns
-    (records set up, the next triangle).  Under stripes ``own`` = (T - 1, t) other than
-    (0, 0), only the triangles whose ``owners`` bits (see owner_bits) hold bit t; ``fbw``
-    the framebuffer's width.  Arguments as in draw_primitives."""
+                     own: tuple, order: np.ndarray, fbw: int) -> tuple:
+    """Primitive assembly, clipping and setup of items i0.. into records 0.. of
+    ``isetup`` / ``fsetup`` (see fragment.FIELD), in order, until item i1 or until fewer
+    than the MAX_POLY records a step may need are left of ``cap``; returns (records set
+    up, the next item).  Item i is triangle i of ``tris``, or triangle ``order[i]`` under
+    stripes ``own`` = (T - 1, t) other than (0, 0); ``fbw`` the framebuffer's width.
+    Arguments as in draw_primitives."""
     hw, hh, cx, cy = view
     cull = st[S_CULL]
     ccw_front = st[S_FRONT_FACE] == 0
@@ -216,13 +218,13 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
     # runs when the stage is full, before a clipped triangle and at the end, so that the
     # records keep GL's order.  Color planes are set up one triangle at a time.
     m = 0
-    end = np.uint64(t1)
-    t = np.uint64(t0)
+    end = np.uint64(i1)
+    item = np.uint64(i0)
     while True:
-        t, a, b, c, out = next_drawn(tris, codes, t, end, own, owners)
-        if t >= end:
+        item, a, b, c, out = next_drawn(tris, codes, item, end, own, order)
+        if item >= end:
             break
-        t += np.uint64(1)  # the next triangle to look at (the body may continue)
+        item += np.uint64(1)  # the next item to look at (the body may continue)
         if out == 0:
             if cull != 0 and culled(window_record(win, a), window_record(win, b),
                                     window_record(win, c), cull, ccw_front):
@@ -269,24 +271,24 @@ def setup_primitives(tris: np.ndarray, t0: int, t1: int, pos: np.ndarray,
                                  ccw_front, rect, fbw)
         if nset + m > cap - MAX_POLY:
             return (flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw),
-                    np.int64(t))
-    return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw), t1
+                    np.int64(item))
+    return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw), i1
 
 
 @nb.njit(**NO_ALLOC, inline="always")
-def next_drawn(tris: np.ndarray, codes: np.ndarray, t: np.uint64, end: np.uint64, own: tuple,
-               owners: np.ndarray) -> tuple:
-    """The first triangle from ``t`` on (before ``end``) that this thread draws (see
-    setup_primitives) and the clip volume does not reject whole, with its vertices and
-    the OR of their outcodes (see assemble); ``end`` when there is none.  Its own tight
-    loop: a small query's draws reject almost every triangle, and inside the setup loop
-    the rejection had its counters spilled to the stack."""
-    while t < end:
-        if own[0] == 0 or (owners[t] >> own[1]) & 1 != 0:
-            a, b, c, out, rejected = assemble(tris, codes, t)
-            if not rejected:
-                return t, a, b, c, np.int64(out)
-        t += np.uint64(1)
+def next_drawn(tris: np.ndarray, codes: np.ndarray, i: np.uint64, end: np.uint64, own: tuple,
+               order: np.ndarray) -> tuple:
+    """The first item from ``i`` on (before ``end``; see setup_primitives) whose triangle
+    the clip volume does not reject whole, with its vertices and the OR of their
+    outcodes (see assemble); ``end`` when there is none.  Its own tight loop: a small
+    query's draws reject almost every triangle, and inside the setup loop the rejection
+    had its counters spilled to the stack."""
+    while i < end:
+        t = np.uint64(order[i]) if own[0] != 0 else i
+        a, b, c, out, rejected = assemble(tris, codes, t)
+        if not rejected:
+            return i, a, b, c, np.int64(out)
+        i += np.uint64(1)
     return end, np.uint64(0), np.uint64(0), np.uint64(0), np.int64(0)
 
 
@@ -414,9 +416,9 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     The caller keeps ``fb``'s workspace big enough for ``pos``.
 
     Which threads draw a triangle is found first, in parallel (owner_bits, one int32 per
-    triangle); then each thread sets up the triangles it draws itself: handing set-up
-    triangles from thread to thread (llvmpipe's bins) measured 2x slower here, the cache
-    lines moving between the cores costing more than the setup they save."""
+    triangle); then each thread lists its own (thread_list) and sets them up itself:
+    handing set-up triangles from thread to thread (llvmpipe's bins) measured 2x slower
+    here, the cache lines moving between the cores costing more than the setup saved."""
     depth, stencil, color, vcol, rgba, record, weights = bound_arrays(fb)
     has_mvp = fb[FB_HAS_MVP] != 0
     interp = fb[FB_INTERP] != 0
@@ -440,12 +442,14 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     for t in nb.prange(nt):
         owner_bits(tris, codes, win, t * m // nt, (t + 1) * m // nt, nt, owners)
     counts = np.zeros(nt, dtype=np.int64)
+    lists = np.empty((nt, m), dtype=np.int32)
     for t in nb.prange(nt):
         ps = primitive_scratch(fbh)
+        mine = lists[t, :thread_list(owners, t, lists[t])]
         counts[t] = draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp,
                                     rgba, st, depth, stencil, color, record, rec_on, weights,
                                     False, view, rect, n + t * MAX_POLY, ps[0], ps[1], ps[2],
-                                    ps[3], ps[4], ps[5], (nt - 1, np.int64(t)), owners)[0]
+                                    ps[3], ps[4], ps[5], (nt - 1, np.int64(t)), mine)[0]
     return counts.sum()
 
 
@@ -469,6 +473,20 @@ def owner_bits(tris: np.ndarray, codes: np.ndarray, win: np.ndarray, t0: int, t1
         r = k0 & (nt - 1)
         bits = ((run << r) | (run >> (nt - r))) & every
         owners[t] = 0 if rejected else (every if out != 0 else bits)
+
+
+@nb.njit(**NO_ALLOC)
+def thread_list(owners: np.ndarray, k: int, out: np.ndarray) -> int:
+    """List in ``out`` the triangles whose ``owners`` bits (see owner_bits) hold bit
+    ``k``, as int32 indices in order; returns how many.  Branch-free: every index is
+    written, and the length grows where the triangle is thread k's: skipping the other
+    threads' triangles in the draw mispredicted half the time on triangles in random
+    places (4 % of a scatter of small triangles, for a mesh's 2 %)."""
+    n = np.int64(0)
+    for t in range(np.uint64(owners.shape[0])):
+        out[n] = np.int32(t)
+        n += (owners[t] >> k) & 1
+    return n
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -545,3 +563,4 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
                 for k in range(4):
                     if (cmask >> k) & 1:
                         color[y, x, k] = rgba[k]
+

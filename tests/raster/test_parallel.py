@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 import softocc
 from softocc.pipeline import soft
 from softocc.pipeline.mesh import PARALLEL_TRIS
-from softocc.raster.draw import owner_bits
+from softocc.raster.draw import owner_bits, thread_list
 from softocc.raster.setup import NWIN, STRIPE_SHIFT, owned_run, owns_row
 from softocc.raster.transform import OUT_NAN
 
@@ -108,3 +108,16 @@ def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
         stripes = range(y0 >> STRIPE_SHIFT, (y1 >> STRIPE_SHIFT) + 1)
         expect = sum(1 << t for t in range(threads) if any(k % threads == t for k in stripes))
         assert owners[0] == expect
+
+
+@settings(max_examples=100, deadline=None)
+@given(bits=st.lists(st.integers(0, 15), max_size=300), k=st.integers(0, 3))
+def test_thread_list_lists_the_triangles_of_a_thread_in_order(bits: list[int],
+                                                              k: int) -> None:
+    """thread_list: exactly the triangles whose owner bits hold bit k, in order, and
+    nothing written past the slots it may use."""
+    owners = np.array(bits, np.int32)
+    out = np.full(len(bits) + 1, -1, np.int32)
+    n = thread_list(owners, k, out)
+    assert out[:n].tolist() == [t for t, b in enumerate(bits) if b >> k & 1]
+    assert out[-1] == -1
