@@ -464,8 +464,10 @@ def masked_sum(wrow: np.ndarray, bits: np.int64, x: int) -> float:
 
 # A parallel draw (draw.draw_parallel) gives thread t (of T, a power of two) the stripes
 # of 2**STRIPE_SHIFT rows whose index is t modulo T: each pixel is drawn by one thread,
-# triangles in order.
-STRIPE_SHIFT = 6
+# triangles in order.  128 rows: against 64, half as many small triangles straddle two
+# stripes and are set up twice (mesh and scatter 1.5-3 % faster at two threads); a
+# stripe is at least BLOCK_ROWS high (see owned_run).
+STRIPE_SHIFT = 7
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
