@@ -299,7 +299,8 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
 # Triangles inside the clip volume are set up SETUP_BATCH at a time: the assembly loop
 # copies their window records to a stage, field by field, and one branch-free loop over
 # the stage sets them all up, which LLVM vectorises (several triangles per instruction).
-SETUP_BATCH = 32
+# 64 (against 32: scatter 3 % faster at two threads, mesh 1 %; 16 slower).
+SETUP_BATCH = 64
 # A staged triangle: (x, y, z) of each vertex (see ``to_window``).
 NSTAGE = 9
 

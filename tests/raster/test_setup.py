@@ -106,7 +106,8 @@ def window_records(rng: np.random.Generator, m: int, span: float) -> np.ndarray:
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, SETUP_BATCH), k=st.integers(0, 200),
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, SETUP_BATCH),
+       k=st.integers(0, CHUNK - SETUP_BATCH),
        cull=st.integers(0, 3), ccw_front=st.booleans(),
        span=st.sampled_from([16.0, 300.0, 60000.0]), fbw=st.sampled_from([5, 8, 41, 4096]))
 def test_setup_batch_stores_the_records_of_setup_triangle(seed: int, m: int, k: int,
