@@ -95,7 +95,8 @@ PARALLEL_TRIS = 4096
 
 class Mesh:
     """A triangle mesh on a context: ``positions`` (N, 4) float32 (w = 1 when given as
-    (N, 3)) and ``triangles`` (M, 3) int32 indices into them.  Immutable once made."""
+    (N, 3); a read-only view of the components, which the kernels read row by row) and
+    ``triangles`` (M, 3) int32 indices into them.  Immutable once made."""
 
     _owner = None  # the context that made it (set by ctx.mesh)
 
