@@ -130,9 +130,9 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
               record: np.ndarray, rec_on: bool, weights: np.ndarray, w_on: bool,
               ws: tuple) -> tuple:
     """Draw triangles ``tris`` (M, 3) int32 of vertices ``pos`` (4, N) float32 (the
-    components row by row: a mesh's ``_soa``) under the
-    packed state ``st``; returns (the number of fragments that passed every test, the
-    float64 sum of their ``weights`` (H, W) float32 pixel values when ``w_on``, else 0).
+    components row by row: a mesh's ``_soa``) under the packed state ``st``; returns (the
+    number of fragments that passed every test, the float64 sum of their ``weights``
+    (H, W) float32 pixel values when ``w_on``, else 0).
 
     ``mvp`` (4, 4) float32 maps positions to clip space when ``has_mvp``; ``vcol`` (N, 4)
     float32 are per-vertex colors when ``interp``, else ``rgba`` (4,) uint8 is the color.
