@@ -481,7 +481,7 @@ def thread_list(owners: np.ndarray, k: int, out: np.ndarray) -> int:
     ``k``, as int32 indices in order; returns how many.  Branch-free: every index is
     written, and the length grows where the triangle is thread k's: skipping the other
     threads' triangles in the draw mispredicted half the time on triangles in random
-    places (4 % of a scatter of small triangles, for a mesh's 2 %)."""
+    places (the lists made a scatter of small triangles 5 % faster, a mesh 3 % slower)."""
     n = np.int64(0)
     for t in range(np.uint64(owners.shape[0])):
         out[n] = np.int32(t)

@@ -108,9 +108,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
     a contiguous block of jobs.  The split changes nothing but speed.  Mesh i's vertices
     are ``meshes[i]``'s span v0..v1 of ``pos``, its components row by row (4, v1 - v0)
-    in pos[4 v0:4 v1] (see Mesh._soa).  ``wimgs`` (K, H, W)
-    float32 are the weight images of weighted queries (read-only, shared: copying per-job
-    images per worker would cost more than the reference counting it avoids).
+    in pos[4 v0:4 v1] (see Mesh._soa).  ``wimgs`` (K, H, W) float32 are the weight
+    images of weighted queries (read-only, shared: copying per-job images per worker
+    would cost more than the reference counting it avoids).
 
     A job's color buffer is never read (there is no blending) and is discarded, so it is
     not copied; depth and stencil are copied only when the command list may read them

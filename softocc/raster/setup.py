@@ -622,27 +622,21 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 # A narrow triangle: one block of LANES pixels per row of its box, covered
                 # where every edge function is >= 1 (the span's own test, without its
                 # walk; a row outside a horizontal edge covers nothing).  Its edge values
-                # at (xs, y0) came from the setup; a band starts dy rows lower.
-                dy = (ty0 - isetup[I_Y0 * FIELD + k]) * 256
+                # at (xs, y0) came from the setup; the rows drawn are the band's that the
+                # thread owns (one run), dy rows lower.
+                r0, r1 = owned_run(ty0, ty1, own)
+                dy = (r0 - isetup[I_Y0 * FIELD + k]) * 256
                 e0 = isetup[I_BLOCK * FIELD + k] + B0 * dy
                 e1 = isetup[(I_BLOCK + 1) * FIELD + k] + B1 * dy
                 e2 = isetup[(I_BLOCK + 2) * FIELD + k] + B2 * dy
                 lanes = (x0 - xs, x1 - xs)
                 if not weighted_fast:  # compile-time constant
-                    r0, r1 = owned_run(ty0, ty1, own)
-                    dr = (r0 - ty0) * 256
                     count += depth_rows(depth, xs, lanes, (r0, r1), plane, dfunc,
-                                        depth_write, (e0 + B0 * dr, A0 * 256, B0 * 256,
-                                                      e1 + B1 * dr, A1 * 256, B1 * 256,
-                                                      e2 + B2 * dr, A2 * 256, B2 * 256))
+                                        depth_write, (e0, A0 * 256, B0 * 256, e1, A1 * 256,
+                                                      B1 * 256, e2, A2 * 256, B2 * 256))
                     continue
                 # A weighted query sums each row's passing weights in x order.
-                for y in range(ty0, ty1 + 1):
-                    if not owns_row(y, own):
-                        e0 += B0 * 256
-                        e1 += B1 * 256
-                        e2 += B2 * 256
-                        continue
+                for y in range(r0, r1 + 1):
                     c, bits = depth_block(depth, y * fbw + xs, xs, lanes, y, plane, dfunc,
                                           depth_write,
                                           (e0, A0 * 256, e1, A1 * 256, e2, A2 * 256))
