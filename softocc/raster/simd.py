@@ -277,9 +277,10 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
     rows rows[0] .. rows[1]: lanes lanes[0] .. lanes[1] (relative to x) that are inside
     every edge, ``edges`` = (r0, a0, b0, r1, a1, b1, r2, a2, b2): value r_k + i a_k at lane
     i of the first row, + b_k per row (int32).  ``plane``, ``dfunc``, ``depth_write`` as in
-    depth_block.  Returns the number of fragments that passed.  The plane's x part, the
-    lane mask and the edge values are vectors carried from row to row; one loop with the
-    depth stores and one without (the flag tested once, not per row)."""
+    depth_block.  Returns the number of fragments that passed.  The plane's x part and
+    the edge values (the lane range folded into the first edge's) are vectors carried
+    from row to row; one loop with the depth stores and one without (the flag tested
+    once, not per row)."""
     if not _is_depth(depth):
         return None
     sig = types.int64(depth, x, lanes, rows, plane, dfunc, depth_write, edges)
@@ -294,13 +295,20 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
         lanes = _lane_range(builder, builder.extract_value(lanes_v, 0),
                             builder.extract_value(lanes_v, 1))
         first = _edge_lanes(builder, edges_v, 3)
+        # The lanes outside lanes[0]..lanes[1] get -2**30 on the first edge: its values
+        # stay below 2**28 in magnitude on the block (see setup.BLOCK_COLS), so those
+        # lanes stay outside on every row, and the loop tests the edges alone (a mask
+        # of its own made LLVM pack the lane masks to 16 bits and back: 9 instructions
+        # a row where 3 do, and a scatter of small triangles 8 % slower).
+        first[0] = builder.add(first[0], builder.select(
+            lanes, ir.Constant(_VI, [0] * LANES), ir.Constant(_VI, [-(1 << 30)] * LANES)))
         steps = [_splat(builder, builder.trunc(builder.extract_value(edges_v, 3 * k + 2), _I32))
                  for k in range(3)]
         results = []
         with builder.if_else(row.write) as (writes, reads):
             for branch, write in ((writes, True), (reads, False)):
                 with branch:
-                    results.append((_rows_loop(builder, row, x_v, y0, y1, width, inner, lanes,
+                    results.append((_rows_loop(builder, row, x_v, y0, y1, width, inner,
                                                first, steps, write), builder.block))
         return _phi(builder, _I64, results)
 
@@ -308,7 +316,7 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
 
 
 def _rows_loop(builder: ir.IRBuilder, row: _Row, x: ir.Value, y0: ir.Value, y1: ir.Value,
-               width: ir.Value, inner: ir.Value, lanes: ir.Value, first: list,
+               width: ir.Value, inner: ir.Value, first: list,
                steps: list, write: bool) -> ir.Value:
     """depth_rows' loop over rows y0..y1, storing the passing depths when ``write``;
     returns the count (int64)."""
@@ -332,7 +340,7 @@ def _rows_loop(builder: ir.IRBuilder, row: _Row, x: ir.Value, y0: ir.Value, y1: 
     builder.cbranch(builder.icmp_signed("<=", y, y1), body, out)
 
     builder.position_at_end(body)
-    mask = builder.and_(lanes, _inside(builder, es))
+    mask = _inside(builder, es)
     passed = _block(builder, row, builder.add(builder.mul(y, width), x), inner, yf, mask,
                     write)
     acc.add_incoming(builder.sub(acc, builder.sext(passed, _VI)), builder.block)
