@@ -99,3 +99,24 @@ def test_triangles_outside_the_block_limits_take_the_spans_and_agree() -> None:
         general = _run(w, hh, pos, tris, "<", True, box, None, True)
         assert fast == general
         assert fast[0] >= min(hh, BLOCK_ROWS)  # it drew, on every row
+
+
+def test_a_scissor_box_cuts_a_block_triangle_on_both_sides() -> None:
+    """A triangle 7 pixels wide takes the block path; scissor boxes cut it on the left,
+    on the right and on both sides: its lanes outside the box count nothing, as in the
+    general loop (the box's columns, counted in the unscissored depth)."""
+    w, h = 64, 16
+    px = 2.0 / w
+    pos = np.array([[-1.0 + 10.5 * px, -0.9, 0.3], [-1.0 + 17.5 * px, -0.9, 0.3],
+                    [-1.0 + 10.5 * px, 0.6, 0.3]], np.float32)
+    tris = np.array([[0, 1, 2]], np.int32)
+    full = _run(w, h, pos, tris, "<", True, None, None, False)
+    covered = np.frombuffer(full[2], np.float32).reshape(h, w) < 1.0
+    for box in ((12, 0, 3, h), (0, 0, 13, h), (14, 0, 50, h), (11, 2, 5, 9)):
+        assert block_start(pos, w, h, box) >= 0
+        fast = _run(w, h, pos, tris, "<", True, box, None, False)
+        general = _run(w, h, pos, tris, "<", True, box, None, True)
+        assert fast == general
+        x0, y0, bw, bh = box
+        # two draws in the query: the second fails "<" everywhere
+        assert fast[0] == covered[y0:y0 + bh, x0:x0 + bw].sum() > 0
