@@ -35,7 +35,6 @@ from .setup import (
     raster_chunk,
     setup_batch,
     setup_triangle,
-    snap_f,
     stage_triangle,
     store_record,
     to_window,
@@ -457,18 +456,21 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
 def owner_bits(tris: np.ndarray, codes: np.ndarray, win: np.ndarray, t0: int, t1: int,
                nt: int, owners: np.ndarray) -> None:
     """``owners[t]`` for triangles t0..t1-1: bit k set when the triangle may cover a row
-    of thread k's stripes (of ``nt``, see STRIPE_SHIFT), from the rows of pixel centres
-    between its snapped vertices (exact integers: / 256 is exact); 0 for a triangle
-    outside the clip volume, every bit for one the clipper cuts."""
+    of thread k's stripes (of ``nt``, see STRIPE_SHIFT), from rows floor(y - 1) ..
+    floor(y) of its lowest and highest window y: every row whose pixel centre it may
+    cover (a snapped y differs by 1/512 pixel at most), and a few more; 0 for a
+    triangle outside the clip volume, every bit for one the clipper cuts."""
     every = (1 << nt) - 1
-    s = np.float32(1 / 256)
+    # / 2**STRIPE_SHIFT is exact; a rounding of y - 1 is far below the half-row margin.
+    s = np.float32(1 / (1 << STRIPE_SHIFT))
+    one = np.float32(1.0)
     for t in range(np.uint64(t0), np.uint64(t1)):
         a, b, c, out, rejected = assemble(tris, codes, t)
-        ya, yb, yc = snap_f(win[1, a]), snap_f(win[1, b]), snap_f(win[1, c])
-        # Branch-free: the stripes k0..k1 (at most nt of them, none when k1 < k0) as a run
-        # of bits rotated to thread k0 mod nt (a branch per triangle mispredicted often).
-        k0 = np.int64(np.ceil(min(ya, yb, yc) * s)) >> STRIPE_SHIFT
-        k1 = np.int64(np.floor(max(ya, yb, yc) * s)) >> STRIPE_SHIFT
+        ya, yb, yc = win[1, a], win[1, b], win[1, c]
+        # Branch-free: the stripes k0..k1 (at most nt of them) as a run of bits rotated
+        # to thread k0 mod nt (a branch per triangle mispredicted often).
+        k0 = np.int64(np.floor((min(ya, yb, yc) - one) * s))
+        k1 = np.int64(np.floor(max(ya, yb, yc) * s))
         run = (np.int64(1) << min(max(k1 - k0 + 1, 0), nt)) - 1
         r = k0 & (nt - 1)
         bits = ((run << r) | (run >> (nt - r))) & every

@@ -310,10 +310,12 @@ def stage_triangle(stage: np.ndarray, i: int, win: np.ndarray, a: np.uint64, b: 
                    c: np.uint64) -> None:
     """Copy the window x, y, z of vertices a, b, c (columns of ``win``) to slot ``i`` of
     ``stage`` (NSTAGE * SETUP_BATCH float32: field f of slot i at f * SETUP_BATCH + i)."""
+    # Unsigned indices: a signed slot made each store test for negative-index wrap-around.
+    slot = np.uint64(i)
     for r in range(3):
         v = (a, b, c)[r]
         for f in range(3):
-            stage[(3 * r + f) * SETUP_BATCH + i] = win[f, v]
+            stage[np.uint64((3 * r + f) * SETUP_BATCH) + slot] = win[f, v]
 
 
 @nb.njit(**NO_ALLOC, inline="always")

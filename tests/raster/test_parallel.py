@@ -4,6 +4,9 @@ the serial draw at any number of stripe owners."""
 
 from __future__ import annotations
 
+import math
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -87,10 +90,11 @@ def test_owned_run_is_the_owned_rows_of_a_short_range(y0: int, span: int, log_t:
                                                        (0, OUT_NAN, 0)]))
 def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
         ys: list[int], log_t: int, codes: tuple[int, int, int]) -> None:
-    """owner_bits: bit t iff thread t owns one of the stripes from the first row of pixel
-    centres between the snapped vertices to the last (a triangle between two centre rows
-    keeps its stripe's bit: the raster then finds no row); none for a rejected triangle,
-    all for a clipped one."""
+    """owner_bits: bit t iff thread t owns one of the stripes of rows floor(y - 1) ..
+    floor(y) of the lowest and highest vertex, which hold every row of pixel centres
+    between the snapped vertices (a triangle between two centre rows keeps its stripe's
+    bit: the raster then finds no row); none for a rejected triangle, all for a clipped
+    one."""
     threads = 1 << log_t
     win = np.zeros((NWIN, 3), np.float32)
     win[1] = np.array(ys, np.float64) / 256 + 0.5  # window y that snaps to ys (exact)
@@ -98,16 +102,23 @@ def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
     owner_bits(np.array([[0, 1, 2]], np.int32), np.array(codes, np.int8), win, 0, 1, threads,
                owners)
     every = (1 << threads) - 1
+
+    def bits(first: int, last: int) -> int:
+        """The threads owning a stripe of rows first..last."""
+        stripes = range(first >> STRIPE_SHIFT, (last >> STRIPE_SHIFT) + 1)
+        return sum(1 << t for t in range(threads) if any(k % threads == t for k in stripes))
+
     if codes[0] & codes[1] & codes[2] or OUT_NAN in codes:
         assert owners[0] == 0
     elif any(codes):
         assert owners[0] == every
     else:
-        y0, y1 = -(-min(ys) // 256), max(ys) // 256  # ceil, floor
-        # The stripes from the first centre row's to the last's (none when they cross).
-        stripes = range(y0 >> STRIPE_SHIFT, (y1 >> STRIPE_SHIFT) + 1)
-        expect = sum(1 << t for t in range(threads) if any(k % threads == t for k in stripes))
-        assert owners[0] == expect
+        y = [Fraction(v, 256) + Fraction(1, 2) for v in ys]
+        assert owners[0] == bits(math.floor(min(y) - 1), math.floor(max(y)))
+        # every thread owning a row of covered centres is named (none when they cross)
+        first, last = -(-min(ys) // 256), max(ys) // 256  # ceil, floor
+        if first <= last:
+            assert bits(first, last) & ~int(owners[0]) == 0
 
 
 @settings(max_examples=100, deadline=None)
