@@ -319,7 +319,8 @@ def _rows_loop(builder: ir.IRBuilder, row: _Row, x: ir.Value, y0: ir.Value, y1: 
                width: ir.Value, inner: ir.Value, first: list,
                steps: list, write: bool) -> ir.Value:
     """depth_rows' loop over rows y0..y1, storing the passing depths when ``write``;
-    returns the count (int64)."""
+    returns the count (int64), summed row by row as a popcount of the pass mask: a
+    few rows a triangle, so the vector sum's reduction at the end cost more."""
     one = ir.Constant(_VF, [1.0] * LANES)
     entry = builder.block
     loop = builder.append_basic_block("rows.loop")
@@ -330,11 +331,11 @@ def _rows_loop(builder: ir.IRBuilder, row: _Row, x: ir.Value, y0: ir.Value, y1: 
     builder.position_at_end(loop)
     y = builder.phi(_I64)
     yf = builder.phi(_VF)
-    acc = builder.phi(_VI)
+    acc = builder.phi(_I64)
     es = [builder.phi(_VI) for _ in range(3)]
     y.add_incoming(y0, entry)
     yf.add_incoming(row.y, entry)
-    acc.add_incoming(ir.Constant(_VI, [0] * LANES), entry)
+    acc.add_incoming(ir.Constant(_I64, 0), entry)
     for e, e0 in zip(es, first, strict=True):
         e.add_incoming(e0, entry)
     builder.cbranch(builder.icmp_signed("<=", y, y1), body, out)
@@ -343,7 +344,7 @@ def _rows_loop(builder: ir.IRBuilder, row: _Row, x: ir.Value, y0: ir.Value, y1: 
     mask = _inside(builder, es)
     passed = _block(builder, row, builder.add(builder.mul(y, width), x), inner, yf, mask,
                     write)
-    acc.add_incoming(builder.sub(acc, builder.sext(passed, _VI)), builder.block)
+    acc.add_incoming(builder.add(acc, _count(builder, passed)[0]), builder.block)
     y.add_incoming(builder.add(y, ir.Constant(_I64, 1)), builder.block)
     yf.add_incoming(builder.fadd(yf, one), builder.block)  # exact: row indices < 2**24
     for e, b in zip(es, steps, strict=True):
@@ -351,4 +352,4 @@ def _rows_loop(builder: ir.IRBuilder, row: _Row, x: ir.Value, y0: ir.Value, y1: 
     builder.branch(loop)
 
     builder.position_at_end(out)
-    return _reduce(builder, acc)
+    return acc
