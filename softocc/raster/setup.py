@@ -595,7 +595,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     bh = max(1, BAND_BYTES // (4 * fbw))
     # Banded only when the triangles are taller than a band on average, and when the
     # bands times the triangles (each pair a test) do not outnumber the rows: short
-    # triangles spread over a wide framebuffer's rows ran 17x slower banded.
+    # triangles spread over a wide framebuffer's rows ran 9x slower banded.
     if w_on or rows <= n * bh or ((yhi - ylo) // bh + 1) * n > rows:
         bh = yhi - ylo + 1
     # A triangle's spans on the rows of a band (first, last pixel), filled by the edge walk, then

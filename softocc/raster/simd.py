@@ -276,11 +276,12 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
     """A narrow triangle's block, pixels x .. x+LANES-1 (x + LANES <= the row width), on
     rows rows[0] .. rows[1]: lanes lanes[0] .. lanes[1] (relative to x) that are inside
     every edge, ``edges`` = (r0, a0, b0, r1, a1, b1, r2, a2, b2): value r_k + i a_k at lane
-    i of the first row, + b_k per row (int32).  ``plane``, ``dfunc``, ``depth_write`` as in
-    depth_block.  Returns the number of fragments that passed.  The plane's x part and
-    the edge values (the lane range folded into the first edge's) are vectors carried
-    from row to row; one loop with the depth stores and one without (the flag tested
-    once, not per row)."""
+    i of the first row, + b_k per row (int32), below 2**28 in magnitude on every lane and
+    row (as the setup makes them for the block path).  ``plane``, ``dfunc``,
+    ``depth_write`` as in depth_block.  Returns the number of fragments that passed.  The
+    plane's x part and the edge values (the lane range folded into the first edge's) are
+    vectors carried from row to row; one loop with the depth stores and one without (the
+    flag tested once, not per row)."""
     if not _is_depth(depth):
         return None
     sig = types.int64(depth, x, lanes, rows, plane, dfunc, depth_write, edges)
