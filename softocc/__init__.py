@@ -7,6 +7,8 @@ fragment; ``backend="moderngl"`` runs the same API on real GL.
 
 from __future__ import annotations
 
+# First: every kernel decorated after this caches in the per-user directory, not here.
+from . import kernel_cache  # noqa: F401
 from .errors import GLError
 from .pipeline.context import QUERY_TARGETS, BaseContext, Query, QueryLog
 from .pipeline.mesh import Mesh

@@ -56,7 +56,31 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="draw an occluder, print a query count, write a PNG")
     d.add_argument("-o", "--output", default="demo.png", help="PNG to write")
     d.add_argument("--size", type=int, default=256, help="framebuffer side in pixels")
+    c = sub.add_parser("cache", help="show where the compiled kernels are cached")
+    c.add_argument("--clear", action="store_true",
+                   help="delete every cached kernel version (they compile again on next use)")
     return ap
+
+
+def _cache(args: argparse.Namespace) -> None:
+    from . import kernel_cache as kc
+
+    versions = sorted(d for d in kc.INFO.root.glob("kernels-*") if (d / kc.STAMP).is_file())
+    size = sum(f.stat().st_size for d in versions for f in d.rglob("*") if f.is_file())
+    print(f"kernel cache: {kc.INFO.root} ({len(versions)} versions, {size / 2**20:.1f} MiB); "
+          f"this version: {kc.INFO.directory.name}")
+    if args.clear:
+        gone = kc.purge(kc.INFO.root, keep=0)
+        print(f"deleted {len(gone)} versions")
+
+
+def _first_run_note() -> None:
+    """Say so when this version's kernels are not cached yet: the first call compiles."""
+    from . import kernel_cache as kc
+
+    if kc.INFO.entries == 0:
+        print(f"softocc: first run of this version: compiling the kernels (about 1 minute on "
+              f"2 cores; cached in {kc.INFO.directory} for later runs)", file=sys.stderr)
 
 
 def _load(path: str, light_pattern: str | None):  # noqa: ANN202 - Scene
@@ -166,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
     try:
+        if args.cmd in ("demo", "render"):
+            _first_run_note()
         if args.cmd == "demo":
             from .demo import run_demo
 
@@ -177,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"to {r['png']}")
         elif args.cmd == "inspect":
             _inspect(args)
+        elif args.cmd == "cache":
+            _cache(args)
         else:
             _render(args)
     except (ValueError, OSError) as e:  # SceneError is a ValueError
