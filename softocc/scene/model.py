@@ -3,8 +3,10 @@
 Conventions, everywhere in ``softocc.scene``:
 
 - **Coordinates** are right-handed world coordinates in the scene's own length unit
-  ("world units": whatever the file uses; nothing is rescaled). Scenes are usually
-  authored z-up, but nothing depends on it except the defaults of ``Camera.up``.
+  ("world units": whatever the file uses; nothing is rescaled).  The world is z-up:
+  model files that are y-up (glTF by specification, OBJ and PLY by convention) are
+  rotated +y -> +z on loading, and the defaults (``Camera.up``, the default camera,
+  light and floor of model files) assume z up.
 - **Triangles** are wound counter-clockwise seen from the side their normal points to
   (the front side); vertex normals agree with that winding.
 - **Colors** are linear RGB floats in [0, 1], taken from files as stored (no sRGB
@@ -28,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 LIGHT_KINDS = ("area", "spot", "omni")
+UP_AXES = ("z", "y")  # model files' up axes; the world is z-up
 
 # A unit vector is accepted when its length is within this of 1 (float64 work, so the
 # tolerance only has to absorb normals written out in float32 by some file format).
@@ -213,6 +216,16 @@ def _bounds(positions: np.ndarray) -> np.ndarray:
     return _frozen(np.stack([positions.min(axis=0), positions.max(axis=0)]))
 
 
+def _v(a: np.ndarray) -> str:
+    """A short vector for reprs: components to 4 significant digits."""
+    return "[" + ", ".join(f"{x:.4g}" for x in np.asarray(a).reshape(-1)) + "]"
+
+
+def _names(items: Sequence[object], limit: int = 4) -> str:
+    names = [repr(x.name) for x in items[:limit]]  # type: ignore[attr-defined]
+    return "[" + ", ".join(names) + (", ..." if len(items) > limit else "") + "]"
+
+
 def _check_name(name: object, what: str) -> str:
     if not isinstance(name, str) or not name:
         raise SceneError(f"{what} name must be a non-empty string, got {name!r}")
@@ -255,7 +268,7 @@ def _check_color(value: object, what: str, hi: float = 1.0) -> np.ndarray:
 # The model.
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Material:
     """Surface appearance.
 
@@ -300,6 +313,12 @@ class Material:
         """Whether the material emits light (any emission channel > 0)."""
         return bool((self.emission > 0).any())
 
+    def __repr__(self) -> str:
+        tex = "" if self.texture is None else \
+            f", texture {self.texture.shape[1]}x{self.texture.shape[0]}"
+        emit = f", emission {_v(self.emission)}" if self.emissive else ""
+        return f"Material({self.name!r}, color {_v(self.color)}{tex}{emit})"
+
     def replace(self, **changes: object) -> Material:
         """A copy with some fields changed (validated again)."""
         fields = {k: getattr(self, k) for k in ("name", "color", "specular", "shininess",
@@ -308,7 +327,7 @@ class Material:
         return Material(**fields)  # type: ignore[arg-type]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Object:
     """A receiving / occluding triangle mesh.
 
@@ -370,8 +389,15 @@ class Object:
         """Total surface area in square world units."""
         return float(triangle_areas(self.positions, self.triangles).sum())
 
+    def __repr__(self) -> str:
+        return (f"Object({self.name!r}, {len(self.positions)} vertices, "
+                f"{len(self.triangles)} triangles, material {self.material.name!r}"
+                f"{', textured' if self.material.texture is not None else ''}"
+                f"{', two-sided' if self.two_sided else ''}, bounds "
+                f"{_v(self.bounds[0])}..{_v(self.bounds[1])})")
 
-@dataclass(frozen=True, eq=False)
+
+@dataclass(frozen=True, eq=False, repr=False)
 class Light:
     """An emitter: any triangle mesh.
 
@@ -464,8 +490,16 @@ class Light:
         """(2, 3) axis-aligned bounds: [min xyz, max xyz] in world units."""
         return _bounds(self.positions)
 
+    def __repr__(self) -> str:
+        kind = self.kind + (" two-sided" if self.two_sided else "")
+        cone = f" {self.angle:g} deg" if self.kind == "spot" else ""
+        normal = "" if self.normal is None else f", normal {_v(self.normal)}"
+        return (f"Light({self.name!r}, {kind}{cone}, {len(self.triangles)} triangles, area "
+                f"{self.area:.4g}, intensity {self.intensity:g}, color {_v(self.color)}, "
+                f"centre {_v(self.center)}{normal})")
 
-@dataclass(frozen=True, eq=False)
+
+@dataclass(frozen=True, eq=False, repr=False)
 class Camera:
     """A pinhole camera (GL conventions: looks down its -z, y up on screen).
 
@@ -509,6 +543,11 @@ class Camera:
                              f"1..65536, got {self.size!r}")
         set_(self, "size", (int(size[0]), int(size[1])))
 
+    def __repr__(self) -> str:
+        return (f"Camera(eye {_v(self.eye)}, target {_v(self.target)}, up {_v(self.up)}, "
+                f"fov_y {self.fov_y:g}, near {self.near:.4g}, far {self.far:.4g}, "
+                f"{self.size[0]}x{self.size[1]})")
+
     @property
     def aspect(self) -> float:
         """Width / height."""
@@ -538,20 +577,25 @@ class Camera:
         return m
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class Scene:
     """Objects, lights, and an optional camera.
 
     ``objects``: receivers and occluders; ``lights``: at least one (a light is not also
     an object); ``camera``: None runs the scene in "global" mode (every vertex),
     otherwise "perspective" mode (what the camera sees); ``source``: the file it was
-    loaded from, or None.  Names are unique across objects and lights.
+    loaded from, or None.  Names are unique across objects and lights.  ``up``: the up
+    axis of the source model's own coordinates, "z" or "y" (a y-up model was rotated
+    +y -> +z into the z-up world: ``softocc.scene.loaders.Y_UP``); ``notes``: what the
+    loader assumed or added (up axis, default light, camera or floor), one line each.
     """
 
     objects: tuple[Object, ...]
     lights: tuple[Light, ...]
     camera: Camera | None = None
     source: Path | None = None
+    up: str = "z"
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -577,6 +621,22 @@ class Scene:
         set_(self, "lights", lights)
         if self.source is not None:
             set_(self, "source", Path(self.source))
+        if self.up not in UP_AXES:
+            raise SceneError(f"scene up must be one of {UP_AXES}, got {self.up!r}")
+        notes = tuple(self.notes)
+        if not all(isinstance(n, str) for n in notes):
+            raise SceneError("scene notes must be strings")
+        set_(self, "notes", notes)
+
+    def __repr__(self) -> str:
+        b = self.bounds
+        cam = "no camera" if self.camera is None else \
+            f"camera {self.camera.size[0]}x{self.camera.size[1]}"
+        src = "" if self.source is None else f", source {str(self.source)!r}"
+        return (f"Scene({len(self.objects)} objects {_names(self.objects)}, "
+                f"{len(self.lights)} lights {_names(self.lights)}, {self.triangle_count} "
+                f"triangles, {self.vertex_count} vertices, {cam}, up {self.up}, bounds "
+                f"{_v(b[0])}..{_v(b[1])}{src})")
 
     @property
     def mode(self) -> str:

@@ -190,3 +190,43 @@ def test_arrays_are_read_only_and_copied():
     with pytest.raises(ValueError):
         o.normals[0, 0] = 1
     assert math.isclose(np.linalg.norm(o.normals[0]), 1.0)
+
+
+def test_reprs_are_short_and_typed():
+    terrain = build("terrain", size=[4, 4], subdivisions=200)  # 40,401 vertices
+    tex = np.zeros((8, 16, 3), np.uint8)
+    floor = Object("floor", terrain.positions, terrain.triangles, terrain.normals, terrain.uvs,
+                   Material("grass", color=(0.2, 0.5, 0.1), texture=tex))
+    lamp = Light("lamp", QUAD + [0, 0, 5], QUAD_TRIS[:, ::-1], intensity=10.0)
+    boxes = [Object(f"box{i}", build("box").positions, build("box").triangles)
+             for i in range(6)]
+    cam = Camera([0, -5, 1], [0, 0, 1], size=(320, 200))
+    s = Scene([floor, *boxes], [lamp], cam, "scenes/x.toml", notes=("a note",))
+    r = repr(s)
+    assert r.startswith("Scene(7 objects ['floor', 'box0', 'box1', 'box2', ...], 1 lights "
+                        "['lamp'], 80072 triangles, 40545 vertices, camera 320x200, up z, "
+                        "bounds [-2, -2, ")
+    assert r.endswith("source 'scenes/x.toml')") and len(r) < 250
+    assert repr(floor).startswith("Object('floor', 40401 vertices, 80000 triangles, material "
+                                  "'grass', textured, bounds [-2, -2, ")
+    assert repr(lamp) == ("Light('lamp', area, 2 triangles, area 2, intensity 10, color "
+                          "[1, 1, 1], centre [1, 0.5, 5], normal [0, 0, -1])")
+    assert repr(Light("s", QUAD, QUAD_TRIS, "spot", True, 40.0)).startswith(
+        "Light('s', spot two-sided 40 deg, ")
+    assert repr(cam) == ("Camera(eye [0, -5, 1], target [0, 0, 1], up [0, 0, 1], fov_y 45, "
+                         "near 0.05, far 100, 320x200)")
+    assert repr(floor.material) == "Material('grass', color [0.2, 0.5, 0.1], texture 16x8)"
+    assert repr(Material("glow", emission=(4, 2, 1))) == (
+        "Material('glow', color [0.8, 0.8, 0.8], emission [4, 2, 1])")
+    for x in (s, floor, lamp, cam, floor.material):
+        assert "array" not in repr(x) and "\n" not in repr(x)
+
+
+def test_scene_up_and_notes_are_checked():
+    o = Object("floor", QUAD, QUAD_TRIS)
+    light = Light("light", QUAD + [0, 0, 5], QUAD_TRIS[:, ::-1])
+    assert Scene([o], [light], up="y", notes=["x"]).notes == ("x",)
+    with pytest.raises(SceneError, match="scene up must be one of"):
+        Scene([o], [light], up="x")
+    with pytest.raises(SceneError, match="notes must be strings"):
+        Scene([o], [light], notes=[1])
