@@ -5,7 +5,8 @@ textures included); ``load_model_scene(path)`` makes a whole ``Scene`` of one mo
 taking as lights the objects whose material emits (OBJ/MTL ``Ke``, glTF
 ``emissiveFactor``, 3DS self-illumination) or whose name matches ``light_pattern`` —
 never "the first object".  Textures are read with ``skimage.io.imread`` relative to the
-file that names them; a missing one is an error.
+file that names them; a missing one is an error.  A truncated OBJ or PLY is reported as
+such, with the line or byte where it ends.
 """
 
 from __future__ import annotations
@@ -256,8 +257,12 @@ def _trimesh_objects(path: Path) -> list[Object]:
     try:
         loaded = trimesh.load(str(path), force="scene", process=False, **kwargs)
     except Exception as e:  # trimesh raises many types on malformed or unknown input
-        raise SceneError(f"cannot load the mesh file: {type(e).__name__}: {e}",
-                         path=path) from None
+        raise truncation(path, loaded=False) or SceneError(
+            f"cannot load the mesh file: {type(e).__name__}: {e}", path=path) from None
+    # trimesh's text readers stop quietly where a file ends early.
+    cut = truncation(path, loaded=True)
+    if cut is not None:
+        raise cut
     parts = []
     for node in loaded.graph.nodes_geometry:
         transform, gname = loaded.graph[node]
@@ -294,6 +299,165 @@ def _trimesh_objects(path: Path) -> list[Object]:
 
 
 # ---------------------------------------------------------------------------------------
+# Truncated files: trimesh's OBJ and ASCII PLY readers return what they read so far, its
+# binary PLY reader only says "unexpected length".
+
+# PLY property types and their numpy codes.
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
+              "int16": "i2", "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4",
+              "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4",
+              "double": "f8", "float64": "f8"}
+# OBJ statements and the fewest values a complete one has.
+_OBJ_MIN_VALUES = {"v": 3, "vn": 3, "vt": 1, "f": 3, "l": 2}
+_OBJ_REF = re.compile(r"-?\d+(?:/-?\d*(?:/-?\d+)?)?")
+
+
+def truncation(path: Path, loaded: bool) -> SceneError | None:
+    """A SceneError saying where the OBJ or PLY file ``path`` ends early (line, or byte
+    offset for binary PLY), or None when it looks complete (or is another format).
+    ``loaded``: trimesh read the file, so a binary PLY (whose length trimesh checks)
+    need not be walked."""
+    suffix = path.suffix.lower()
+    if suffix not in (".obj", ".ply"):
+        return None
+    try:
+        raw = path.read_bytes()
+    except OSError:
+        return None  # the loader reports unreadable files
+    found = _obj_end(raw) if suffix == ".obj" else _ply_end(raw, loaded)
+    if found is None:
+        return None
+    detail, line, offset = found
+    return SceneError(f"the file is truncated: {detail}", path=path, line=line, offset=offset)
+
+
+def _obj_end(raw: bytes) -> tuple[str, int, None] | None:
+    """(what is cut, line, None) when the last statement of an OBJ text is incomplete."""
+    body = raw.rstrip()
+    start = body.rfind(b"\n") + 1
+    text = body[start:].decode("utf-8", errors="replace")
+    tok = text.split("#", 1)[0].split()
+    if not tok or tok[0] not in _OBJ_MIN_VALUES:
+        return None
+    values = tok[1:]
+    if tok[0] in ("f", "l"):
+        ok = all(_OBJ_REF.fullmatch(v) and not v.endswith("/") for v in values)
+    else:
+        ok = all(_is_number(v) for v in values)
+    if ok and len(values) >= _OBJ_MIN_VALUES[tok[0]]:
+        return None
+    return f"it ends in the incomplete statement {text.strip()!r}", body.count(b"\n") + 1, None
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _ply_header(raw: bytes) -> tuple[str, list[tuple[str, int, list]], int] | None:
+    """(format, [(element, count, [(list count type or None, value type)])], offset of the
+    data) of a PLY file, or None when the header is not one (trimesh says what is wrong)."""
+    end = raw.find(b"end_header")
+    nl = raw.find(b"\n", end)
+    if end < 0 or nl < 0:
+        return None
+    fmt, elements = None, []
+    try:
+        for line in raw[:nl].decode("ascii", errors="replace").splitlines():
+            tok = line.split()
+            if tok[:1] == ["format"]:
+                fmt = tok[1]
+            elif tok[:1] == ["element"]:
+                elements.append((tok[1], int(tok[2]), []))
+            elif tok[:1] == ["property"] and elements:
+                count, value = (tok[2], tok[3]) if tok[1] == "list" else (None, tok[1])
+                if value not in _PLY_TYPES or (count is not None and count not in _PLY_TYPES):
+                    return None
+                elements[-1][2].append((count, value))
+    except (IndexError, ValueError):
+        return None
+    return (fmt, elements, nl + 1) if fmt else None
+
+
+def _ply_end(raw: bytes, loaded: bool) -> tuple[str, int | None, int | None] | None:
+    """(where a PLY file's data ends early, line, byte offset), or None."""
+    header = _ply_header(raw)
+    if header is None:
+        return None
+    fmt, elements, start = header
+    declared = ", ".join(f"{n} {name}" for name, n, _ in elements)
+    if fmt == "ascii":
+        rows = [r for r in raw[start:].split(b"\n") if r.strip()]
+        k = 0  # rows before the current element
+        for name, count, props in elements:
+            have = min(max(len(rows) - k, 0), count)
+            last = k + have == len(rows)
+            whole = have == 0 or not last or _ply_row_complete(rows[k + have - 1].split(),
+                                                                props)
+            if have < count or not whole:
+                at = have + 1 if whole else have  # 1-based: the first row missing or cut
+                return (f"the header declares {declared} rows, the data ends in {name} row "
+                        f"{at} of {count}", raw.rstrip().count(b"\n") + 1, None)
+            k += count
+        return None
+    if loaded or fmt not in ("binary_little_endian", "binary_big_endian"):
+        return None
+    order = "<" if fmt == "binary_little_endian" else ">"
+    pos = start
+    for name, count, props in elements:
+        i = _ply_binary_rows(raw, pos, count, props, order)
+        if isinstance(i, tuple):
+            at, where = i
+            return (f"the header declares {declared} rows, the data ends in {name} row "
+                    f"{at + 1} of {count} (the file has {len(raw)} bytes)", None, where)
+        pos = i
+    return None
+
+
+def _ply_row_complete(tokens: list[bytes], props: list) -> bool:
+    k = 0
+    for count, _ in props:
+        if count is None:
+            k += 1
+        else:
+            try:
+                k += 1 + int(tokens[k])
+            except (IndexError, ValueError):
+                return False
+    return len(tokens) >= k
+
+
+def _ply_binary_rows(raw: bytes, pos: int, count: int, props: list, order: str
+                     ) -> int | tuple[int, int]:
+    """The offset after ``count`` binary rows of ``props`` from ``pos``, or (the row the
+    data ends in, its offset) when it ends first."""
+    size = {t: np.dtype(order + _PLY_TYPES[t]).itemsize for _, t in props}
+    size.update({c: np.dtype(order + _PLY_TYPES[c]).itemsize for c, _ in props if c})
+    if all(c is None for c, _ in props):
+        row = sum(size[t] for _, t in props)
+        if pos + count * row <= len(raw):
+            return pos + count * row
+        at = (len(raw) - pos) // row
+        return at, pos + at * row
+    for i in range(count):  # rows with lists: walked one by one (only on a failed load)
+        row_start = pos
+        for c, t in props:
+            if c is not None:
+                if pos + size[c] > len(raw):
+                    return i, row_start
+                n = int(np.frombuffer(raw, order + _PLY_TYPES[c], 1, pos)[0])
+                pos += size[c] + n * size[t]
+            else:
+                pos += size[t]
+        if pos > len(raw):
+            return i, row_start
+    return pos
+
+
+# ---------------------------------------------------------------------------------------
 # Any mesh file; model files as scenes.
 
 
@@ -302,7 +466,8 @@ def load_mesh_file(path: str | Path) -> tuple[list[Object], TdsCamera | None]:
     area-weighted or by .3ds smoothing groups, uvs, materials with textures loaded), and
     the first .3ds camera (None for other formats).  ``.3ds`` is read by
     ``softocc.scene.tds``, anything else by trimesh (OBJ + MTL, PLY, STL, OFF, GLB/glTF,
-    ...).  SceneError names the file and what is wrong."""
+    ...).  SceneError names the file and what is wrong (a truncated OBJ or PLY: where it
+    ends)."""
     path = Path(path)
     if not path.is_file():
         raise SceneError("file not found", path=path)

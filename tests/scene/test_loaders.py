@@ -1,7 +1,9 @@
 """Model files as scenes (OBJ + MTL with textures, PLY, STL, GLB via trimesh): lights from
-emission or name patterns, never "the first object"."""
+emission or name patterns, never "the first object"; truncated files."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -206,3 +208,72 @@ def test_as_texture_conversions():
     assert as_texture(np.full((1, 1, 3), 0.5))[0, 0].tolist() == [128] * 3
     with pytest.raises(SceneError):
         as_texture(np.zeros((2, 2, 5), np.uint8))
+
+
+# ---------------------------------------------------------------------------------------
+# Truncated files: where they end, not "holds no triangle meshes".
+
+
+def _cut(src: Path, dst: Path, n: int) -> Path:
+    dst.write_bytes(src.read_bytes()[:n])
+    return dst
+
+
+@pytest.mark.parametrize("encoding", ["binary", "ascii"])
+def test_truncated_ply_says_where_it_ends(tmp_path, encoding):
+    sphere = trimesh.creation.icosphere(subdivisions=2)  # 162 vertices, 320 faces
+    full = tmp_path / "full.ply"
+    full.write_bytes(trimesh.exchange.ply.export_ply(sphere, encoding=encoding))
+    (o,), _ = load_mesh_file(full)  # complete: no false alarm
+    assert len(o.triangles) == 320
+    raw = full.read_bytes()
+    data = raw.index(b"end_header\n") + len(b"end_header\n")
+    for frac, where in ((0.3, "vertex"), (0.7, "face"), (0.999, "face")):
+        n = data + int((len(raw) - data) * frac)
+        f = _cut(full, tmp_path / "cut.ply", n)
+        with pytest.raises(SceneError) as e:
+            load_mesh_file(f)
+        msg = str(e.value)
+        assert e.value.path == f and "the file is truncated" in msg, msg
+        assert "162 vertex, 320 face rows" in msg and f"data ends in {where} row " in msg, msg
+        if frac == 0.999:
+            assert "face row 320 of 320" in msg, msg  # only the last row is cut
+        if encoding == "binary":
+            # The byte offset of the row it ends in: within a row's size of the end.
+            assert e.value.offset is not None and 0 <= n - e.value.offset < 13, msg
+            assert f"the file has {n} bytes" in msg
+        else:
+            assert e.value.line == f.read_bytes().rstrip().count(b"\n") + 1, msg
+    # Cut between rows: the first missing row is named.
+    if encoding == "ascii":
+        cut = raw[:data + sum(len(r) + 1 for r in raw[data:].split(b"\n")[:162 + 100])]
+    else:
+        cut = raw[:data + 162 * 12 + 100 * 13]  # float32 xyz vertices, uchar + 3 int32 faces
+    (tmp_path / "cut.ply").write_bytes(cut)
+    with pytest.raises(SceneError, match="data ends in face row 101 of 320"):
+        load_mesh_file(tmp_path / "cut.ply")
+
+
+def test_truncated_obj_says_where_it_ends(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    text = trimesh.exchange.obj.export_obj(sphere)
+    lines = text.splitlines(keepends=True)
+    full = tmp_path / "full.obj"
+    full.write_text(text)
+    assert len(load_mesh_file(full)[0][0].triangles) == 320
+    faces = [i for i, ln in enumerate(lines) if ln.startswith("f ")]
+    verts = [i for i, ln in enumerate(lines) if ln.startswith("v ")]
+    for line, cut in ((faces[10], lines[faces[10]][:5]),  # "f 17 " : a face cut short
+                      (faces[10], lines[faces[10]].rsplit(" ", 1)[0]),  # two vertices
+                      (verts[30], lines[verts[30]][:8])):  # "v 0.5000": one coordinate
+        f = tmp_path / "cut.obj"
+        f.write_text("".join(lines[:line]) + cut)
+        with pytest.raises(SceneError) as e:
+            load_mesh_file(f)
+        msg = str(e.value)
+        assert e.value.line == line + 1 and "the file is truncated" in msg, msg
+        assert f"incomplete statement {cut.strip()!r}" in msg, msg
+    # A face cut at a slash is incomplete too.
+    f.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/")
+    with pytest.raises(SceneError, match=r"line 4: the file is truncated.*'f 1/1 2/'"):
+        load_mesh_file(f)
