@@ -20,6 +20,7 @@ __all__ = [
     "Query",
     "QueryLog",
     "create_context",
+    "from_trimesh",
     "load_scene",
     "sample",
 ]
@@ -31,6 +32,8 @@ def __getattr__(name: str) -> object:
         from .sampling import sample as fn
     elif name == "load_scene":
         from .scene import load as fn
+    elif name == "from_trimesh":
+        from .scene import from_trimesh as fn
     else:
         raise AttributeError(f"module 'softocc' has no attribute {name!r}")
     globals()[name] = fn  # later lookups find it directly

@@ -2,7 +2,9 @@
 
 ``load(path, **options)`` reads a scene: a ``.toml`` scene file (``load_scene``; the format
 is in ``softocc.scene.toml``) or a single model file — ``.3ds`` or anything trimesh
-loads — whose emissive or name-matched objects are its lights (``load_model_scene``).
+loads — whose emissive or name-matched objects are its lights, with a default light when
+it has none (``load_model_scene``); ``from_trimesh`` makes one of a trimesh mesh or
+scene in memory.
 Everything returned is validated (``softocc.scene.model``); bad input raises
 ``SceneError`` (a ``ValueError``) whose message names the file and the place in it.
 """
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .loaders import load_mesh_file, load_model_scene
+from .loaders import from_trimesh, load_mesh_file, load_model_scene
 from .model import LIGHT_KINDS, Camera, Light, Material, Object, Scene, SceneError
 from .primitives import PRIMITIVES
 from .tds import parse_3ds, read_3ds
@@ -26,6 +28,7 @@ __all__ = [
     "Object",
     "Scene",
     "SceneError",
+    "from_trimesh",
     "load",
     "load_mesh_file",
     "load_model_scene",
@@ -37,9 +40,11 @@ __all__ = [
 
 def load(path: str | Path, **options: object) -> Scene:
     """The scene in ``path``: ``.toml`` -> ``load_scene(path)``; any other suffix ->
-    ``load_model_scene(path, **options)`` (``light_pattern``, ``light_kind``,
-    ``light_intensity``, ``two_sided_lights``, ``use_camera``, ``camera_size``).  Options
-    left at None are ignored for TOML scenes; others are an error there."""
+    ``load_model_scene(path, **options)`` (``up``, and ``model_scene``'s keywords:
+    ``light_pattern``, ``light_kind``, ``light_angle``, ``light_intensity``,
+    ``two_sided_lights``, ``default_light``, ``floor``, ``use_camera``,
+    ``default_camera``, ``camera_size``).  Options left at None are ignored for TOML
+    scenes; others are an error there."""
     path = Path(path)
     if path.suffix.lower() == ".toml":
         given = sorted(k for k, v in options.items() if v is not None)

@@ -1,7 +1,9 @@
 """TOML scene files: ``load_scene(path) -> Scene``.
 
 A scene file has an optional ``[camera]`` table, ``[[object]]`` tables (at least one) and
-``[[light]]`` tables (at least one), and an optional top-level ``description`` string.
+``[[light]]`` tables (at least one), an optional top-level ``description`` string and an
+optional top-level ``up`` ("y" | "z": the up axis of every mesh file in the scene that
+does not give its own).
 Every key is checked: an unknown key, a wrong type or value, a missing or broken file is a
 ``SceneError`` naming the scene file, the key (``object[2].color``; indices count from 0
 in file order) and its line.  Paths are relative to the scene file.
@@ -20,12 +22,23 @@ primitive's parameters (see ``softocc.scene.primitives``); ``name``; placement b
 (needs uvs); ``two_sided`` false.  For a mesh file, material keys given override the
 file's materials, keys not given keep them; a mesh file's own camera is ignored and its
 emissive parts stay objects (a TOML scene's camera and lights are its own tables).
+``up`` ("y" | "z", mesh files only; default the scene's ``up``, else the file format's:
+y for glTF, OBJ and PLY, z for .3ds, STL and the rest) is the up axis of the file's
+coordinates: a y-up mesh is rotated +y -> +z into the scene's z-up world before its
+placement keys apply.
 
 ``[[light]]``: ``primitive`` or ``mesh`` as for objects (any triangle mesh is a light),
 the same placement keys and ``name``; ``kind`` "area" | "spot" | "omni" (default: omni
 for a closed mesh, else area); ``two_sided`` false; ``angle`` 180 (full cone, degrees;
 < 180 only for spot); ``intensity`` 1 (emitted radiance); ``color`` [1, 1, 1].  A light
 is not also listed among the objects.
+
+Scales and units: the world is right-handed and z-up; lengths are in whatever unit the
+scene is written in, and mesh files keep theirs — nothing is rescaled, so a mesh in
+centimetres in a scene in metres needs ``scale = 0.01``.  Angles are degrees, sizes in
+pixels, colors linear RGB; ``intensity`` is emitted radiance in an arbitrary unit, and
+irradiance comes out in that unit times steradians (pi x intensity under a light that
+fills the hemisphere).
 """
 
 from __future__ import annotations
@@ -40,6 +53,7 @@ import numpy as np
 from .loaders import load_mesh_file, load_texture
 from .model import (
     LIGHT_KINDS,
+    UP_AXES,
     Camera,
     Light,
     Material,
@@ -52,13 +66,13 @@ from .model import (
 )
 from .primitives import PRIMITIVES, Geometry, apply_transform, build, compose
 
-TOP_KEYS = ("camera", "object", "light", "description")
+TOP_KEYS = ("camera", "object", "light", "description", "up")
 CAMERA_KEYS = ("eye", "target", "up", "fov_y", "near", "far", "size")
 PLACEMENT_KEYS = ("translate", "rotate", "scale", "transform")
 OBJECT_KEYS = ("name", "mesh", "primitive", "color", "specular", "shininess", "texture",
-               "two_sided", *PLACEMENT_KEYS)
+               "two_sided", "up", *PLACEMENT_KEYS)
 LIGHT_KEYS = ("name", "mesh", "primitive", "kind", "two_sided", "angle", "intensity",
-              "color", *PLACEMENT_KEYS)
+              "color", "up", *PLACEMENT_KEYS)
 
 _HEADER_ARRAY = re.compile(r"\[\[\s*([^\]]+?)\s*\]\]")
 _HEADER_TABLE = re.compile(r"\[\s*([^\]]+?)\s*\]")
@@ -273,10 +287,24 @@ def _primitive(t: dict, keys: tuple[str, ...], name: str) -> Geometry:
     return build(name, **params)
 
 
-def _mesh(doc: _Doc, t: dict) -> list[Object]:
+def _up(t: dict, default: str | None) -> str | None:
+    """A table's ``up`` ("y" or "z"), else ``default`` (None: by the mesh file's format)."""
+    v = t.get("up", default)
+    if v is not None and v not in UP_AXES:
+        raise SceneError(f"expected one of {list(UP_AXES)}, got {v!r}", key="up")
+    return v
+
+
+def _mesh(doc: _Doc, t: dict, up: str | None) -> list[Object]:
     f = doc.path.parent / t["mesh"]
-    objects, _ = load_mesh_file(f)
+    objects, _ = load_mesh_file(f, _up(t, up))
     return objects
+
+
+def _no_up(t: dict) -> None:
+    if "up" in t:
+        raise SceneError("up applies to mesh files; primitives are built in the scene's "
+                         "z-up world", key="up")
 
 
 # ---------------------------------------------------------------------------------------
@@ -334,8 +362,9 @@ def _material(doc: _Doc, t: dict, prefix: str, name: str, base: Material | None,
     return m.replace(**changes) if changes else m
 
 
-def _objects(doc: _Doc, i: int, t: object) -> tuple[list[Object], bool]:
-    """The objects of ``[[object]]`` number ``i`` and whether its name was given."""
+def _objects(doc: _Doc, i: int, t: object, up: str | None) -> tuple[list[Object], bool]:
+    """The objects of ``[[object]]`` number ``i`` and whether its name was given; ``up``:
+    the scene's default up axis of mesh files."""
     prefix = f"object[{i}]"
     src, value = _source(doc, t, OBJECT_KEYS, prefix)
     assert isinstance(t, dict)
@@ -346,11 +375,12 @@ def _objects(doc: _Doc, i: int, t: object) -> tuple[list[Object], bool]:
         two = _bool(t, "two_sided", False)
         m = _placement(t)
         if src == "primitive":
+            _no_up(t)
             g = _place(_primitive(t, OBJECT_KEYS, value), m, t)
             mat = _material(doc, t, prefix, name, None, g.uvs is not None)
             return [Object(name, g.positions, g.triangles, g.normals, g.uvs, mat, two)], explicit
         out = []
-        parts = _mesh(doc, t)
+        parts = _mesh(doc, t, up)
         for part in parts:
             g = _place(Geometry(part.positions, part.triangles, part.normals, part.uvs), m, t)
             mat = _material(doc, t, prefix, name, part.material, g.uvs is not None)
@@ -362,7 +392,7 @@ def _objects(doc: _Doc, i: int, t: object) -> tuple[list[Object], bool]:
         raise doc.relocate(e, prefix, src) from None
 
 
-def _light(doc: _Doc, i: int, t: object) -> tuple[Light, bool]:
+def _light(doc: _Doc, i: int, t: object, up: str | None) -> tuple[Light, bool]:
     prefix = f"light[{i}]"
     src, value = _source(doc, t, LIGHT_KEYS, prefix)
     assert isinstance(t, dict)
@@ -371,11 +401,12 @@ def _light(doc: _Doc, i: int, t: object) -> tuple[Light, bool]:
         name = _string(t, "name") if explicit else f"light{i}"
         m = _placement(t)
         if src == "primitive":
+            _no_up(t)
             g = _place(_primitive(t, LIGHT_KEYS, value), m, t)
             pos, tri = g.positions, g.triangles
         else:
             parts = [_place(Geometry(p.positions, p.triangles, p.normals, p.uvs), m, t)
-                     for p in _mesh(doc, t)]
+                     for p in _mesh(doc, t, up)]
             offsets = np.cumsum([0] + [len(p.positions) for p in parts[:-1]])
             pos = np.vstack([p.positions for p in parts])
             tri = np.vstack([p.triangles + o for p, o in zip(parts, offsets, strict=True)])
@@ -444,14 +475,18 @@ def load_scene(path: str | Path) -> Scene:
             raise doc.error(f"unknown key {k!r}; a scene has {list(TOP_KEYS)}", k)
     if "description" in data and not isinstance(data["description"], str):
         raise doc.error("expected a string", "description")
+    try:
+        up = _up(data, None)
+    except SceneError as e:
+        raise doc.error(e.detail, "up") from None
     camera = _camera(doc, data["camera"]) if "camera" in data else None
     objects: list[tuple[Object, bool, str]] = []
     for i, t in enumerate(_tables(doc, data, "object")):
-        objs, explicit = _objects(doc, i, t)
+        objs, explicit = _objects(doc, i, t, up)
         objects += [(o, explicit, f"object[{i}]") for o in objs]
     lights = []
     for i, t in enumerate(_tables(doc, data, "light")):
-        light, explicit = _light(doc, i, t)
+        light, explicit = _light(doc, i, t, up)
         lights.append((light, explicit, f"light[{i}]"))
     if not objects:
         raise SceneError("the scene has no [[object]] tables", path=path)

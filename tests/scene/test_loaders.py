@@ -1,5 +1,5 @@
 """Model files as scenes (OBJ + MTL with textures, PLY, STL, GLB via trimesh): lights from
-emission or name patterns, never "the first object"; truncated files."""
+emission or name patterns, never "the first object"; up axes; truncated files."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import skimage.io
 import trimesh
 
 from softocc.scene import SceneError, load, load_mesh_file, load_model_scene
-from softocc.scene.loaders import as_texture
+from softocc.scene.loaders import as_texture, model_up
+from softocc.scene.model import signed_volume
 
 OBJ = """\
 mtllib room.mtl
@@ -71,8 +72,10 @@ def room(tmp_path):
 
 
 def test_obj_mtl_with_texture_and_emissive_light(room):
-    s = load_model_scene(room)
-    assert s.mode == "global" and s.source == room
+    s = load_model_scene(room, up="z")  # the room is written z-up
+    assert s.mode == "global" and s.source == room and s.up == "z"
+    assert s.notes == ("up axis z (given): coordinates as stored",
+                       "lights from emissive materials: 'ceiling_lamp_glow' (material 'glow')")
     names = sorted(o.name for o in s.objects)
     assert names == ["crate_plain", "floor_checker"]
     floor = next(o for o in s.objects if o.name.startswith("floor"))
@@ -112,15 +115,23 @@ def test_lights_from_name_pattern(room):
 def test_light_kind_override_and_two_sided(room):
     s = load_model_scene(room, two_sided_lights=True)
     assert s.lights[0].two_sided
-    with pytest.raises(SceneError, match="spot light"):  # spot needs an angle < 180
+    with pytest.raises(SceneError, match="spot light needs light_angle") as e:
         load_model_scene(room, light_kind="spot")
+    assert e.value.key == "light_angle"
+    (spot,) = load_model_scene(room, light_kind="spot", light_angle=60).lights
+    assert (spot.kind, spot.angle) == ("spot", 60.0)
+    with pytest.raises(SceneError, match="angle must be 180"):
+        load_model_scene(room, light_angle=60)  # an area light with a cone
 
 
 def test_no_light_says_how_to_mark_one(tmp_path):
     f = tmp_path / "box.ply"
     trimesh.creation.box().export(f)
+    s = load(f)  # a default light, and a note saying how to mark the model's own
+    assert [lt.name for lt in s.lights] == ["default_light"]
+    assert "no light in the model" in s.notes[1] and "Ke" in s.notes[1]
     with pytest.raises(SceneError) as e:
-        load(f)
+        load(f, default_light=False)
     msg = str(e.value)
     assert msg.startswith(str(f)) and "no light" in msg
     assert "Ke" in msg and "light_pattern" in msg and "'box'" in msg
@@ -134,22 +145,24 @@ def test_every_object_a_light_is_an_error(tmp_path):
 
 
 def test_glb_emissive_material_and_node_transform(tmp_path):
-    floor = trimesh.creation.box(extents=[4, 4, 0.1])
+    # Built y-up, as glTF is: the lamp 2 above the floor along +y.
+    floor = trimesh.creation.box(extents=[4, 0.1, 4])
     lamp = trimesh.creation.icosphere(subdivisions=1, radius=0.2)
     lamp.visual = trimesh.visual.TextureVisuals(material=trimesh.visual.material.PBRMaterial(
         name="bulb", baseColorFactor=[255, 255, 255, 255], emissiveFactor=[3.0, 3.0, 1.5]))
     sc = trimesh.Scene()
     sc.add_geometry(floor, node_name="floor", geom_name="floor")
     sc.add_geometry(lamp, node_name="bulb", geom_name="bulb",
-                    transform=trimesh.transformations.translation_matrix([0, 0, 2]))
+                    transform=trimesh.transformations.translation_matrix([0, 2, 0]))
     f = tmp_path / "scene.glb"
     sc.export(f)
     s = load(f)
+    assert s.up == "y"
     (light,) = s.lights
     assert light.name == "bulb" and light.kind == "omni"
     assert light.intensity == pytest.approx(3.0)
     np.testing.assert_allclose(light.color, [1, 1, 0.5], rtol=1e-6)
-    np.testing.assert_allclose(light.center, [0, 0, 2], atol=1e-6)  # the node's transform
+    np.testing.assert_allclose(light.center, [0, 0, 2], atol=1e-6)  # the node's, then +y -> +z
     assert [o.name for o in s.objects] == ["floor"]
 
 
@@ -208,6 +221,81 @@ def test_as_texture_conversions():
     assert as_texture(np.full((1, 1, 3), 0.5))[0, 0].tolist() == [128] * 3
     with pytest.raises(SceneError):
         as_texture(np.zeros((2, 2, 5), np.uint8))
+
+
+# ---------------------------------------------------------------------------------------
+# Up axes.
+
+
+def _figure() -> trimesh.Scene:
+    """A y-up figure as glTF has it: a 1 x 2 x 0.5 box standing on y = 0, with a small
+    marker box at its front (+z) and one to its right (+x)."""
+    body = trimesh.creation.box(extents=[1, 2, 0.5])
+    body.apply_translation([0, 1, 0])
+    front = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    front.apply_translation([0, 1, 0.5])
+    right = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    right.apply_translation([0.7, 1, 0])
+    sc = trimesh.Scene()
+    for name, m in (("body", body), ("front", front), ("right", right)):
+        sc.add_geometry(m, node_name=name, geom_name=name)
+    return sc
+
+
+def test_gltf_is_y_up(tmp_path):
+    f = tmp_path / "figure.glb"
+    _figure().export(f)
+    s = load(f)
+    assert s.up == "y" and s.notes[0] == ("up axis y (the default for .glb files): rotated "
+                                          "+y -> +z into the z-up world")
+    body, front, right = (next(o for o in s.objects if o.name == n)
+                          for n in ("body", "front", "right"))
+    # The top ends up at max z, the front (+z) at -y, the right stays +x: a rotation.
+    np.testing.assert_allclose(body.bounds, [[-0.5, -0.25, 0], [0.5, 0.25, 2]], atol=1e-6)
+    np.testing.assert_allclose(front.bounds.mean(axis=0), [0, -0.5, 1], atol=1e-6)
+    np.testing.assert_allclose(right.bounds.mean(axis=0), [0.7, 0, 1], atol=1e-6)
+    assert signed_volume(body.positions, body.triangles) == pytest.approx(1.0)  # outward
+    # Normals still point out of the box: the top face's up.
+    top = body.positions[:, 2] > 1.999
+    assert (body.normals[top, 2] > 0).all()
+    # --up z keeps the file's coordinates.
+    s = load(f, up="z")
+    assert s.up == "z" and s.notes[0] == "up axis z (given): coordinates as stored"
+    b = next(o for o in s.objects if o.name == "body").bounds
+    np.testing.assert_allclose(b, [[-0.5, 0, -0.25], [0.5, 2, 0.25]], atol=1e-6)
+
+
+@pytest.mark.parametrize(("suffix", "up"), [(".obj", "y"), (".ply", "y"), (".stl", "z"),
+                                             (".off", "z")])
+def test_default_up_by_format(tmp_path, suffix, up):
+    m = trimesh.creation.box(extents=[1, 2, 3])
+    m.apply_translation([0, 1, 1.5])  # y in [0, 2], z in [0, 3]
+    f = tmp_path / f"box{suffix}"
+    m.export(f)
+    assert model_up(f) == up
+    (o,), _ = load_mesh_file(f)
+    want = [[-0.5, -3, 0], [0.5, 0, 2]] if up == "y" else [[-0.5, 0, 0], [0.5, 2, 3]]
+    np.testing.assert_allclose(o.bounds, want, atol=1e-6)
+    (o,), _ = load_mesh_file(f, up="z")
+    np.testing.assert_allclose(o.bounds, [[-0.5, 0, 0], [0.5, 2, 3]], atol=1e-6)
+    with pytest.raises(SceneError, match=r"up must be one of \['z', 'y'\], got 'x'") as e:
+        load_mesh_file(f, up="x")
+    assert e.value.key == "up" and e.value.path == f
+
+
+def test_3ds_y_up_rotates_the_camera_with_the_model():
+    f = Path(__file__).resolve().parents[2] / "scenes" / "model3ds.3ds"
+    z = load(f)
+    y = load(f, up="y")
+    assert (z.up, y.up) == ("z", "y")
+    r = np.eye(4)
+    r[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+    for a, b in zip(z.objects, y.objects, strict=True):
+        np.testing.assert_allclose(b.positions, a.positions @ r[:3, :3].T, atol=1e-6)
+        np.testing.assert_allclose(b.normals, a.normals @ r[:3, :3].T, atol=1e-6)
+    # The same picture: the rotated camera sees the rotated scene as the first saw it.
+    np.testing.assert_allclose(y.camera.view_matrix() @ r, z.camera.view_matrix(), atol=1e-9)
+    np.testing.assert_allclose(y.camera.projection_matrix(), z.camera.projection_matrix())
 
 
 # ---------------------------------------------------------------------------------------

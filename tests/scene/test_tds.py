@@ -334,7 +334,7 @@ def test_missing_texture_and_no_light(tmp_path):
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
     f.write_bytes(ex.build_3ds([ex.ExportMesh("Light01", v, [[0, 1, 2]])]))
     with pytest.raises(SceneError, match="no light.*light_pattern"):
-        load(f)
+        load(f, default_light=False)
 
 
 def test_texture_name_case_insensitive(tmp_path):

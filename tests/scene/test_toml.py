@@ -17,6 +17,7 @@ from softocc.scene.toml import key_lines
 
 FULL = """\
 description = "every key"
+up = "z"
 
 [camera]
 eye = [0, -6, 2]
@@ -184,11 +185,11 @@ def test_rotate_order_in_file(scene_dir):
 
 def test_key_lines_map():
     lines = key_lines(FULL)
-    assert lines["description"] == 1
-    assert lines["camera"] == 3 and lines["camera.size"] == 10
-    assert lines["object[0]"] == 12 and lines["object[0].two_sided"] == 21
-    assert lines["object[3].transform"] == 39
-    assert lines["light[0]"] == 46  # after the multi-line matrix, counting stays right
+    assert lines["description"] == 1 and lines["up"] == 2
+    assert lines["camera"] == 4 and lines["camera.size"] == 11
+    assert lines["object[0]"] == 13 and lines["object[0].two_sided"] == 22
+    assert lines["object[3].transform"] == 40
+    assert lines["light[0]"] == 47  # after the multi-line matrix, counting stays right
     assert lines["light[3].kind"] == FULL.splitlines().index('kind = "area"', 70) + 1
 
 
@@ -283,6 +284,16 @@ BAD = [
      + "translate = [\n  1,\n  [2][0],\n]\n".replace("[2][0]", "2") + "zz = 1  # HERE\n"
      + BASE_LIGHT, "object[0].zz", "unknown key"),
     ("object not a table", "object = 3  # HERE\n" + BASE_LIGHT, "object", r"\[\[object\]\]"),
+    ("scene up unknown", 'up = "x"  # HERE\n' + BASE_OBJECT + BASE_LIGHT, "up",
+     r"expected one of \['z', 'y'\], got 'x'"),
+    ("object up unknown", '[[object]]\nmesh = "table.obj"\nup = "Y"  # HERE\n' + BASE_LIGHT,
+     "object[0].up", "expected one of"),
+    ("object up not a string", '[[object]]\nmesh = "table.obj"\nup = 1  # HERE\n'
+     + BASE_LIGHT, "object[0].up", "got 1"),
+    ("up on a primitive", BASE_OBJECT + 'up = "y"  # HERE\n' + BASE_LIGHT, "object[0].up",
+     "applies to mesh files"),
+    ("up on a primitive light", BASE_OBJECT + BASE_LIGHT + 'up = "y"  # HERE\n',
+     "light[0].up", "applies to mesh files"),
 ]
 
 
@@ -299,6 +310,27 @@ def test_bad_input_names_file_key_and_line(scene_dir, case, text, key, detail):
     assert msg.startswith(f"{f}: line {want_line}, {key}: "), msg
     assert re.search(detail, msg), msg
     assert e.value.key == key and e.value.line == want_line and e.value.path == f
+
+
+def test_up_per_object_and_scene_wide(scene_dir):
+    # table.obj is a unit quad in z = 0 facing +z.  Read as y-up (the OBJ default) it is
+    # rotated +y -> +z: it stands in the plane y = 0 facing -y; placement applies after.
+    mesh = '[[object]]\nmesh = "table.obj"\n'
+    lamp = '[[light]]\nmesh = "table.obj"\nname = "lamp"\n'
+    s = load_scene(_write(scene_dir, mesh + "translate = [0, 0, 1]\n" + lamp))
+    (table,), (light,) = s.objects, s.lights
+    np.testing.assert_allclose(table.bounds, [[0, 0, 1], [1, 0, 2]], atol=1e-12)
+    np.testing.assert_allclose(table.normals, [[0, -1, 0]] * 4, atol=1e-12)
+    np.testing.assert_allclose(light.normal, [0, -1, 0], atol=1e-12)
+    assert s.up == "z"  # the scene's own world
+    # Per object.
+    s = load_scene(_write(scene_dir, mesh + 'up = "z"\n' + lamp + 'up = "z"\n'))
+    np.testing.assert_array_equal(s.objects[0].bounds, [[0, 0, 0], [1, 1, 0]])
+    np.testing.assert_array_equal(s.lights[0].normal, [0, 0, 1])
+    # Scene-wide, and an object's own key over it.
+    s = load_scene(_write(scene_dir, 'up = "z"\n' + mesh + 'up = "y"\n' + lamp))
+    np.testing.assert_allclose(s.objects[0].bounds, [[0, 0, 0], [1, 0, 1]], atol=1e-12)
+    np.testing.assert_array_equal(s.lights[0].normal, [0, 0, 1])
 
 
 def test_malformed_toml_reports_its_line(tmp_path):
