@@ -41,8 +41,6 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--exposure", type=float, default=1.0, help="Reinhard exposure")
     r.add_argument("--bounces", type=int, default=0,
                    help="diffuse interreflection bounces (radiosity, hemicubes) to add")
-    r.add_argument("--light-pattern", default=None,
-                   help="regex: objects of a model file whose names match are lights")
     r.add_argument("--vertex-data", default=None, help="write the per-vertex results (.npz)")
     r.add_argument("--mesh-out", default=None, help="write the lit mesh (.ply or .glb)")
     r.add_argument("--debug-vertex", nargs=2, metavar=("INDEX", "PNG"), default=None,
@@ -50,31 +48,72 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--debug-views", default=None, metavar="DIR",
                    help="write the lit/unlit map and the culling-stage view to DIR")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    i = sub.add_parser("inspect", help="list a scene's objects, lights and bounds")
+    _model_options(r)
+    i = sub.add_parser("inspect", help="list a scene's objects, materials, lights and bounds")
     i.add_argument("scene")
-    i.add_argument("--light-pattern", default=None)
+    _model_options(i)
     d = sub.add_parser("demo", help="draw an occluder, print a query count, write a PNG")
     d.add_argument("-o", "--output", default="demo.png", help="PNG to write")
     d.add_argument("--size", type=int, default=256, help="framebuffer side in pixels")
     return ap
 
 
-def _load(path: str, light_pattern: str | None):  # noqa: ANN202 - Scene
+def _model_options(p: argparse.ArgumentParser) -> None:
+    """The options of model-file scenes (not TOML scenes: those set them in the file)."""
+    p.add_argument("--up", choices=("y", "z"), default=None,
+                   help="up axis of a model file's coordinates (default: y for .glb, .gltf, "
+                   ".obj, .ply; z for .3ds, .stl and the rest); y-up is rotated to z-up")
+    p.add_argument("--light-pattern", default=None,
+                   help="regex: objects of a model file whose names match are lights")
+    p.add_argument("--light-kind", choices=("area", "spot", "omni"), default=None,
+                   help="kind of a model file's lights (default: omni if closed, else area)")
+    p.add_argument("--light-angle", type=float, default=None, metavar="DEG",
+                   help="full cone of --light-kind spot, degrees (< 180)")
+    p.add_argument("--floor", action="store_true", default=None,
+                   help="add a floor under a model file's bounds (contact shadows)")
+
+
+def _load(args: argparse.Namespace):  # noqa: ANN202 - Scene
+    """The scene ``args.scene`` with the model-file options; ``render`` prints what the
+    loader assumed or added (a default light, camera, floor; the up axis)."""
     from .scene import load
 
-    if not Path(path).is_file():
-        raise ValueError(f"{path}: no such scene file")
-    return load(path, light_pattern=light_pattern)
+    path = Path(args.scene)
+    if not path.is_file():
+        raise ValueError(f"{args.scene}: no such scene file")
+    options = {"up": args.up, "light_pattern": args.light_pattern,
+               "light_kind": args.light_kind, "light_angle": args.light_angle,
+               "floor": args.floor}
+    if args.cmd == "render" and path.suffix.lower() != ".toml":
+        # An image needs a camera: a model without one is framed; bakes stay global.
+        options["default_camera"] = bool(args.output or args.debug_views
+                                         or args.mode == "perspective")
+    scene = load(path, **options)
+    if args.cmd == "render":
+        for note in scene.notes:
+            print(f"{args.scene}: {note}")
+    return scene
 
 
 def _inspect(args: argparse.Namespace) -> None:
-    scene = _load(args.scene, args.light_pattern)
+    scene = _load(args)
     b = scene.bounds
     print(f"{args.scene}: {len(scene.objects)} objects, {len(scene.lights)} lights, "
           f"mode {scene.mode}, bounds {np.round(b[0], 4).tolist()} .. {np.round(b[1], 4).tolist()}")
+    for note in scene.notes:
+        print(f"  note: {note}")
+    materials = {}
     for o in scene.objects:
         print(f"  object {o.name!r}: {len(o.positions)} vertices, {len(o.triangles)} triangles, "
-              f"bounds {np.round(o.bounds[0], 4).tolist()} .. {np.round(o.bounds[1], 4).tolist()}")
+              f"material {o.material.name!r}, bounds {np.round(o.bounds[0], 4).tolist()} .. "
+              f"{np.round(o.bounds[1], 4).tolist()}")
+        materials.setdefault(o.material.name, []).append(o.material)
+    for name, ms in materials.items():
+        m = ms[0]
+        tex = "no" if m.texture is None else f"yes ({m.texture.shape[1]}x{m.texture.shape[0]})"
+        emits = f"emission {np.round(m.emission, 4).tolist()}" if m.emissive else "not emissive"
+        print(f"  material {name!r}: color {np.round(m.color, 4).tolist()}, texture {tex}, "
+              f"{emits}, used by {len(ms)}")
     for lt in scene.lights:
         extra = "" if lt.normal is None else f", normal {np.round(lt.normal, 4).tolist()}"
         print(f"  light {lt.name!r}: {lt.kind}{' two-sided' if lt.two_sided else ''}, angle "
@@ -84,6 +123,8 @@ def _inspect(args: argparse.Namespace) -> None:
         c = scene.camera
         print(f"  camera: eye {np.asarray(c.eye).tolist()}, target {np.asarray(c.target).tolist()}"
               f", fov_y {c.fov_y:g}, size {list(c.size)}")
+    elif Path(args.scene).suffix.lower() != ".toml":
+        print("  camera: none (global mode; render -o frames the model in a three-quarter view)")
 
 
 def _render(args: argparse.Namespace) -> None:
@@ -97,7 +138,7 @@ def _render(args: argparse.Namespace) -> None:
                          f"{args.resolution}")
     if not 0 < args.tolerance < 1:
         raise ValueError(f"--tolerance must lie in (0, 1), got {args.tolerance}")
-    scene = _load(args.scene, args.light_pattern)
+    scene = _load(args)
     t = time.perf_counter()
     result = sample(scene, method=args.method, resolution=args.resolution,
                     backend=args.backend, mode=args.mode, progress=not args.quiet,

@@ -143,7 +143,8 @@ def test_inspect_lists_objects_lights_and_camera(scene_file, capsys):
     assert "light 'lamp': area, angle 180, intensity 10, area 1, centre [0.0, 0.0, 4.0]" in out
     assert "normal [0.0, 0.0, -1.0]" in out
     assert "camera: eye [0.0, -7.0, 3.0]" in out and "size [48, 36]" in out
-    assert len(lines) == 5
+    assert "material 'floor': color [0.5, 0.6, 0.7], texture no, not emissive, used by 1" in out
+    assert len(lines) == 7  # a TOML scene: no notes, no up axis of its own
 
 
 def _bad(argv, capsys, match: str) -> None:
@@ -227,3 +228,121 @@ def test_demo(tmp_path, capsys):
     assert out.startswith("samples passed: ") and str(png) in out
     assert png.is_file()
     _bad(["demo", "-o", png, "--size", 4], capsys, "--size")
+
+
+# ---------------------------------------------------------------------------------------
+# Model files without a TOML.
+
+
+def _figure_glb(tmp_path: Path) -> Path:
+    """A y-up glTF figure without lights or camera: a 1 x 2 x 0.5 box on y = 0."""
+    import trimesh
+
+    m = trimesh.creation.box(extents=[1, 2, 0.5])
+    m.apply_translation([0, 1, 0])
+    sc = trimesh.Scene()
+    sc.add_geometry(m, node_name="figure", geom_name="figure")
+    f = tmp_path / "figure.glb"
+    sc.export(f)
+    return f
+
+
+def test_render_bare_model_to_an_image(tmp_path, capsys):
+    from skimage.io import imread
+
+    f = _figure_glb(tmp_path)
+    png = tmp_path / "figure.png"
+    rc, out, err = _run(["render", f, "-o", png, "--resolution", 8, "--quiet"], capsys)
+    assert rc == 0, err
+    assert f"{f}: up axis y (the default for .glb files): rotated +y -> +z" in out
+    assert "added the default area light 'default_light'" in out
+    assert "added the default camera: a three-quarter view" in out and "640x480" in out
+    assert "perspective mode" in out
+    img = imread(png)
+    assert img.shape == (480, 640, 3)
+    # The camera looks at the model's centre: the middle of the image shows it, lit.
+    assert img[230:250, 310:330].min() > 0 and img[0:10, 0:10].max() == 0
+
+
+def test_render_model_floor_shadows_and_global_bake(tmp_path, capsys):
+    f = _figure_glb(tmp_path)
+    npz = tmp_path / "v.npz"
+    rc, out, err = _run(["render", f, "--floor", "--resolution", 16, "--quiet",
+                         "--vertex-data", npz], capsys)
+    assert rc == 0, err
+    assert "added the floor 'floor': 4 x 4 at z = 0" in out and "global mode" in out
+    assert "default camera" not in out  # a bake gets no camera: every vertex is sampled
+    with np.load(npz) as z:
+        p, n, e = z["positions"], z["normals"], z["irradiance"].sum(axis=(1, 2))
+    floor = (np.abs(p[:, 2]) < 1e-9) & (n[:, 2] > 0.999)
+    assert floor.sum() == 65 * 65
+    d = np.linalg.norm(p[:, :2], axis=1)
+    under = floor & (np.abs(p[:, 0]) <= 0.25) & (np.abs(p[:, 1]) <= 0.1)
+    far = floor & (d > 1.0) & (d < 1.5)
+    assert under.any() and far.any()
+    assert e[under].max() < 0.05 * e[far].min()  # the figure's contact shadow
+
+
+def _lamp_room(tmp_path: Path) -> Path:
+    """An OBJ + MTL: a textured floor, a crate and a 'lamp_panel' with no emission."""
+    import skimage.io
+
+    skimage.io.imsave(tmp_path / "wood.png", np.zeros((4, 8, 3), np.uint8),
+                      check_contrast=False)
+    (tmp_path / "room.mtl").write_text("newmtl wood\nKd 0.6 0.4 0.2\nmap_Kd wood.png\n"
+                                       "newmtl white\nKd 1 1 1\n")
+    (tmp_path / "room.obj").write_text(
+        "mtllib room.mtl\n"
+        "o floor\nv -2 0 -2\nv 2 0 -2\nv 2 0 2\nv -2 0 2\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+        "usemtl wood\nf 1/1 4/4 3/3 2/2\n"
+        "o crate\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nusemtl white\n"
+        "f 5 6 8\nf 5 7 6\nf 5 8 7\nf 6 7 8\n"
+        "o lamp_panel\nv -0.5 3 -0.5\nv 0.5 3 -0.5\nv 0.5 3 0.5\nv -0.5 3 0.5\n"
+        "usemtl white\nf 9 10 11 12\n")
+    return tmp_path / "room.obj"
+
+
+def test_inspect_model_without_lights(tmp_path, capsys):
+    f = _lamp_room(tmp_path)
+    rc, out, err = _run(["inspect", f], capsys)
+    assert rc == 0, err
+    assert out.startswith(f"{f}: 3 objects, 1 lights, mode global, bounds ")
+    assert "note: up axis y (the default for .obj files): rotated +y -> +z" in out
+    assert "note: no light in the model: added the default area light" in out
+    assert "light_pattern" in out and "Ke r g b" in out  # how to mark the model's own
+    assert "object 'floor_wood': 4 vertices, 2 triangles, material 'wood', bounds " \
+        "[-2.0, -2.0, 0.0] .. [2.0, 2.0, 0.0]" in out  # y-up: the floor lies in z = 0
+    assert "object 'lamp_panel_white': 4 vertices, 2 triangles" in out
+    assert "material 'wood': color [0.6, 0.4, 0.2], texture yes (8x4), not emissive, " \
+        "used by 1" in out
+    assert "material 'white': color [1.0, 1.0, 1.0], texture no, not emissive, used by 2" in out
+    assert "light 'default_light': area" in out
+    assert "camera: none (global mode; render -o frames the model" in out
+    # The names found, a pattern picks the lamp; its kind and cone from the options.
+    rc, out, err = _run(["inspect", f, "--light-pattern", "^lamp", "--light-kind", "spot",
+                         "--light-angle", "50"], capsys)
+    assert rc == 0, err
+    assert "note: lights matching light_pattern '^lamp': 'lamp_panel_white'" in out
+    assert "light 'lamp_panel_white': spot, angle 50, intensity 1, area 1, centre " \
+        "[0.0, 0.0, 3.0], normal [0.0, 0.0, -1.0]" in out
+    assert "default_light" not in out
+    # --up z keeps the file's coordinates: the floor stands in y = 0.
+    rc, out, err = _run(["inspect", f, "--up", "z", "--floor"], capsys)
+    assert rc == 0, err
+    assert "note: up axis z (given): coordinates as stored" in out
+    assert "bounds [-2.0, 0.0, -2.0] .. [2.0, 0.0, 2.0]" in out
+    assert "note: added the floor 'floor': 16 x 16 at z = -2" in out
+
+
+def test_model_options_errors(tmp_path, scene_file, capsys):
+    f = _lamp_room(tmp_path)
+    _bad(["inspect", f, "--light-kind", "spot"], capsys, "light_angle: a spot light needs")
+    _bad(["render", scene_file, "--floor", "--quiet"], capsys, "apply to model files")
+    _bad(["render", scene_file, "--up", "y", "--quiet"], capsys, "apply to model files")
+    with pytest.raises(SystemExit):
+        main(["inspect", str(f), "--up", "x"])
+    assert "invalid choice: 'x'" in capsys.readouterr().err
+    cut = tmp_path / "cut.obj"
+    cut.write_text(f.read_text().rsplit(" ", 2)[0])  # the last face cut to two vertices
+    _bad(["render", cut, "--quiet"], capsys, "cut.obj: line 29: the file is truncated: it "
+         "ends in the incomplete statement 'f 9 10'")
