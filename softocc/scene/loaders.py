@@ -331,6 +331,8 @@ _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
 # OBJ statements and the fewest values a complete one has.
 _OBJ_MIN_VALUES = {"v": 3, "vn": 3, "vt": 1, "f": 3, "l": 2}
 _OBJ_REF = re.compile(r"-?\d+(?:/-?\d*(?:/-?\d+)?)?")
+# Bytes read to judge whether a file is complete: an OBJ's last line, a PLY's header.
+_PEEK = 1 << 16
 
 
 def truncation(path: Path, loaded: bool) -> SceneError | None:
@@ -342,19 +344,23 @@ def truncation(path: Path, loaded: bool) -> SceneError | None:
     if suffix not in (".obj", ".ply"):
         return None
     try:
-        raw = path.read_bytes()
+        with path.open("rb") as f:
+            if suffix == ".obj":
+                f.seek(max(0, path.stat().st_size - _PEEK))
+            peek = f.read(_PEEK)
+        found = _obj_end(path, peek) if suffix == ".obj" else _ply_end(path, peek, loaded)
     except OSError:
         return None  # the loader reports unreadable files
-    found = _obj_end(raw) if suffix == ".obj" else _ply_end(raw, loaded)
     if found is None:
         return None
     detail, line, offset = found
     return SceneError(f"the file is truncated: {detail}", path=path, line=line, offset=offset)
 
 
-def _obj_end(raw: bytes) -> tuple[str, int, None] | None:
-    """(what is cut, line, None) when the last statement of an OBJ text is incomplete."""
-    body = raw.rstrip()
+def _obj_end(path: Path, tail: bytes) -> tuple[str, int, None] | None:
+    """(what is cut, line, None) when the last statement of the OBJ file ``path``, whose
+    last bytes are ``tail``, is incomplete."""
+    body = tail.rstrip()
     start = body.rfind(b"\n") + 1
     text = body[start:].decode("utf-8", errors="replace")
     tok = text.split("#", 1)[0].split()
@@ -367,7 +373,8 @@ def _obj_end(raw: bytes) -> tuple[str, int, None] | None:
         ok = all(_is_number(v) for v in values)
     if ok and len(values) >= _OBJ_MIN_VALUES[tok[0]]:
         return None
-    return f"it ends in the incomplete statement {text.strip()!r}", body.count(b"\n") + 1, None
+    line = path.read_bytes().rstrip().count(b"\n") + 1  # only a cut file counts its lines
+    return f"it ends in the incomplete statement {text.strip()!r}", line, None
 
 
 def _is_number(text: str) -> bool:
@@ -403,12 +410,18 @@ def _ply_header(raw: bytes) -> tuple[str, list[tuple[str, int, list]], int] | No
     return (fmt, elements, nl + 1) if fmt else None
 
 
-def _ply_end(raw: bytes, loaded: bool) -> tuple[str, int | None, int | None] | None:
-    """(where a PLY file's data ends early, line, byte offset), or None."""
-    header = _ply_header(raw)
+def _ply_end(path: Path, head: bytes, loaded: bool
+             ) -> tuple[str, int | None, int | None] | None:
+    """(where the data of the PLY file ``path``, whose first bytes are ``head``, ends
+    early, line, byte offset), or None."""
+    header = _ply_header(head)
     if header is None:
         return None
     fmt, elements, start = header
+    binary = fmt in ("binary_little_endian", "binary_big_endian")
+    if fmt != "ascii" and (loaded or not binary):
+        return None
+    raw = path.read_bytes()
     declared = ", ".join(f"{n} {name}" for name, n, _ in elements)
     if fmt == "ascii":
         rows = [r for r in raw[start:].split(b"\n") if r.strip()]
@@ -423,8 +436,6 @@ def _ply_end(raw: bytes, loaded: bool) -> tuple[str, int | None, int | None] | N
                 return (f"the header declares {declared} rows, the data ends in {name} row "
                         f"{at} of {count}", raw.rstrip().count(b"\n") + 1, None)
             k += count
-        return None
-    if loaded or fmt not in ("binary_little_endian", "binary_big_endian"):
         return None
     order = "<" if fmt == "binary_little_endian" else ">"
     pos = start
