@@ -254,25 +254,20 @@ def debug_vertex(scene, result, index: int, light: int = 0, resolution: int = 25
     return ctx.read_color()[::-1, :, :3]
 
 
-def lit_mesh(scene, result, path: str | Path, exposure: float = 1.0) -> None:  # noqa: ANN001
-    """Write the scene's objects with per-vertex colors (diffuse albedo x irradiance / pi,
-    tone mapped, sRGB) as a PLY or glTF/GLB file (by ``path``'s suffix) that MeshLab and
-    Blender open."""
-    import trimesh
+def lit_mesh(scene, result, path: str | Path, exposure: float = 1.0) -> Path:  # noqa: ANN001
+    """Write the scene's objects, baked, as a PLY or glTF (.glb / .gltf) file by ``path``'s
+    suffix that MeshLab and Blender open; returns the path.  Each vertex carries its
+    linear irradiance summed over the lights as floats (PLY ``irradiance_r/g/b``, glTF
+    ``_IRRADIANCE``) and its color, diffuse albedo x irradiance / pi tone mapped: 8-bit
+    sRGB in the PLY, linear float ``COLOR_0`` in glTF.  Vertices and faces are each
+    object's own, in order (``softocc.meshio``)."""
+    from .meshio import BakedPart, write_mesh
 
     irr = result.irradiance.sum(axis=1)
-    path = str(path)
-    meshes = []
+    parts = []
     for k, o in enumerate(scene.objects):
         e = irr[result.object_vertices[k]]
-        rgb = to_srgb8(reinhard(np.asarray(o.material.color) * e / np.pi, exposure))
-        colors = np.concatenate([rgb, np.full((len(rgb), 1), 255, np.uint8)], axis=1)
-        meshes.append(trimesh.Trimesh(o.positions, o.triangles, vertex_colors=colors,
-                                      process=False))
-    if path.lower().endswith(".ply"):
-        trimesh.util.concatenate(meshes).export(path)
-    else:
-        out = trimesh.Scene()
-        for o, mesh in zip(scene.objects, meshes, strict=True):
-            out.add_geometry(mesh, geom_name=o.name, node_name=o.name)
-        out.export(path)
+        color = reinhard(np.asarray(o.material.color) * e / np.pi, exposure)
+        parts.append(BakedPart(o.name, np.asarray(o.positions), np.asarray(o.normals),
+                               np.asarray(o.triangles), to_srgb8(color), color, e))
+    return write_mesh(path, parts)

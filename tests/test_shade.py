@@ -170,34 +170,85 @@ def test_debug_vertex_half_covered_light():
         shade.debug_vertex(scn, r, rows_of(r, scn, "half")[0])
 
 
-def test_lit_mesh_ply_and_glb(shadowed, tmp_path):
+def test_lit_mesh_ply_and_gltf_round_trip(shadowed, tmp_path):
+    """The PLY and glTF bakes, read back with trimesh: each object's own vertices and faces
+    in order, tone-mapped colors (8-bit sRGB in the PLY, linear float COLOR_0 in glTF),
+    and the linear irradiance summed over the lights, exact in float32."""
     import trimesh  # a runtime dependency of softocc
+
     scn, r = shadowed
     irr = r.irradiance.sum(axis=1)
-    want = []
-    for k, o in enumerate(scn.objects):
-        rgb = to_srgb8(reinhard(np.asarray(o.material.color) * irr[r.object_vertices[k]]
-                                / np.pi))
-        want.append(np.concatenate([rgb, np.full((len(rgb), 1), 255, np.uint8)], axis=1))
+    linear = [reinhard(np.asarray(o.material.color) * irr[r.object_vertices[k]] / np.pi)
+              for k, o in enumerate(scn.objects)]
+    want = [np.concatenate([to_srgb8(c), np.full((len(c), 1), 255, np.uint8)], axis=1)
+            for c in linear]
+    e = [irr[v].astype(np.float32) for v in r.object_vertices]
     ply = tmp_path / "lit.ply"
-    shade.lit_mesh(scn, r, str(ply))
+    assert shade.lit_mesh(scn, r, str(ply)) == ply
     m = trimesh.load(ply, process=False)
     assert len(m.vertices) == sum(len(o.positions) for o in scn.objects) == 81 + 4
-    assert len(m.faces) == 128 + 2
-    np.testing.assert_allclose(m.vertices, np.concatenate([o.positions for o in scn.objects]),
-                               atol=1e-6)
+    np.testing.assert_array_equal(m.faces, np.concatenate(
+        [scn.objects[0].triangles, scn.objects[1].triangles + 81]))
+    np.testing.assert_array_equal(m.vertices, np.concatenate(
+        [o.positions for o in scn.objects]).astype(np.float32))
     np.testing.assert_array_equal(m.visual.vertex_colors, np.concatenate(want))
-    # The umbra's centre is black, a lit corner is not.
+    raw = m.metadata["_ply_raw"]["vertex"]["data"]
+    got = np.stack([raw[f"irradiance_{c}"] for c in "rgb"], axis=1)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, np.concatenate(e))
+    # The umbra's centre is black and gets no light; the corner (-2, -2, 0), unshadowed,
+    # gets about L A cos^2 / r^2 = 10 (16 / 24) / 24 from the small light 4 above.
     centre = int(np.flatnonzero((scn.objects[0].positions == 0).all(axis=1))[0])
-    assert tuple(m.visual.vertex_colors[centre]) == (0, 0, 0, 255)
+    assert tuple(m.visual.vertex_colors[centre]) == (0, 0, 0, 255) and (got[centre] == 0).all()
     assert (m.visual.vertex_colors[0, :3] > 0).all()
-    glb = tmp_path / "lit.glb"
-    shade.lit_mesh(scn, r, str(glb))
-    g = trimesh.load(glb, process=False)
-    meshes = list(g.geometry.values())
-    assert [len(x.vertices) for x in meshes] == [81, 4]
-    for x, w in zip(meshes, want, strict=True):
-        np.testing.assert_array_equal(x.visual.vertex_colors, w)
+    np.testing.assert_allclose(got[0], 10 * (16 / 24) / 24, rtol=0.01)
+    for suffix in (".glb", ".gltf"):
+        path = shade.lit_mesh(scn, r, tmp_path / f"lit{suffix}")
+        g = trimesh.load(path, process=False)
+        assert sorted(g.geometry) == ["floor", "sheet"]
+        for k, o in enumerate(scn.objects):
+            x = g.geometry[o.name]
+            np.testing.assert_array_equal(x.faces, o.triangles)
+            np.testing.assert_array_equal(x.vertices, o.positions.astype(np.float32))
+            np.testing.assert_array_equal(x.vertex_attributes["_IRRADIANCE"], e[k])
+            color = x.visual.vertex_attributes["color"]
+            assert color.dtype == np.float32
+            np.testing.assert_array_equal(color, linear[k].astype(np.float32))
+    with pytest.raises(ValueError, match=r"\.ply, \.glb, \.gltf"):
+        shade.lit_mesh(scn, r, tmp_path / "lit.obj")
+
+
+def test_glb_layout_follows_the_specification(shadowed, tmp_path):
+    """The .glb's header, chunk lengths and alignment, the accessors' types and the
+    unlit material, read with struct and json (no loader's leniency)."""
+    import json
+    import struct
+
+    scn, r = shadowed
+    data = shade.lit_mesh(scn, r, tmp_path / "lit.glb").read_bytes()
+    magic, version, length = struct.unpack("<III", data[:12])
+    assert (magic, version, length) == (0x46546C67, 2, len(data))
+    n_json, kind = struct.unpack("<II", data[12:20])
+    assert kind == 0x4E4F534A and n_json % 4 == 0
+    doc = json.loads(data[20:20 + n_json])
+    n_bin, kind = struct.unpack("<II", data[20 + n_json:28 + n_json])
+    assert kind == 0x004E4942 and 28 + n_json + n_bin == len(data)
+    assert doc["buffers"] == [{"byteLength": n_bin}]
+    assert [n["name"] for n in doc["nodes"]] == ["floor", "sheet"]
+    assert doc["materials"][0]["extensions"] == {"KHR_materials_unlit": {}}
+    assert doc["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] == 0.0
+    for mesh, o in zip(doc["meshes"], scn.objects, strict=True):
+        prim = mesh["primitives"][0]
+        acc = {k: doc["accessors"][i] for k, i in prim["attributes"].items()}
+        assert set(acc) == {"POSITION", "NORMAL", "COLOR_0", "_IRRADIANCE"}
+        for a in acc.values():
+            assert (a["componentType"], a["type"], a["count"]) == (5126, "VEC3",
+                                                                   len(o.positions))
+        np.testing.assert_allclose(acc["POSITION"]["min"], o.bounds[0], atol=1e-6)
+        np.testing.assert_allclose(acc["POSITION"]["max"], o.bounds[1], atol=1e-6)
+        idx = doc["accessors"][prim["indices"]]
+        assert (idx["componentType"], idx["count"]) == (5125, 3 * len(o.triangles))
+    assert all(v["byteOffset"] % 4 == 0 for v in doc["bufferViews"])
 
 
 def test_debug_vertex_honours_occluders_receivers():
@@ -263,3 +314,4 @@ def test_render_texture_orientation():
     # -y; the pixel centres are not exactly at the points).
     np.testing.assert_allclose(img[pixel(cam, (-1, 1, 0))].astype(int),
                                img[pixel(cam, (1, -1, 0))].astype(int), atol=2)
+
