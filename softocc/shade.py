@@ -43,13 +43,14 @@ def id_buffer(scene, backend: str = "soft") -> np.ndarray:  # noqa: ANN001 - Sce
     return (c[..., 0] << 16) | (c[..., 1] << 8) | c[..., 2]
 
 
-def pixel_rays(camera) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001 - Camera
+def pixel_rays(camera, offset: tuple[float, float] = (0.0, 0.0)  # noqa: ANN001 - Camera
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Camera ray origins (3,) and unit directions (H, W, 3) through pixel centres (row 0 at
-    the bottom, as the buffers)."""
+    the bottom, as the buffers), moved by ``offset`` (x, y) pixels."""
     w, h = (int(v) for v in camera.size)
     inv = np.linalg.inv(camera_matrix(camera))
-    xs = (np.arange(w) + 0.5) / w * 2 - 1
-    ys = (np.arange(h) + 0.5) / h * 2 - 1
+    xs = (np.arange(w) + 0.5 + offset[0]) / w * 2 - 1
+    ys = (np.arange(h) + 0.5 + offset[1]) / h * 2 - 1
     X, Y = np.meshgrid(xs, ys)
     ndc = np.stack([X, Y, np.ones_like(X), np.ones_like(X)], axis=-1)
     far = ndc @ inv.T
@@ -97,12 +98,17 @@ def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa:
         raise ValueError("rendering needs a camera in the scene")
     ids = id_buffer(scene, backend)
     eye, dirs = pixel_rays(cam)
+    # The rays through the next pixel centres in x and y: a textured pixel's footprint.
+    steps = [pixel_rays(cam, step)[1] for step in ((1.0, 0.0), (0.0, 1.0))]
+    textures: dict[int, list[np.ndarray]] = {}  # mip pyramids, built once per texture
     hdr = np.zeros(ids.shape + (3,))
     irr = result.irradiance.sum(axis=1)  # (V, 3)
     for k, o, mask, corners, bary in object_pixels(scene, ids, eye, dirs):
         rows = result.object_vertices[k][corners]  # result rows of the 3 vertices
         e = np.einsum("pk,pkc->pc", bary, irr[rows])
-        color = _albedo(o, corners, bary) * e / np.pi
+        tri = np.asarray(o.positions)[corners]
+        color = _albedo(o, corners, bary, [_barycentrics(eye, d[mask], tri) for d in steps],
+                        textures) * e / np.pi
         if specular:
             color += _phong(o, scene, result, corners, rows, bary, dirs[mask])
         hdr[mask] = color
@@ -114,19 +120,106 @@ def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa:
     return to_srgb8(reinhard(hdr, exposure))[::-1]
 
 
-def _albedo(o, corners: np.ndarray, bary: np.ndarray) -> np.ndarray:  # noqa: ANN001
+def _albedo(o, corners: np.ndarray, bary: np.ndarray, steps: list[np.ndarray],  # noqa: ANN001
+            textures: dict[int, list[np.ndarray]]) -> np.ndarray:
+    """Linear diffuse albedo (P, 3) of object ``o`` at pixels whose rays meet triangles
+    ``corners`` (P, 3) at barycentrics ``bary`` (P, 3): the material color, or its texture
+    filtered as GL's GL_NEAREST magnification and GL_LINEAR_MIPMAP_LINEAR minification.
+    ``steps``: the barycentrics, in the same triangles' planes, of the rays through the
+    next pixel centre in x and in y; their uv differences are the pixel's footprint, which
+    picks the mip level.  ``textures`` caches the pyramids by texture."""
     mat = o.material
     tex = getattr(mat, "texture", None)
     uvs = getattr(o, "uvs", None)
     if tex is None or uvs is None:
         return np.broadcast_to(np.asarray(mat.color, dtype=np.float64), (len(bary), 3))
-    uv = np.einsum("pk,pkc->pc", bary, np.asarray(uvs)[corners])
-    th, tw = tex.shape[:2]
-    x = np.clip((uv[:, 0] % 1.0) * tw, 0, tw - 1).astype(int)
-    y = np.clip((1.0 - uv[:, 1] % 1.0) * th, 0, th - 1).astype(int)
-    srgb = tex[y, x, :3] / 255.0
-    # Textures are stored in sRGB; lighting is linear.
+    uvs = np.asarray(uvs)[corners]
+    uv = np.einsum("pk,pkc->pc", bary, uvs)
+    levels = textures.setdefault(id(tex), mip_levels(tex))
+    size = np.array(tex.shape[1::-1], dtype=np.float64)  # (width, height) texels
+    # GL's scale factor: the longer of the footprint's two sides, in level-0 texels.
+    rho = np.max([np.linalg.norm((np.einsum("pk,pkc->pc", s, uvs) - uv) * size, axis=1)
+                  for s in steps], axis=0)
+    with np.errstate(divide="ignore"):
+        lod = np.log2(rho)
+    out = np.empty((len(uv), 3))
+    mag = ~(lod > 0)  # NaN (a degenerate footprint) magnifies too
+    out[mag] = _nearest(levels[0], uv[mag])
+    lod = np.minimum(lod[~mag], len(levels) - 1)
+    lo = np.floor(lod).astype(int)
+    f = (lod - lo)[:, None]
+    hi = np.minimum(lo + 1, len(levels) - 1)
+    out[~mag] = (1 - f) * _bilinear(levels, lo, uv[~mag]) + f * _bilinear(levels, hi, uv[~mag])
+    return out
+
+
+def mip_levels(texture: np.ndarray) -> list[np.ndarray]:
+    """The mip pyramid of an sRGB uint8 ``texture`` (H, W, 3|4): level 0 is its RGB as
+    stored (decoded to linear on lookup), each later level the area average of the one
+    before at half its size (rounded down, at least 1), in linear light as float32, down
+    to 1 x 1.  Linear averages: a black and white checker averages to linear 0.5 (sRGB
+    188), as the eye sees it from afar."""
+    level = np.asarray(texture)[..., :3]
+    levels = [level]
+    while level.shape[0] > 1 or level.shape[1] > 1:
+        level = _shrink(_shrink(_linear(level), 0), 1).astype(np.float32)
+        levels.append(level)
+    return levels
+
+
+def _linear(texels: np.ndarray) -> np.ndarray:
+    """Texel values as linear float64: sRGB uint8 decoded (textures are stored in sRGB;
+    lighting is linear), linear levels as they are."""
+    if texels.dtype != np.uint8:
+        return texels.astype(np.float64)
+    srgb = texels / 255.0
     return np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+
+
+def _shrink(a: np.ndarray, axis: int) -> np.ndarray:
+    """``a`` area-averaged along ``axis`` to half its length (rounded down, at least 1):
+    output texel i covers input [i s, (i + 1) s), s = n / m, with fractional weights at
+    its ends (s > 2 when n is odd)."""
+    n = a.shape[axis]
+    m = max(1, n // 2)
+    s = n / m
+    lo = np.arange(m) * s
+    out = np.zeros(a.shape[:axis] + (m,) + a.shape[axis + 1:])
+    shape = [1] * a.ndim
+    shape[axis] = m
+    for t in range(int(np.ceil(s)) + 1):
+        j = np.floor(lo).astype(int) + t
+        w = np.clip(np.minimum(lo + s, j + 1) - np.maximum(lo, j), 0.0, None) / s
+        out += np.take(a, np.minimum(j, n - 1), axis=axis) * w.reshape(shape)
+    return out
+
+
+def _nearest(level: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The linear texel (P, 3) of ``level`` (h, w, 3) holding each uv (P, 2), repeating
+    (GL_NEAREST); v = 0 is the image's bottom row."""
+    h, w = level.shape[:2]
+    x = np.clip((uv[:, 0] % 1.0) * w, 0, w - 1).astype(int)
+    y = np.clip((1.0 - uv[:, 1] % 1.0) * h, 0, h - 1).astype(int)
+    return _linear(level[y, x])
+
+
+def _bilinear(levels: list[np.ndarray], index: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear lookups (P, 3), repeating: pixel p reads level ``index[p]`` at ``uv[p]``."""
+    out = np.empty((len(uv), 3))
+    for i in np.unique(index):
+        sel = index == i
+        level = levels[i]
+        h, w = level.shape[:2]
+        # Texel centres at (i + 0.5) / w in u; rows from the top, so y runs down in v.
+        x = uv[sel, 0] * w - 0.5
+        y = (1.0 - uv[sel, 1]) * h - 0.5
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+        x0, y0 = x0.astype(int) % w, y0.astype(int) % h
+        x1, y1 = (x0 + 1) % w, (y0 + 1) % h
+        t = [_linear(level[yy, xx]) for yy in (y0, y1) for xx in (x0, x1)]
+        out[sel] = (1 - fy) * ((1 - fx) * t[0] + fx * t[1]) + fy * ((1 - fx) * t[2] + fx * t[3])
+    return out
 
 
 def _phong(o, scene, result, corners, rows, bary, dirs) -> np.ndarray:  # noqa: ANN001

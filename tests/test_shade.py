@@ -315,3 +315,71 @@ def test_render_texture_orientation():
     np.testing.assert_allclose(img[pixel(cam, (-1, 1, 0))].astype(int),
                                img[pixel(cam, (1, -1, 0))].astype(int), atol=2)
 
+
+def _checker(n: int) -> np.ndarray:
+    """An n x n black and white checker texture of one-texel squares (sRGB 0 / 255)."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    return np.repeat((((i + j) % 2) * 255).astype(np.uint8)[:, :, None], 3, axis=2)
+
+
+def test_mip_levels_halve_and_keep_the_linear_mean():
+    rng = np.random.default_rng(5)
+    tex = rng.integers(0, 256, (5, 7, 4), dtype=np.uint8)  # odd sizes, with alpha
+    levels = shade.mip_levels(tex)
+    assert [lv.shape for lv in levels] == [(5, 7, 3), (2, 3, 3), (1, 1, 3)]
+    assert levels[0].dtype == np.uint8 and levels[1].dtype == np.float32
+    linear = shade._linear(tex[..., :3])
+    for lv in levels[1:]:
+        # Area averages: every level keeps the texture's linear mean.
+        np.testing.assert_allclose(shade._linear(lv).mean(axis=(0, 1)),
+                                   linear.mean(axis=(0, 1)), rtol=1e-6)
+    # A checker's 2 x 2 blocks average to linear 0.5 exactly.
+    np.testing.assert_array_equal(shade.mip_levels(_checker(8))[1], 0.5)
+
+
+def test_albedo_magnified_is_the_nearest_texel_and_minified_the_mean():
+    """Filtering of _albedo on a 16 x 16 checker over one triangle whose uvs span the
+    texture: a footprint under a texel reads the texel holding the uv, as before (sRGB
+    decoded); a footprint of 2 texels or more reads the checker's mean, linear 0.5."""
+    from softocc.scene.model import Material, Object
+
+    tex = _checker(16)
+    pos = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    o = Object("t", pos, np.array([[0, 1, 2]]), uvs=pos[:, :2],
+               material=Material(texture=tex))
+    rng = np.random.default_rng(2)
+    bary = rng.dirichlet([1, 1, 1], 200)
+    corners = np.zeros((200, 3), int) + [0, 1, 2]
+    uv = bary[:, 1:]  # the uvs are the positions' x, y
+    texel = tex[np.minimum(((1 - uv[:, 1]) * 16).astype(int), 15),
+                np.minimum((uv[:, 0] * 16).astype(int), 15), 0] / 255.0
+    for step, want in ((0.2 / 16, texel), (2.0 / 16, 0.5), (40.0 / 16, 0.5)):
+        steps = [bary + [-step, step, 0], bary + [-step, 0, step]]  # du, dv = step
+        got = shade._albedo(o, corners, bary, steps, {})
+        np.testing.assert_allclose(got, np.repeat(np.broadcast_to(want, (200,))[:, None], 3,
+                                                  axis=1), atol=1e-6)
+    # In between (1.4 texels: lod 0.5), a blend of level 0 bilinear and level 1.
+    steps = [bary + [-1.4 / 16, 1.4 / 16, 0], bary + [-1.4 / 16, 0, 1.4 / 16]]
+    got = shade._albedo(o, corners, bary, steps, {})[:, 0]
+    assert (got >= 0.25 - 1e-9).all() and (got <= 0.75 + 1e-9).all() and got.std() > 0.05
+
+
+def test_render_distant_checker_is_its_mean_grey():
+    """A 512 x 512 one-texel checker on a floor seen far away (574 pixels, 26 to 34 texels
+    a pixel): the textured image equals the image of a plain linear 0.5 albedo, pixel
+    for pixel (a nearest lookup, as before, fails this: black and white noise)."""
+    from softocc.scene.model import Material, Object
+
+    f = plane("floor", (4, 4), subdivisions=4)
+    light = quad_light("light", (1, 1), center=(0, 0, 4), intensity=20.0)
+    cam = camera((0, -20, 12), (0, 0, 0), fov_y=14, size=(64, 48))
+    images = []
+    for material in (Material(texture=_checker(512)), Material(color=(0.5, 0.5, 0.5))):
+        floor = Object("floor", f.positions, f.triangles, f.normals, f.uvs, material=material)
+        scn = scene([floor], [light], cam)
+        images.append(shade.render(scn, sample(scn, resolution=8)).astype(int))
+    textured, plain = images
+    ids = shade.id_buffer(scn)[::-1]
+    on_floor = (ids >= 1) & (ids <= len(f.triangles))
+    assert on_floor.sum() > 400 and plain[on_floor].min() > 40
+    assert np.abs(textured - plain)[on_floor].max() <= 1
