@@ -6,12 +6,14 @@ unchanged on the software backend and on the moderngl adapter.
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numba.core import event
 
 from .lighting import polygon_irradiance
 from .stages import light as light_stage
@@ -199,7 +201,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     visible = np.ones(K, dtype=bool)
     light_on = np.ones(L, dtype=bool)
     if cam is not None:
-        t = time.perf_counter()
+        t = _clock()
         visible = view.view_cull(cam, bounds)
         view_pass = visible.copy()
         cam_mvp = view.camera_matrix(cam)
@@ -210,17 +212,17 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                     light_stage.light_frustum(light, n, depth, c_deg))) for n in sides)
         stats["1 view frustum"] = {"objects in": K, "objects out": int(visible.sum()),
                                    "lights in": L, "lights out": int(light_on.sum()),
-                                   "seconds": time.perf_counter() - t}
-        t = time.perf_counter()
+                                   **_lap(t)}
+        t = _clock()
         before = visible.copy()
         visible = view.view_occlusion(cam, objects, visible, backend)
         stats["2 view occlusion"] = {"objects in": int(before.sum()),
                                      "objects out": int(visible.sum()),
                                      "queries": int(before.sum()),
-                                     "seconds": time.perf_counter() - t}
+                                     **_lap(t)}
 
     # Stage 3: light frusta (every mode).
-    t = time.perf_counter()
+    t = _clock()
     active = [light for light, on in zip(lights, light_on, strict=True) if on]
     in_light = light_stage.light_cull(active, bounds, depth, c_deg) if active \
         else np.zeros(K, dtype=bool)
@@ -234,7 +236,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     stats["3 light frustum"] = {"objects in": int(visible.sum()),
                                 "objects out": int(receivers_obj.sum()),
                                 "occluders": int(occluder_obj.sum()),
-                                "seconds": time.perf_counter() - t}
+                                **_lap(t)}
 
     if receivers is not None:
         names = [o.name for o in objects]
@@ -244,7 +246,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         receivers_obj = receivers_obj & np.isin(names, list(receivers))
 
     # Stage 4: back faces of the receivers (perspective only).
-    t = time.perf_counter()
+    t = _clock()
     faces = []
     for k, o in enumerate(objects):
         if not receivers_obj[k]:
@@ -257,10 +259,10 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     n_faces = int(sum(len(o.triangles) for k, o in enumerate(objects) if receivers_obj[k]))
     stats["4 back faces"] = {"faces in": n_faces, "faces out": int(sum(f.sum() for f in faces)),
                              "vertices out": int(sampled.sum()),
-                             "skipped": cam is None, "seconds": time.perf_counter() - t}
+                             "skipped": cam is None, **_lap(t)}
 
     # Stages 5-7: per-vertex light tests, frusta, occluder culling, occlusion queries.
-    t = time.perf_counter()
+    t = _clock()
     V = len(points)
     sv = np.flatnonzero(sampled)
     rec = vx.Receivers(points[sv], normals[sv], points[sv] + normals[sv] * (1e-5 * scale),
@@ -293,9 +295,9 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                 occ_bounds.append(bb)
     occ_bounds = np.array(occ_bounds).reshape(-1, 2, 3)
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
-    bar = _progress(progress, method)
-    runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk,
-                     None if bar is None else bar.update, rec, corners,
+    bar = _Progress(f"sampling ({method})") if progress else None
+    runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk, bar,
+                     rec, corners,
                      e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator,
                      origin, 4.0 * scale)
 
@@ -345,7 +347,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                                **runner.run, "fragments": int(counts.sum() + unocc.sum()),
                                "occluders": occluders, "c_deg": c_deg,
                                "resolution": resolution, "estimator": estimator,
-                               "backend": backend, "seconds": time.perf_counter() - t}
+                               "backend": backend, **_lap(t)}
 
     # Visibility and irradiance; a pair known without drawing (no occluder in its frustum,
     # resolution="auto") is fully visible.
@@ -399,13 +401,14 @@ class _Runner:
     by the R that ``resolution="auto"`` picks for them; collects the statistics."""
 
     def __init__(self, create_context, backend: str, occ_parts: list,  # noqa: ANN001
-                 occ_bounds: np.ndarray, lights: list, chunk: int, tick,  # noqa: ANN001
+                 occ_bounds: np.ndarray, lights: list, chunk: int, bar: _Progress | None,
                  rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
                  resolution: int | str, tolerance: float | None, estimator: str,
                  origin: np.ndarray, extent: float) -> None:
         self.create_context, self.backend = create_context, backend
         self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
-        self.chunk, self.tick, self.rec, self.e_un = chunk, tick, rec, e_un
+        self.chunk, self.bar, self.rec, self.e_un = chunk, bar, rec, e_un
+        self.tick = None if bar is None else bar.update
         self.corners, self.origin, self.extent = corners, origin, extent
         self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
         self.contexts: dict[int, tuple] = {}
@@ -429,6 +432,8 @@ class _Runner:
         of the receivers' rows, for each (g, jobs, cols) of ``assign``."""
         J = len(p.vertex)
         G = len(p.groups)
+        if self.bar is not None:
+            self.bar.add(J)
         # Half the eye's offset: the receiver's own plane is culled, the eye is above.
         planes = vx.receiver_planes(p, self.rec, self.corners, self.rec.near * 0.05)
         models, straddle = vx.horizon_models(p, self.rec, planes, self.origin, self.extent)
@@ -445,6 +450,8 @@ class _Runner:
             free = ~inside.any(axis=1)
             res[free] = 0
             self.run["queries known without drawing"] += 2 * G * int(free.sum())
+            if self.tick is not None:
+                self.tick(int(free.sum()))  # done already
         else:
             res = np.full(J, self.resolution)
             inside = None  # run_pass culls chunk by chunk
@@ -556,9 +563,72 @@ def _reusable(reuse: tuple, scene, method: str, resolution: int, mode: str,  # n
     return keep, (old.counts[r, light], old.unoccluded[r, light], *weighted)
 
 
-def _progress(enabled: bool, method: str):  # noqa: ANN202 - a tqdm update or None
-    if not enabled:
-        return None
-    from tqdm import tqdm
+# numba's compile events, timed for the whole process: a stage's share is the difference
+# across it.  Loading a kernel from the on-disk cache is no compile event.
+_COMPILING = event.TimingListener()
+event.register("numba:compile", _COMPILING)
 
-    return tqdm(desc=f"sampling ({method})", unit="job", leave=False)
+
+def _compiled() -> float:
+    return _COMPILING.duration if _COMPILING.done else 0.0
+
+
+def _clock() -> tuple[float, float]:
+    """A stage's start: (wall clock, compile time so far), seconds."""
+    return time.perf_counter(), _compiled()
+
+
+def _lap(start: tuple[float, float]) -> dict:
+    """The stats of a stage begun at ``start``: "seconds" (wall time, compiling included)
+    and "compile seconds" (the part numba spent compiling kernels)."""
+    return {"seconds": time.perf_counter() - start[0], "compile seconds": _compiled() - start[1]}
+
+
+# Seconds between the progress lines written when stderr is not a terminal.
+PROGRESS_INTERVAL = 5.0
+LINE_FORMAT = "{desc}: {n_fmt}/{total_fmt} {unit}s ({percentage:.0f}%), {elapsed} elapsed, " \
+    "ETA {remaining}"
+
+
+class _Progress:
+    """Jobs done out of the jobs known so far, with an ETA, on stderr: a tqdm bar on a
+    terminal; elsewhere (a log, a pipe) a plain line every PROGRESS_INTERVAL seconds and a
+    last one at the end, so a log gets lines, not carriage returns."""
+
+    def __init__(self, desc: str) -> None:
+        from tqdm import tqdm
+
+        self.desc, self.n, self.total, self.shown = desc, 0, 0, None
+        self.start = self.last = time.perf_counter()
+        self.bar = (tqdm(desc=desc, total=0, unit="job", leave=False)
+                    if sys.stderr.isatty() else None)
+
+    def add(self, jobs: int) -> None:
+        """Jobs about to be run join the total."""
+        self.total += jobs
+        if self.bar is not None:
+            self.bar.total = self.total
+            self.bar.refresh()
+
+    def update(self, jobs: int) -> None:
+        """``jobs`` more are done."""
+        self.n += jobs
+        if self.bar is not None:
+            self.bar.update(jobs)
+        elif time.perf_counter() - self.last >= PROGRESS_INTERVAL:
+            self._line()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        elif self.shown is not None and self.shown != self.n:
+            self._line()  # a log that had lines gets the last one too
+
+    def _line(self) -> None:
+        from tqdm import tqdm
+
+        self.last = time.perf_counter()
+        self.shown = self.n
+        print(tqdm.format_meter(self.n, max(self.total, 1), self.last - self.start,
+                                prefix=self.desc, unit="job", bar_format=LINE_FORMAT),
+              file=sys.stderr, flush=True)

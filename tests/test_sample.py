@@ -18,16 +18,17 @@ from tests.stages import box, camera, plane, quad_light, scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
+TIMES = {"seconds", "compile seconds"}
 STAGE_KEYS = {
-    "1 view frustum": {"objects in", "objects out", "lights in", "lights out", "seconds"},
-    "2 view occlusion": {"objects in", "objects out", "queries", "seconds"},
-    "3 light frustum": {"objects in", "objects out", "occluders", "seconds"},
-    "4 back faces": {"faces in", "faces out", "vertices out", "skipped", "seconds"},
+    "1 view frustum": {"objects in", "objects out", "lights in", "lights out", *TIMES},
+    "2 view occlusion": {"objects in", "objects out", "queries", *TIMES},
+    "3 light frustum": {"objects in", "objects out", "occluders", *TIMES},
+    "4 back faces": {"faces in", "faces out", "vertices out", "skipped", *TIMES},
     "5-7 per vertex": {"vertices in", "vertex-light pairs lit", "vertex-light pairs unlit",
                        "jobs", "queries", "estimator",
                        "queries known without drawing", "occluder_draws", "hq fallbacks",
                        "fragments", "occluders", "c_deg",
-                       "resolution", "backend", "seconds"},
+                       "resolution", "backend", *TIMES},
 }
 
 
@@ -52,7 +53,7 @@ def test_stats_structure_perspective(results):
         assert list(r.stats) == list(STAGE_KEYS), method
         for stage, keys in STAGE_KEYS.items():
             assert set(r.stats[stage]) == keys, (method, stage)
-            assert r.stats[stage]["seconds"] >= 0
+            assert 0 <= r.stats[stage]["compile seconds"] <= r.stats[stage]["seconds"]
         s = r.stats["5-7 per vertex"]
         assert s["resolution"] == 12 and s["backend"] == "soft"
         assert s["vertices in"] == r.stats["4 back faces"]["vertices out"] == r.sampled.sum()
@@ -170,6 +171,50 @@ def test_save_npz_writes_the_named_arrays(results, tmp_path):
         np.testing.assert_array_equal(z["weighted_unoccluded"], w.weighted_unoccluded)
         assert str(z["estimator"]) == "weighted_ratio"
     assert isinstance(res["hq"], SampleResult)
+
+
+def test_progress_lines_with_total_and_eta_when_not_a_terminal(capsys, monkeypatch):
+    """stderr is no terminal under capsys: plain lines (no carriage return) with the
+    jobs done of the total and an ETA; the last line has every job, auto's jobs decided
+    without drawing included."""
+    import softocc.sampling as sampling
+
+    monkeypatch.setattr(sampling, "PROGRESS_INTERVAL", 0.0)
+    scn = small_scene(with_camera=False)
+    for kw in ({"resolution": 8, "chunk": 10}, {"resolution": "auto", "tolerance": 0.01}):
+        r = sample(scn, progress=True, **kw)
+        err = capsys.readouterr().err
+        assert "\r" not in err
+        lines = err.splitlines()
+        assert len(lines) >= 2 and all(x.startswith("sampling (hq): ") for x in lines)
+        total = r.stats["5-7 per vertex"]["vertex-light pairs lit"]
+        assert f"{total}/{total} jobs (100%)" in lines[-1] and "ETA" in lines[-1]
+        if kw["resolution"] == 8:
+            assert lines[0].split(": ")[1].startswith(f"10/{total} jobs")
+    # Quiet by default.
+    sample(scn, resolution=8)
+    assert capsys.readouterr().err == ""
+
+
+def test_stage_clock_separates_compiling_from_running():
+    """_lap's "compile seconds" is the time numba spent compiling in the stage: a new
+    kernel's first call compiles, its second call does not."""
+    import numba
+
+    from softocc.sampling import _clock, _lap
+
+    @numba.njit
+    def fresh(x):
+        return x * 3 + 1
+
+    t = _clock()
+    assert fresh(2) == 7
+    first = _lap(t)
+    t = _clock()
+    assert fresh(3) == 10
+    second = _lap(t)
+    assert 0 < first["compile seconds"] <= first["seconds"]
+    assert second["compile seconds"] == 0.0
 
 
 def test_softocc_sample_is_the_function_on_every_access():
