@@ -6,6 +6,7 @@ unchanged on the software backend and on the moderngl adapter.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 import warnings
@@ -72,25 +73,62 @@ class SampleResult:
     weighted_unoccluded: np.ndarray | None = None
     known: np.ndarray | None = None
 
-    def save_npz(self, path: str | Path) -> Path:
-        """Write the result arrays (positions, normals, sampled, counts, unoccluded,
-        visibility, irradiance, unshadowed, pair_resolution, known, the weighted sums when
-        there are any, light_names, and the method / estimator / resolution as strings)
-        to ``path`` (.npz); returns the path."""
+    def save_npz(self, path: str | Path, scene=None) -> Path:  # noqa: ANN001 - Scene
+        """Write the result to ``path`` (.npz; the name is used as given) and return it.
+
+        Keys: each per-row array of ``ROW_ARRAYS`` the result has (V rows: the unique
+        receiver vertices), ``light_names`` (L,), the strings ``method``, ``estimator``,
+        ``resolution``, ``mode``, ``backend`` and ``version`` (softocc's), and ``stats``
+        (the per-stage stats as JSON text).  With ``scene`` (the scene that was sampled)
+        also the data per object, in the model's own vertex order: ``object_names`` (K,)
+        and, for the object named n, ``objects/n/positions`` (N_k, 3) and
+        ``objects/n/normals`` (N_k, 3) (the scene object's, world units), ``objects/n/faces``
+        (M_k, 3) int32 indices into them, ``objects/n/rows`` (N_k,) each vertex's result
+        row, and ``objects/n/<a>`` = ``<a>[rows]`` for every other per-row array a:
+        ``irradiance`` (N_k, L, 3) linear, ``visibility`` (N_k, L), ``counts``,
+        ``unoccluded``, ``unshadowed``, ``sampled``, ``known``, ``pair_resolution``... """
+        from . import __version__
+
+        arrays = {k: getattr(self, k) for k in ROW_ARRAYS if getattr(self, k) is not None}
+        meta = {"light_names": np.array(self.light_names), "method": np.array(self.method),
+                "estimator": np.array(self.estimator),
+                "resolution": np.array(str(self.resolution)), "mode": np.array(self.mode),
+                "backend": np.array(self.stats.get("5-7 per vertex", {}).get("backend", "")),
+                "version": np.array(__version__),
+                "stats": np.array(json.dumps(self.stats, default=_jsonable))}
+        if scene is not None:
+            meta.update(self._per_object(scene, arrays))
         path = Path(path)
-        extra = {} if self.weighted is None else {
-            "weighted": self.weighted, "weighted_unoccluded": self.weighted_unoccluded}
-        for key in ("pair_resolution", "known"):
-            if getattr(self, key) is not None:
-                extra[key] = getattr(self, key)
-        np.savez_compressed(path, positions=self.positions, normals=self.normals,
-                            sampled=self.sampled, counts=self.counts,
-                            unoccluded=self.unoccluded, visibility=self.visibility,
-                            irradiance=self.irradiance, unshadowed=self.unshadowed,
-                            light_names=np.array(self.light_names),
-                            method=np.array(self.method), estimator=np.array(self.estimator),
-                            resolution=np.array(str(self.resolution)), **extra)
+        with path.open("wb") as f:  # a file object: numpy appends no ".npz" to the name
+            np.savez_compressed(f, **arrays, **meta)
         return path
+
+    def _per_object(self, scene, arrays: dict) -> dict:  # noqa: ANN001 - Scene
+        """The ``objects/<name>/...`` arrays of ``save_npz``."""
+        objects = list(scene.objects)
+        if [len(o.positions) for o in objects] != [len(v) for v in self.object_vertices]:
+            raise ValueError("save_npz: the scene's objects are not the ones this result "
+                             "was sampled from (object or vertex counts differ)")
+        out = {"object_names": np.array([o.name for o in objects])}
+        for o, rows in zip(objects, self.object_vertices, strict=True):
+            key = f"objects/{o.name}/"
+            out |= {key + "positions": np.asarray(o.positions),
+                    key + "normals": np.asarray(o.normals),
+                    key + "faces": np.asarray(o.triangles), key + "rows": rows}
+            out |= {key + k: a[rows] for k, a in arrays.items()
+                    if k not in ("positions", "normals")}
+        return out
+
+
+# The per-vertex arrays of a SampleResult, one row per unique receiver vertex.
+ROW_ARRAYS = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
+              "irradiance", "unshadowed", "pair_resolution", "known", "weighted",
+              "weighted_unoccluded")
+
+
+def _jsonable(x: object) -> object:
+    # numpy scalars in the stats (counts, flags) as Python numbers.
+    return x.item() if isinstance(x, np.generic) else str(x)
 
 
 def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray, ...]:

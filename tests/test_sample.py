@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import softocc
 from softocc.sampling import SampleResult, sample
 from tests.stages import box, camera, plane, quad_light, scene
 
@@ -158,19 +159,55 @@ def test_save_npz_writes_the_named_arrays(results, tmp_path):
             arrays = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
                       "irradiance", "unshadowed", "pair_resolution", "known")
             assert set(z.files) == {*arrays, "light_names", "method", "estimator",
-                                    "resolution"}
+                                    "resolution", "mode", "backend", "version", "stats"}
             for key in arrays:
                 np.testing.assert_array_equal(z[key], getattr(r, key))
                 assert z[key].dtype == getattr(r, key).dtype
             assert z["light_names"].tolist() == r.light_names
             assert (str(z["method"]), str(z["estimator"]), str(z["resolution"])) == \
                 (method, "ratio", "12")
+            assert (str(z["mode"]), str(z["backend"]), str(z["version"])) == \
+                ("perspective", "soft", softocc.__version__)
+            stats = json.loads(str(z["stats"]))
+            assert stats["5-7 per vertex"]["jobs"] == r.stats["5-7 per vertex"]["jobs"] > 0
     w = sample(small_scene(with_camera=False), resolution=8, estimator="weighted_ratio")
     with np.load(w.save_npz(tmp_path / "w.npz")) as z:
         np.testing.assert_array_equal(z["weighted"], w.weighted)
         np.testing.assert_array_equal(z["weighted_unoccluded"], w.weighted_unoccluded)
         assert str(z["estimator"]) == "weighted_ratio"
     assert isinstance(res["hq"], SampleResult)
+
+
+def test_save_npz_per_object_round_trip(tmp_path):
+    """With the scene, save_npz writes each object's data in its own vertex order: its
+    positions, normals and faces as the scene has them, and every per-row array gathered
+    through object_vertices (the floor and the box share no row; the box's 24 vertices
+    are 24 rows)."""
+    scn = small_scene(with_camera=False)
+    r = sample(scn, resolution=8, estimator="weighted_ratio")
+    path = r.save_npz(tmp_path / "bake.data", scn)  # any name, kept as given
+    assert path.name == "bake.data"
+    with np.load(path) as z:
+        assert z["object_names"].tolist() == ["floor", "occ"]
+        for k, o in enumerate(scn.objects):
+            key = f"objects/{o.name}/"
+            np.testing.assert_array_equal(z[key + "positions"], o.positions)
+            np.testing.assert_array_equal(z[key + "normals"], o.normals)
+            np.testing.assert_array_equal(z[key + "faces"], o.triangles)
+            rows = r.object_vertices[k]
+            np.testing.assert_array_equal(z[key + "rows"], rows)
+            assert z[key + "irradiance"].shape == (len(o.positions), 2, 3)
+            assert z[key + "visibility"].shape == (len(o.positions), 2)
+            for a in ("irradiance", "visibility", "counts", "unoccluded", "unshadowed",
+                      "sampled", "known", "pair_resolution", "weighted",
+                      "weighted_unoccluded"):
+                np.testing.assert_array_equal(z[key + a], getattr(r, a)[rows])
+        # The floor's lit centre and the box's top corner: real light, in linear units.
+        floor_irr = z["objects/floor/irradiance"].sum(axis=(1, 2))
+        assert (floor_irr > 0).any() and (z["objects/occ/irradiance"] > 0).any()
+        assert str(z["mode"]) == "global"
+    with pytest.raises(ValueError, match="not the ones this result"):
+        r.save_npz(tmp_path / "x.npz", scene(scn.objects[:1], scn.lights))
 
 
 def test_progress_lines_with_total_and_eta_when_not_a_terminal(capsys, monkeypatch):
