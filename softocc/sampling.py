@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from numba.core import event
 
+from . import diagnostics
 from .lighting import polygon_irradiance
 from .stages import light as light_stage
 from .stages import vertex as vx
@@ -239,6 +240,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     visible = np.ones(K, dtype=bool)
     light_on = np.ones(L, dtype=bool)
     if cam is not None:
+        diagnostics.check_camera(scene)
         t = _clock()
         visible = view.view_cull(cam, bounds)
         view_pass = visible.copy()
@@ -309,6 +311,10 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     for i, light in enumerate(lights):
         if light_on[i]:
             sides[:, i] = light_stage.lit_sides(light, rec.points, rec.normals)
+    on = np.flatnonzero(light_on)
+    every = np.concatenate([o.positions for o in objects])
+    diagnostics.check_reach([lights[i].name for i in on], (sides[:, on] >= 0).any(axis=0),
+                            [_in_front(lights[i], every) for i in on], len(sv))
     # The analytic unshadowed irradiance first: the ratio estimator scales it, and the
     # automatic resolution spends pixels where it is large.
     e_un = np.zeros((len(sv), L))
@@ -358,8 +364,17 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         far = np.maximum(far, 2 * rec.near)
         if method == "lq":
             p = vx.lq_pass(rec, sides, far, c_deg)
+            half_tan = float(np.tan(np.radians(180.0 - c_deg) / 2))
+            intensity = np.array([lt.intensity for lt in lights])
+            pixels, in_view = diagnostics.lq_footprint(
+                p.mvps, rec.points[p.vertex], rec.normals[p.vertex], centers,
+                e_un[p.vertex] / np.maximum(intensity, 1e-300), half_tan)
+            lit = sides[p.vertex] >= 0
             runner.scatter(p, [(0, np.arange(len(p.vertex)), np.zeros(len(p.vertex), int))],
-                           out, sv)
+                           out, sv, diagnostics.lq_resolution(pixels, lit & in_view))
+            diagnostics.check_lq(pixels, in_view, lit, e_un[p.vertex],
+                                 out.resolution[sv[p.vertex], 0], out.known[sv[p.vertex], 0],
+                                 resolution, c_deg)
         else:
             camera, cam_mvps = vx.lq5_assign(rec, sides, corners, centers, far)
             p, jc = vx.lq5_pass(rec, sides, camera, cam_mvps)
@@ -406,6 +421,10 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         irradiance = base * fraction[:, :, None]
     else:
         irradiance = base * visibility[:, :, None]
+    if method != "lq":  # lq's lights share a column: check_lq looked at them one by one
+        diagnostics.check_coverage([lt.name for lt in lights], sides >= 0, e_un,
+                                   unocc[sv], known[sv], out.resolution[sv])
+    diagnostics.check_all_zero(irradiance, culled_by, len(sv), lit_pairs)
     names = ["+".join(lt.name for lt in lights)] if method == "lq" else [lt.name for lt in lights]
     return SampleResult(points, normals, sampled, counts, unocc, visibility, irradiance,
                         unshadowed, names, method, resolution, mode, per_object, culled_by,
@@ -465,9 +484,11 @@ class _Runner:
             self.contexts[R] = ctx, occ, lights, ctx.mesh(*vx.HORIZON, name="horizon")
         return self.contexts[R]
 
-    def scatter(self, p: vx.Pass, assign: list, out: _Counts, sv: np.ndarray) -> None:
+    def scatter(self, p: vx.Pass, assign: list, out: _Counts, sv: np.ndarray,
+                least: np.ndarray | None = None) -> None:
         """Run pass ``p`` and store group g's result of jobs ``jobs`` in column ``cols``
-        of the receivers' rows, for each (g, jobs, cols) of ``assign``."""
+        of the receivers' rows, for each (g, jobs, cols) of ``assign``.  ``least`` (J,):
+        the smallest R resolution="auto" may give each job."""
         J = len(p.vertex)
         G = len(p.groups)
         if self.bar is not None:
@@ -482,6 +503,8 @@ class _Runner:
                 for light, _, on in group:
                     e_job += on * self.e_un[p.vertex, light]
             res = auto_resolution(e_job, self.tolerance, self.estimator)
+            if least is not None:
+                res = np.maximum(res, least)
             # No occluder reaches the frustum: visibility 1 without drawing anything.
             inside = (boxes_in_frusta(p.mvps, self.occ_bounds, planes)
                       if len(self.occ_bounds) else np.zeros((J, 0), dtype=bool))
@@ -599,6 +622,14 @@ def _reusable(reuse: tuple, scene, method: str, resolution: int, mode: str,  # n
     weighted = (zeros[2:] if old.weighted is None
                 else (old.weighted[r, light], old.weighted_unoccluded[r, light]))
     return keep, (old.counts[r, light], old.unoccluded[r, light], *weighted)
+
+
+def _in_front(light, points: np.ndarray) -> bool:  # noqa: ANN001 - softocc.scene.Light
+    """Whether any of ``points`` (V, 3) lies in front of an emitting plane of ``light``
+    (an omni light emits every way)."""
+    sides = light_stage.light_sides(light)
+    c = np.asarray(light.center, dtype=np.float64)
+    return not sides or any(bool(((points - c) @ n > 0).any()) for n in sides)
 
 
 # numba's compile events, timed for the whole process: a stage's share is the difference

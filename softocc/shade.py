@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import diagnostics
 from .lighting import reinhard, to_srgb8
 from .stages.view import camera_matrix
 
@@ -96,6 +97,7 @@ def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa:
     cam = scene.camera
     if cam is None:
         raise ValueError("rendering needs a camera in the scene")
+    diagnostics.check_camera(scene)
     ids = id_buffer(scene, backend)
     eye, dirs = pixel_rays(cam)
     # The rays through the next pixel centres in x and y: a textured pixel's footprint.

@@ -142,7 +142,9 @@ def test_nothing_in_view():
     cam = camera((0, 0, 1), (0, 0, 5), up=(0, 1, 0), size=(16, 16))
     scn = scene([floor], [quad_light("light", (1, 1), center=(0, 0, 4))], cam)
     for method in ("hq", "lq", "lq5"):
-        r = sample(scn, method=method, resolution=8)
+        with pytest.warns(UserWarning, match=r"all zero: no vertex was sampled \(stage 1: "
+                          r"the camera sees no object\)"):
+            r = sample(scn, method=method, resolution=8)
         np.testing.assert_array_equal(r.culled_by, [1])
         assert not r.sampled.any() and r.stats["5-7 per vertex"]["jobs"] == 0
         assert r.counts.shape == (9, 1) and not r.counts.any() and not r.irradiance.any()

@@ -117,9 +117,10 @@ def test_cone_ratio_estimator_is_exact_inside_and_lq_gives_zero_outside(cone):
         # No occluder: counts == unoccluded, so the ratio estimator is Lambert exactly.
         assert (r.error[inside] < 1e-9).all(), c["label"]
         if c["method"] == "lq":
-            # Outside the 180 - C cone lq counts nothing: irradiance 0, no warning.
+            # Outside the 180 - C cone lq counts nothing: irradiance 0, and a warning.
             assert (r.unoccluded[~inside] == 0).all() and (r.E[~inside] == 0).all()
-            assert not any(r.warned)
+            for warned, i in zip(r.warned, inside, strict=True):
+                assert i == (not any("outside lq's 150-degree view" in m for m in warned))
         else:
             assert r.error[~inside].max() < 1e-9 and r.missed.max() == 0, c["label"]
 

@@ -322,7 +322,8 @@ def cone_sweep(thetas: list[float], n: int = 4, c_deg: float = CONE_C) -> Sweep:
                  c_deg=c_deg, note="No occluder, so the ratio estimator is Lambert exactly "
                  "wherever the light is counted at all.  lq: exact while any light pixel is "
                  "inside its cone (partly outside still counts: counts / unoccluded = 1), "
-                 "then nothing is counted and E = 0, silently.  lq5: where no 90-degree "
+                 "then nothing is counted and E = 0 (sample() warns: the light's centre "
+                 "lies outside lq's view).  lq5: where no 90-degree "
                  "camera holds the light's box (around 45 degrees) the pair falls back to "
                  "hq.  hq near 90 degrees: the part of the light below the receiver's plane "
                  "is hidden from both counts by a horizon quad (it was clipped twice before: "
@@ -479,7 +480,7 @@ def subpixel_sweep(sizes: list[float], n: int = 4) -> Sweep:
                  note="hq's frustum is fitted to the light, which fills all R x R pixels at "
                  "any size.  lq and lq5 see it through fixed pixels: below about a pixel the "
                  "light's counts are 0 or 1, visibility 0 or 1, and mostly the light is not "
-                 "counted at all (E = 0), silently.")
+                 "counted at all (E = 0; sample() warns, for lq with the R it needs).")
 
 
 def scale_sweep(scales: list[float], n: int = 4) -> Sweep:
