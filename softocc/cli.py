@@ -6,8 +6,12 @@ Exit codes: 0 ok, 2 bad input (the message names the file and what is wrong; no 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import time
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -86,63 +90,153 @@ def _inspect(args: argparse.Namespace) -> None:
               f", fov_y {c.fov_y:g}, size {list(c.size)}")
 
 
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
 def _render(args: argparse.Namespace) -> None:
-    from skimage.io import imsave
+    _check_arguments(args)
+    scene = _load(args.scene, args.light_pattern)
+    mode, why = _mode(args, scene)
+    with _warnings_to_stderr():
+        t = time.perf_counter()
+        result = _sample(args, scene, mode)
+        _report(args, result, why, time.perf_counter() - t)
+        result = _bounce(args, scene, result)
+        _write_outputs(args, scene, result)
 
-    from . import shade
-    from .sampling import sample
 
+def _check_arguments(args: argparse.Namespace) -> None:
+    """The errors the arguments alone show, before anything is loaded or sampled."""
     if args.resolution != "auto" and not 1 <= args.resolution <= 4096:
         raise ValueError(f"--resolution must lie in [1, 4096] or be 'auto', got "
                          f"{args.resolution}")
     if not 0 < args.tolerance < 1:
         raise ValueError(f"--tolerance must lie in (0, 1), got {args.tolerance}")
-    scene = _load(args.scene, args.light_pattern)
-    t = time.perf_counter()
-    result = sample(scene, method=args.method, resolution=args.resolution,
-                    backend=args.backend, mode=args.mode, progress=not args.quiet,
-                    estimator=args.estimator, tolerance=args.tolerance)
-    print(f"{args.scene}: {result.mode} mode, method {args.method}, R = {args.resolution}, "
-          f"estimator {args.estimator}, backend {args.backend}, "
-          f"{time.perf_counter() - t:.2f} s")
+    if not 0 <= args.bounces <= 64:
+        raise ValueError(f"--bounces must lie in [0, 64], got {args.bounces}")
+    if not 0 < args.exposure < float("inf"):
+        raise ValueError(f"--exposure must be a positive number, got {args.exposure}")
+    if args.debug_vertex:
+        try:
+            int(args.debug_vertex[0])
+        except ValueError:
+            raise ValueError(f"--debug-vertex INDEX must be an integer, got "
+                             f"{args.debug_vertex[0]!r}") from None
+    from .meshio import MESH_SUFFIXES
+
+    files = [("-o", args.output, IMAGE_SUFFIXES), ("--mesh-out", args.mesh_out, MESH_SUFFIXES),
+             ("--vertex-data", args.vertex_data, (".npz",)),
+             ("--debug-vertex", args.debug_vertex and args.debug_vertex[1], IMAGE_SUFFIXES)]
+    for option, name, suffixes in files:
+        if name:
+            path = Path(name)
+            if path.suffix.lower() not in suffixes:
+                raise ValueError(f"{option} {name}: expected a file ending in "
+                                 f"{' or '.join(suffixes)}")
+            if path.is_dir():
+                raise ValueError(f"{option} {name}: is a directory")
+            _check_writable(option, path, path.parent)
+    if args.debug_views:
+        out = Path(args.debug_views)
+        # The nearest folder that exists (it may be DIR itself): mkdir makes the rest.
+        _check_writable("--debug-views", out, next(d for d in (out, *out.parents)
+                                                   if d.exists()))
+
+
+def _check_writable(option: str, path: Path, folder: Path) -> None:
+    """ValueError unless ``folder``, where ``path`` goes, is a directory we may write."""
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{option} {path}: {folder} is not a directory")
+    if not folder.is_dir():
+        raise ValueError(f"{option} {path}: no such directory {folder}")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: directory {folder} is not writable")
+
+
+def _mode(args: argparse.Namespace, scene) -> tuple[str, str]:  # noqa: ANN001 - Scene
+    """The sampling mode and why it is the one: --mode, else global when a bake output
+    (--mesh-out, --vertex-data) is asked (a bake covers every vertex, and an image
+    rendered from it is as good), else the scene's.  Refuses images without a camera."""
+    if (args.output or args.debug_views) and scene.camera is None:
+        raise ValueError(f"{args.scene}: rendering an image (-o, --debug-views) needs a "
+                         "[camera] in the scene")
+    if args.mode:
+        return args.mode, ("the vertices the camera sees" if args.mode == "perspective"
+                           else "every vertex")
+    if args.mesh_out or args.vertex_data:
+        return "global", "every vertex: the default for --mesh-out / --vertex-data"
+    if scene.mode == "perspective":
+        return "perspective", "the vertices the camera sees"
+    return "global", "every vertex: the scene has no camera"
+
+
+def _sample(args: argparse.Namespace, scene, mode: str):  # noqa: ANN001, ANN202 - SampleResult
+    from .sampling import sample
+
+    return sample(scene, method=args.method, resolution=args.resolution,
+                  backend=args.backend, mode=mode, progress=not args.quiet,
+                  estimator=args.estimator, tolerance=args.tolerance)
+
+
+def _report(args: argparse.Namespace, result, why: str, seconds: float) -> None:  # noqa: ANN001
+    """The summary: settings, each stage's statistics, what the vertex-light pairs saw."""
+    print(f"{args.scene}: {result.mode} mode ({why}), method {args.method}, "
+          f"R = {args.resolution}, estimator {args.estimator}, backend {args.backend}, "
+          f"{seconds:.2f} s")
     for stage, s in result.stats.items():
-        items = ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
-                          for k, v in s.items())
-        print(f"  stage {stage}: {items}")
-    seen = result.unoccluded > 0
+        items = [f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+                 for k, v in s.items() if k not in ("seconds", "compile seconds")]
+        compiling = s.get("compile seconds", 0.0)
+        items.append(f"seconds {s['seconds']:.3f}"
+                     + (f" ({compiling:.1f} compiling kernels)" if compiling >= 0.05 else ""))
+        print(f"  stage {stage}: {', '.join(items)}")
+    # Pairs decided without drawing (no occluder in the frustum) saw the whole light.
+    known = result.known
+    queried = (result.pair_resolution > 0) | known
+    seen = (result.unoccluded > 0) | known
+    line = (f"  {int(result.sampled.sum())} vertices sampled; {int(seen.sum())} of "
+            f"{int(queried.sum())} queried vertex-light pairs saw their light "
+            f"({int(known.sum())} decided without drawing)")
     if seen.any():
         vis = result.visibility[seen]
-        print(f"  {int(result.sampled.sum())} vertices sampled, {int(seen.sum())} vertex-light "
-              f"pairs saw their light: mean visibility {vis.mean():.4f}, fully shadowed "
-              f"{(vis == 0).mean():.1%}")
-    if args.bounces:
-        import dataclasses
+        line += f": mean visibility {vis.mean():.4f}, fully shadowed {(vis == 0).mean():.1%}"
+    print(line)
 
-        from .radiosity import gather
 
-        if not 0 < args.bounces <= 64:
-            raise ValueError(f"--bounces must lie in [0, 64], got {args.bounces}")
-        t = time.perf_counter()
-        hemicube = 32 if args.resolution == "auto" else args.resolution
-        total = gather(scene, result, resolution=hemicube, bounces=args.bounces,
-                       backend=args.backend)
-        direct = result.irradiance.sum(axis=1)
-        # The shaded outputs use the total irradiance as one combined column.
-        result = dataclasses.replace(result, irradiance=total[:, None, :])
-        print(f"  radiosity: {args.bounces} bounces, mean irradiance {direct.mean():.4f} -> "
-              f"{total.mean():.4f}, {time.perf_counter() - t:.2f} s")
+def _bounce(args: argparse.Namespace, scene, result):  # noqa: ANN001, ANN202 - SampleResult
+    """The result with --bounces of diffuse interreflection added (one combined column)."""
+    if not args.bounces:
+        return result
+    import dataclasses
+
+    from .radiosity import gather
+
+    t = time.perf_counter()
+    hemicube = 32 if args.resolution == "auto" else args.resolution
+    total = gather(scene, result, resolution=hemicube, bounces=args.bounces,
+                   backend=args.backend)
+    direct = result.irradiance.sum(axis=1)
+    print(f"  radiosity: {args.bounces} bounces, mean irradiance {direct.mean():.4f} -> "
+          f"{total.mean():.4f}, {time.perf_counter() - t:.2f} s")
+    stats = {**result.stats, "radiosity": {
+        "bounces": args.bounces, "hemicube": hemicube,
+        "irradiance": "direct + interreflected, every light in one column"}}
+    return dataclasses.replace(result, irradiance=total[:, None, :], stats=stats)
+
+
+def _write_outputs(args: argparse.Namespace, scene, result) -> None:  # noqa: ANN001
+    from skimage.io import imsave
+
+    from . import shade
+
     if args.vertex_data:
-        print(f"  vertex data: {result.save_npz(args.vertex_data)}")
+        print(f"  vertex data: {result.save_npz(args.vertex_data, scene)}")
     if args.mesh_out:
-        shade.lit_mesh(scene, result, args.mesh_out, args.exposure)
-        print(f"  lit mesh: {args.mesh_out}")
-    cam_needed = args.output or args.debug_views
-    if cam_needed and (scene.camera is None):
-        raise ValueError(f"{args.scene}: rendering an image needs a [camera] in the scene")
+        print(f"  lit mesh: {shade.lit_mesh(scene, result, args.mesh_out, args.exposure)}")
     if args.output:
         imsave(args.output, shade.render(scene, result, args.backend, args.exposure),
                check_contrast=False)
-        print(f"  image: {args.output}")
+        print(f"  image: {args.output} (shaded from the {result.mode}-mode result)")
     if args.debug_views:
         out = Path(args.debug_views)
         out.mkdir(parents=True, exist_ok=True)
@@ -152,14 +246,26 @@ def _render(args: argparse.Namespace) -> None:
                check_contrast=False)
         print(f"  debug views: {out / 'lit_map.png'}, {out / 'culling.png'}")
     if args.debug_vertex:
-        index, png = args.debug_vertex
-        try:
-            index = int(index)
-        except ValueError:
-            raise ValueError(f"--debug-vertex INDEX must be an integer, got {index!r}") from None
+        index, png = int(args.debug_vertex[0]), args.debug_vertex[1]
         imsave(png, shade.debug_vertex(scene, result, index, backend=args.backend),
                check_contrast=False)
         print(f"  sampling of vertex {index}: {png}")
+
+
+@contextlib.contextmanager
+def _warnings_to_stderr() -> Iterator[None]:
+    """Warnings as "softocc: warning: ..." lines on stderr as they come, each text once."""
+    shown: set[str] = set()
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+        if str(message) not in shown:
+            shown.add(str(message))
+            print(f"softocc: warning: {message}", file=sys.stderr, flush=True)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", UserWarning)
+        warnings.showwarning = show
+        yield
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,6 +64,8 @@ def _run(argv, capsys):
 
 
 def test_render_every_output(scene_file, tmp_path, capsys):
+    """An image and bake outputs together: sampled in global mode (a bake covers every
+    vertex), the image shaded from that result; the summary says so."""
     from skimage.io import imread
 
     out = tmp_path / "out"
@@ -83,19 +85,129 @@ def test_render_every_output(scene_file, tmp_path, capsys):
     with np.load(out / "v.npz") as z:
         assert z["counts"].shape == (29, 1) and z["light_names"].tolist() == ["lamp"]
         assert (z["visibility"] >= 0).all() and (z["visibility"] <= 1).all()
-        assert z["counts"].sum() > 0
+        assert z["counts"].sum() > 0 and str(z["mode"]) == "global"
+        assert z["object_names"].tolist() == ["floor", "sheet"]
     import trimesh
 
     m = trimesh.load(out / "m.ply", process=False)
     assert len(m.vertices) == 25 + 4 and m.visual.vertex_colors.shape == (29, 4)
-    # The summary names the mode, method, every stage and the files.
-    assert "perspective mode, method hq, R = 8" in stdout
-    for stage in ("1 view frustum", "2 view occlusion", "3 light frustum", "4 back faces",
-                  "5-7 per vertex"):
+    # The summary names the mode and why, the method, every stage run and the files.
+    assert ("global mode (every vertex: the default for --mesh-out / --vertex-data), "
+            "method hq, R = 8") in stdout
+    for stage in ("3 light frustum", "4 back faces", "5-7 per vertex"):
         assert f"stage {stage}:" in stdout
-    assert "29 vertices sampled" in stdout
+    assert "stage 1 view frustum" not in stdout
+    assert "29 vertices sampled" in stdout and "(shaded from the global-mode result)" in stdout
     for f in ("v.npz", "m.ply", "img.png", "lit_map.png", "culling.png", "dv.png"):
         assert f in stdout
+
+
+HIDDEN = SCENE + """
+[[object]]
+name = "aside"
+primitive = "plane"
+size = [1, 1]
+center = [9, 0, 0]
+"""
+
+
+def test_mode_defaults_image_perspective_bake_global(tmp_path, capsys):
+    """An object off screen: an image alone samples what the camera sees (perspective),
+    a bake samples every vertex (global), so the off-screen plane is lit in the bake;
+    --mode perspective keeps the camera's vertices only, and the off-screen plane then
+    gets no light."""
+    path = tmp_path / "hidden.toml"
+    path.write_text(HIDDEN)
+    rc, stdout, err = _run(["render", path, "-o", tmp_path / "a.png", "--resolution", 8,
+                            "--quiet"], capsys)
+    assert rc == 0, err
+    assert "perspective mode (the vertices the camera sees), method hq" in stdout
+    assert "stage 1 view frustum: objects in 3, objects out 2" in stdout
+    aside = {}
+    for mode in ("default", "perspective"):
+        npz = tmp_path / f"{mode}.npz"
+        extra = [] if mode == "default" else ["--mode", mode]
+        rc, stdout, err = _run(["render", path, "--vertex-data", npz, "--resolution", 8,
+                                "--quiet", *extra], capsys)
+        assert rc == 0, err
+        with np.load(npz) as z:
+            aside[mode] = z["objects/aside/irradiance"][:, 0, 0]
+            corners = z["objects/aside/positions"]
+            assert str(z["mode"]) == ("global" if mode == "default" else mode)
+    assert "perspective mode (the vertices the camera sees)" in stdout
+    # Nothing between: the small lamp (1 x 1, radiance 10, 4 up) gives each corner of the
+    # plane about 10 cos^2 / r^2.
+    r2 = ((corners - [0, 0, 4]) ** 2).sum(axis=1)
+    np.testing.assert_allclose(aside["default"], 10 * (16 / r2) / r2, rtol=0.01)
+    assert (aside["perspective"] == 0).all()
+
+
+def test_summary_counts_pairs_decided_without_drawing(scene_file, tmp_path, capsys):
+    npz = tmp_path / "auto.npz"
+    rc, stdout, err = _run(["render", scene_file, "--resolution", "auto", "--vertex-data",
+                            npz, "--quiet"], capsys)
+    assert rc == 0, err
+    with np.load(npz) as z:
+        known, unocc, vis = z["known"], z["unoccluded"], z["visibility"]
+        queried = (z["pair_resolution"] > 0) | known
+    seen = (unocc > 0) | known
+    assert known.sum() > 0 and seen.sum() > (unocc > 0).sum()
+    line = next(x for x in stdout.splitlines() if "vertices sampled" in x)
+    assert line == (f"  29 vertices sampled; {seen.sum()} of {queried.sum()} queried "
+                    f"vertex-light pairs saw their light ({known.sum()} decided without "
+                    f"drawing): mean visibility {vis[seen].mean():.4f}, fully shadowed "
+                    f"{(vis[seen] == 0).mean():.1%}")
+
+
+def test_report_puts_compile_time_apart(scene_file, capsys):
+    import argparse
+    import dataclasses
+
+    from softocc import cli
+    from softocc.sampling import sample
+    from softocc.scene import load
+
+    r = sample(load(scene_file), resolution=8, mode="global")
+    stats = {k: dict(v) for k, v in r.stats.items()}
+    stats["5-7 per vertex"].update({"seconds": 12.5, "compile seconds": 11.25})
+    stats["4 back faces"].update({"seconds": 0.01, "compile seconds": 0.0})
+    args = argparse.Namespace(scene="s.toml", method="hq", resolution=8, estimator="ratio",
+                              backend="soft")
+    cli._report(args, dataclasses.replace(r, stats=stats), "every vertex", 13.0)
+    out = capsys.readouterr().out
+    assert "backend soft, seconds 12.500 (11.2 compiling kernels)" in out
+    assert "skipped True, seconds 0.010\n" in out and "compile seconds" not in out
+
+
+def test_warnings_are_printed_once_each(scene_file, tmp_path, capsys):
+    """lq at R = 32 on the test scene: the lamp covers under 4 pixels of lq's view; the
+    CLI prints sample()'s warning as one line on stderr and still succeeds."""
+    rc, stdout, err = _run(["render", scene_file, "--method", "lq", "--resolution", 32,
+                            "--mode", "global", "--quiet"], capsys)
+    assert rc == 0
+    (line,) = err.splitlines()
+    assert line.startswith("softocc: warning: method 'lq': of 29 lit vertex-light pairs, ")
+    assert "at R = 32 (R = " in line
+    away = tmp_path / "away.toml"
+    away.write_text(SCENE.replace("normal = [0, 0, -1]", "normal = [0, 0, 1]"))
+    rc, stdout, err = _run(["render", away, "--resolution", 8, "--quiet"], capsys)
+    assert rc == 0
+    assert err.splitlines() == [
+        "softocc: warning: light 'lamp' faces away from everything: every object vertex "
+        "lies behind its emitting plane, so it lights nothing (check its normal, or make it "
+        "two-sided)",
+        "softocc: warning: the result is all zero: no vertex was sampled (stage 3: no object "
+        "lies in a light's frustum)"]
+
+
+def test_progress_lines_on_a_log(scene_file, capsys, monkeypatch):
+    import softocc.sampling as sampling
+
+    monkeypatch.setattr(sampling, "PROGRESS_INTERVAL", 0.0)
+    rc, stdout, err = _run(["render", scene_file, "--resolution", 8, "--mode", "global"],
+                           capsys)
+    assert rc == 0
+    assert err.splitlines()[-1].startswith("sampling (hq): 29/29 jobs (100%), ")
 
 
 @pytest.mark.parametrize("method", ["hq", "lq", "lq5"])
@@ -105,7 +217,7 @@ def test_render_methods_and_global_mode(scene_file, tmp_path, capsys, method):
                             "--mode", "global", "--vertex-data", npz, "--mesh-out",
                             tmp_path / "m.glb", "--quiet"], capsys)
     assert rc == 0, err
-    assert f"global mode, method {method}, R = 16" in stdout
+    assert f"global mode (every vertex), method {method}, R = 16" in stdout
     assert "stage 1 view frustum" not in stdout and "skipped True" in stdout
     with np.load(npz) as z:
         assert z["counts"].shape == (29, 1)  # one light: one column for every method
@@ -184,6 +296,63 @@ def test_bad_input_exits_2_with_one_line(scene_file, tmp_path, capsys):
     assert not (tmp_path / "y.png").exists()
     # Options for model files are refused for TOML scenes.
     _bad(["render", scene_file, "--light-pattern", "lamp", "--quiet"], capsys, "model files")
+
+
+def test_argument_errors_fail_before_sampling(scene_file, tmp_path, capsys, monkeypatch):
+    """What the arguments (and the loaded scene) show fails at once: exit 2, one line,
+    and sample() never runs."""
+    def never(*args, **kw):
+        raise AssertionError("sample() ran")
+
+    monkeypatch.setattr("softocc.sampling.sample", never)
+    nocam = tmp_path / "nocam.toml"
+    nocam.write_text(_no_camera(SCENE))
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("")
+    cases = [
+        (["--bounces", "100"], "--bounces must lie in [0, 64], got 100"),
+        (["--bounces", "-1"], "--bounces"),
+        (["--exposure", "0"], "--exposure must be a positive number"),
+        (["--debug-vertex", "x", tmp_path / "d.png"], "INDEX must be an integer"),
+        (["--mesh-out", tmp_path / "m.obj"], "--mesh-out"),
+        (["--mesh-out", tmp_path / "m"], ".ply or .glb or .gltf"),
+        (["--vertex-data", tmp_path / "v.csv"], "ending in .npz"),
+        (["-o", tmp_path / "img.exr"], "-o"),
+        (["-o", tmp_path / "no" / "such" / "img.png"], "no such directory"),
+        (["--mesh-out", a_file / "m.ply"], "file.txt is not a directory"),
+        (["--vertex-data", tmp_path / "d.npz" / "x.npz"], "no such directory"),
+        (["--debug-views", a_file], "not a directory"),
+        (["--debug-views", a_file / "views"], f"{a_file} is not a directory"),
+        (["-o", tmp_path], "expected a file ending in"),
+    ]
+    (tmp_path / "dir.png").mkdir()
+    cases.append((["-o", tmp_path / "dir.png"], "is a directory"))
+    for extra, match in cases:
+        _bad(["render", scene_file, "--quiet", *extra], capsys, match)
+    _bad(["render", nocam, "--quiet", "-o", tmp_path / "y.png"], capsys,
+         "rendering an image (-o, --debug-views) needs a [camera]")
+    _bad(["render", nocam, "--quiet", "--vertex-data", tmp_path / "v.npz", "--debug-views",
+          tmp_path / "views"], capsys, "needs a [camera]")
+    assert not (tmp_path / "views").exists() and not (tmp_path / "v.npz").exists()
+
+
+def test_unwritable_output_directory_fails_before_sampling(scene_file, tmp_path, capsys,
+                                                         monkeypatch):
+    import os
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    if os.access(locked, os.W_OK):  # root writes anyway: let os.access say what it would
+        real = os.access
+        monkeypatch.setattr(os, "access", lambda p, mode: Path(p) != locked and real(p, mode))
+    try:
+        for option, name in (("-o", "a.png"), ("--mesh-out", "a.glb"),
+                             ("--vertex-data", "a.npz"), ("--debug-views", "views")):
+            _bad(["render", scene_file, "--quiet", option, locked / name], capsys,
+                 f"{option} {locked / name}: directory {locked} is not writable")
+    finally:
+        locked.chmod(0o700)
 
 
 def test_argparse_errors_exit_2_without_traceback(scene_file, capsys):
