@@ -235,6 +235,25 @@ def test_progress_lines_with_total_and_eta_when_not_a_terminal(capsys, monkeypat
     assert capsys.readouterr().err == ""
 
 
+def test_progress_bar_on_a_terminal(monkeypatch):
+    """On a terminal: tqdm's bar, redrawn in place, with the total and an ETA (a run this
+    short shows only its first frame: tqdm redraws at most every 0.1 s)."""
+    import io
+    import sys
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    r = sample(small_scene(with_camera=False), resolution=8, progress=True)
+    total = r.stats["5-7 per vertex"]["jobs"]
+    frames = term.getvalue().split("\r")
+    assert any(f.startswith("sampling (hq): ") and f"| 0/{total} [00:00<" in f
+               for f in frames), frames
+
+
 def test_stage_clock_separates_compiling_from_running():
     """_lap's "compile seconds" is the time numba spent compiling in the stage: a new
     kernel's first call compiles, its second call does not."""
