@@ -166,7 +166,8 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
     viewport, or "auto": each job's R (4 ... 256) chosen from the unshadowed irradiance its
     lights give the vertex, for a mean relative irradiance error of about ``tolerance``
-    (the error model ``AUTO_MODEL``, calibrated on the benchmark scene); ``estimator``:
+    (the error model ``AUTO_MODEL``, calibrated on the benchmark scene; an lq job gets at
+    least the R at which each of its lights covers 4 pixels, up to 1024); ``estimator``:
     "ratio" (analytic unshadowed irradiance x counts / unoccluded: the seed's counts made
     physical) or "weighted" (weighted queries summing each visible light pixel's solid
     angle x receiver cosine: unbiased as R grows) or "weighted_ratio" (the analytic
@@ -188,6 +189,12 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     query pair runs again only when the vertex is new or its frustum meets the old or new
     bounds of an object that changed; every other pair keeps its old counts, which equal
     what a full run would give.  ``result.stats`` counts the reused pairs.
+
+    ``progress=True`` shows the jobs done of the total, with an ETA, on stderr.  Where the
+    result would be silently wrong, ``UserWarning``s name the cause (``softocc.diagnostics``:
+    lq's lights too small for its view or outside it, a light no query saw, a light facing
+    away from everything, an all-zero result, a camera inside a closed object).  Each
+    stage's stats give its "seconds" and the "compile seconds" numba spent in it.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
