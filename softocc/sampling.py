@@ -6,13 +6,17 @@ unchanged on the software backend and on the moderngl adapter.
 
 from __future__ import annotations
 
+import json
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numba.core import event
 
+from . import diagnostics
 from .lighting import polygon_irradiance
 from .stages import light as light_stage
 from .stages import vertex as vx
@@ -70,25 +74,62 @@ class SampleResult:
     weighted_unoccluded: np.ndarray | None = None
     known: np.ndarray | None = None
 
-    def save_npz(self, path: str | Path) -> Path:
-        """Write the result arrays (positions, normals, sampled, counts, unoccluded,
-        visibility, irradiance, unshadowed, pair_resolution, known, the weighted sums when
-        there are any, light_names, and the method / estimator / resolution as strings)
-        to ``path`` (.npz); returns the path."""
+    def save_npz(self, path: str | Path, scene=None) -> Path:  # noqa: ANN001 - Scene
+        """Write the result to ``path`` (.npz; the name is used as given) and return it.
+
+        Keys: each per-row array of ``ROW_ARRAYS`` the result has (V rows: the unique
+        receiver vertices), ``light_names`` (L,), the strings ``method``, ``estimator``,
+        ``resolution``, ``mode``, ``backend`` and ``version`` (softocc's), and ``stats``
+        (the per-stage stats as JSON text).  With ``scene`` (the scene that was sampled)
+        also the data per object, in the model's own vertex order: ``object_names`` (K,)
+        and, for the object named n, ``objects/n/positions`` (N_k, 3) and
+        ``objects/n/normals`` (N_k, 3) (the scene object's, world units), ``objects/n/faces``
+        (M_k, 3) int32 indices into them, ``objects/n/rows`` (N_k,) each vertex's result
+        row, and ``objects/n/<a>`` = ``<a>[rows]`` for every other per-row array a:
+        ``irradiance`` (N_k, L, 3) linear, ``visibility`` (N_k, L), ``counts``,
+        ``unoccluded``, ``unshadowed``, ``sampled``, ``known``, ``pair_resolution``... """
+        from . import __version__
+
+        arrays = {k: getattr(self, k) for k in ROW_ARRAYS if getattr(self, k) is not None}
+        meta = {"light_names": np.array(self.light_names), "method": np.array(self.method),
+                "estimator": np.array(self.estimator),
+                "resolution": np.array(str(self.resolution)), "mode": np.array(self.mode),
+                "backend": np.array(self.stats.get("5-7 per vertex", {}).get("backend", "")),
+                "version": np.array(__version__),
+                "stats": np.array(json.dumps(self.stats, default=_jsonable))}
+        if scene is not None:
+            meta.update(self._per_object(scene, arrays))
         path = Path(path)
-        extra = {} if self.weighted is None else {
-            "weighted": self.weighted, "weighted_unoccluded": self.weighted_unoccluded}
-        for key in ("pair_resolution", "known"):
-            if getattr(self, key) is not None:
-                extra[key] = getattr(self, key)
-        np.savez_compressed(path, positions=self.positions, normals=self.normals,
-                            sampled=self.sampled, counts=self.counts,
-                            unoccluded=self.unoccluded, visibility=self.visibility,
-                            irradiance=self.irradiance, unshadowed=self.unshadowed,
-                            light_names=np.array(self.light_names),
-                            method=np.array(self.method), estimator=np.array(self.estimator),
-                            resolution=np.array(str(self.resolution)), **extra)
+        with path.open("wb") as f:  # a file object: numpy appends no ".npz" to the name
+            np.savez_compressed(f, **arrays, **meta)
         return path
+
+    def _per_object(self, scene, arrays: dict) -> dict:  # noqa: ANN001 - Scene
+        """The ``objects/<name>/...`` arrays of ``save_npz``."""
+        objects = list(scene.objects)
+        if [len(o.positions) for o in objects] != [len(v) for v in self.object_vertices]:
+            raise ValueError("save_npz: the scene's objects are not the ones this result "
+                             "was sampled from (object or vertex counts differ)")
+        out = {"object_names": np.array([o.name for o in objects])}
+        for o, rows in zip(objects, self.object_vertices, strict=True):
+            key = f"objects/{o.name}/"
+            out |= {key + "positions": np.asarray(o.positions),
+                    key + "normals": np.asarray(o.normals),
+                    key + "faces": np.asarray(o.triangles), key + "rows": rows}
+            out |= {key + k: a[rows] for k, a in arrays.items()
+                    if k not in ("positions", "normals")}
+        return out
+
+
+# The per-vertex arrays of a SampleResult, one row per unique receiver vertex.
+ROW_ARRAYS = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
+              "irradiance", "unshadowed", "pair_resolution", "known", "weighted",
+              "weighted_unoccluded")
+
+
+def _jsonable(x: object) -> object:
+    # numpy scalars in the stats (counts, flags) as Python numbers.
+    return x.item() if isinstance(x, np.generic) else str(x)
 
 
 def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray, ...]:
@@ -125,7 +166,8 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
     viewport, or "auto": each job's R (4 ... 256) chosen from the unshadowed irradiance its
     lights give the vertex, for a mean relative irradiance error of about ``tolerance``
-    (the error model ``AUTO_MODEL``, calibrated on the benchmark scene); ``estimator``:
+    (the error model ``AUTO_MODEL``, calibrated on the benchmark scene; an lq job gets at
+    least the R at which each of its lights covers 4 pixels, up to 1024); ``estimator``:
     "ratio" (analytic unshadowed irradiance x counts / unoccluded: the seed's counts made
     physical) or "weighted" (weighted queries summing each visible light pixel's solid
     angle x receiver cosine: unbiased as R grows) or "weighted_ratio" (the analytic
@@ -147,6 +189,12 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     query pair runs again only when the vertex is new or its frustum meets the old or new
     bounds of an object that changed; every other pair keeps its old counts, which equal
     what a full run would give.  ``result.stats`` counts the reused pairs.
+
+    ``progress=True`` shows the jobs done of the total, with an ETA, on stderr.  Where the
+    result would be silently wrong, ``UserWarning``s name the cause (``softocc.diagnostics``:
+    lq's lights too small for its view or outside it, a light no query saw, a light facing
+    away from everything, an all-zero result, a camera inside a closed object).  Each
+    stage's stats give its "seconds" and the "compile seconds" numba spent in it.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
@@ -199,7 +247,8 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     visible = np.ones(K, dtype=bool)
     light_on = np.ones(L, dtype=bool)
     if cam is not None:
-        t = time.perf_counter()
+        diagnostics.check_camera(scene)
+        t = _clock()
         visible = view.view_cull(cam, bounds)
         view_pass = visible.copy()
         cam_mvp = view.camera_matrix(cam)
@@ -210,17 +259,17 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                     light_stage.light_frustum(light, n, depth, c_deg))) for n in sides)
         stats["1 view frustum"] = {"objects in": K, "objects out": int(visible.sum()),
                                    "lights in": L, "lights out": int(light_on.sum()),
-                                   "seconds": time.perf_counter() - t}
-        t = time.perf_counter()
+                                   **_lap(t)}
+        t = _clock()
         before = visible.copy()
         visible = view.view_occlusion(cam, objects, visible, backend)
         stats["2 view occlusion"] = {"objects in": int(before.sum()),
                                      "objects out": int(visible.sum()),
                                      "queries": int(before.sum()),
-                                     "seconds": time.perf_counter() - t}
+                                     **_lap(t)}
 
     # Stage 3: light frusta (every mode).
-    t = time.perf_counter()
+    t = _clock()
     active = [light for light, on in zip(lights, light_on, strict=True) if on]
     in_light = light_stage.light_cull(active, bounds, depth, c_deg) if active \
         else np.zeros(K, dtype=bool)
@@ -234,7 +283,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     stats["3 light frustum"] = {"objects in": int(visible.sum()),
                                 "objects out": int(receivers_obj.sum()),
                                 "occluders": int(occluder_obj.sum()),
-                                "seconds": time.perf_counter() - t}
+                                **_lap(t)}
 
     if receivers is not None:
         names = [o.name for o in objects]
@@ -244,7 +293,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         receivers_obj = receivers_obj & np.isin(names, list(receivers))
 
     # Stage 4: back faces of the receivers (perspective only).
-    t = time.perf_counter()
+    t = _clock()
     faces = []
     for k, o in enumerate(objects):
         if not receivers_obj[k]:
@@ -257,10 +306,10 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     n_faces = int(sum(len(o.triangles) for k, o in enumerate(objects) if receivers_obj[k]))
     stats["4 back faces"] = {"faces in": n_faces, "faces out": int(sum(f.sum() for f in faces)),
                              "vertices out": int(sampled.sum()),
-                             "skipped": cam is None, "seconds": time.perf_counter() - t}
+                             "skipped": cam is None, **_lap(t)}
 
     # Stages 5-7: per-vertex light tests, frusta, occluder culling, occlusion queries.
-    t = time.perf_counter()
+    t = _clock()
     V = len(points)
     sv = np.flatnonzero(sampled)
     rec = vx.Receivers(points[sv], normals[sv], points[sv] + normals[sv] * (1e-5 * scale),
@@ -269,6 +318,10 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     for i, light in enumerate(lights):
         if light_on[i]:
             sides[:, i] = light_stage.lit_sides(light, rec.points, rec.normals)
+    on = np.flatnonzero(light_on)
+    every = np.concatenate([o.positions for o in objects])
+    diagnostics.check_reach([lights[i].name for i in on], (sides[:, on] >= 0).any(axis=0),
+                            [_in_front(lights[i], every) for i in on], len(sv))
     # The analytic unshadowed irradiance first: the ratio estimator scales it, and the
     # automatic resolution spends pixels where it is large.
     e_un = np.zeros((len(sv), L))
@@ -293,9 +346,9 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                 occ_bounds.append(bb)
     occ_bounds = np.array(occ_bounds).reshape(-1, 2, 3)
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
-    bar = _progress(progress, method)
-    runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk,
-                     None if bar is None else bar.update, rec, corners,
+    bar = _Progress(f"sampling ({method})") if progress else None
+    runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk, bar,
+                     rec, corners,
                      e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator,
                      origin, 4.0 * scale)
 
@@ -318,8 +371,17 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         far = np.maximum(far, 2 * rec.near)
         if method == "lq":
             p = vx.lq_pass(rec, sides, far, c_deg)
+            half_tan = float(np.tan(np.radians(180.0 - c_deg) / 2))
+            intensity = np.array([lt.intensity for lt in lights])
+            pixels, in_view = diagnostics.lq_footprint(
+                p.mvps, rec.points[p.vertex], rec.normals[p.vertex], centers,
+                e_un[p.vertex] / np.maximum(intensity, 1e-300), half_tan)
+            lit = sides[p.vertex] >= 0
             runner.scatter(p, [(0, np.arange(len(p.vertex)), np.zeros(len(p.vertex), int))],
-                           out, sv)
+                           out, sv, diagnostics.lq_resolution(pixels, lit & in_view))
+            diagnostics.check_lq(pixels, in_view, lit, e_un[p.vertex],
+                                 out.resolution[sv[p.vertex], 0], out.known[sv[p.vertex], 0],
+                                 resolution, c_deg)
         else:
             camera, cam_mvps = vx.lq5_assign(rec, sides, corners, centers, far)
             p, jc = vx.lq5_pass(rec, sides, camera, cam_mvps)
@@ -345,7 +407,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                                **runner.run, "fragments": int(counts.sum() + unocc.sum()),
                                "occluders": occluders, "c_deg": c_deg,
                                "resolution": resolution, "estimator": estimator,
-                               "backend": backend, "seconds": time.perf_counter() - t}
+                               "backend": backend, **_lap(t)}
 
     # Visibility and irradiance; a pair known without drawing (no occluder in its frustum,
     # resolution="auto") is fully visible.
@@ -366,6 +428,10 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         irradiance = base * fraction[:, :, None]
     else:
         irradiance = base * visibility[:, :, None]
+    if method != "lq":  # lq's lights share a column: check_lq looked at them one by one
+        diagnostics.check_coverage([lt.name for lt in lights], sides >= 0, e_un,
+                                   unocc[sv], known[sv], out.resolution[sv])
+    diagnostics.check_all_zero(irradiance, culled_by, len(sv), lit_pairs)
     names = ["+".join(lt.name for lt in lights)] if method == "lq" else [lt.name for lt in lights]
     return SampleResult(points, normals, sampled, counts, unocc, visibility, irradiance,
                         unshadowed, names, method, resolution, mode, per_object, culled_by,
@@ -399,13 +465,14 @@ class _Runner:
     by the R that ``resolution="auto"`` picks for them; collects the statistics."""
 
     def __init__(self, create_context, backend: str, occ_parts: list,  # noqa: ANN001
-                 occ_bounds: np.ndarray, lights: list, chunk: int, tick,  # noqa: ANN001
+                 occ_bounds: np.ndarray, lights: list, chunk: int, bar: _Progress | None,
                  rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
                  resolution: int | str, tolerance: float | None, estimator: str,
                  origin: np.ndarray, extent: float) -> None:
         self.create_context, self.backend = create_context, backend
         self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
-        self.chunk, self.tick, self.rec, self.e_un = chunk, tick, rec, e_un
+        self.chunk, self.bar, self.rec, self.e_un = chunk, bar, rec, e_un
+        self.tick = None if bar is None else bar.update
         self.corners, self.origin, self.extent = corners, origin, extent
         self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
         self.contexts: dict[int, tuple] = {}
@@ -424,11 +491,15 @@ class _Runner:
             self.contexts[R] = ctx, occ, lights, ctx.mesh(*vx.HORIZON, name="horizon")
         return self.contexts[R]
 
-    def scatter(self, p: vx.Pass, assign: list, out: _Counts, sv: np.ndarray) -> None:
+    def scatter(self, p: vx.Pass, assign: list, out: _Counts, sv: np.ndarray,
+                least: np.ndarray | None = None) -> None:
         """Run pass ``p`` and store group g's result of jobs ``jobs`` in column ``cols``
-        of the receivers' rows, for each (g, jobs, cols) of ``assign``."""
+        of the receivers' rows, for each (g, jobs, cols) of ``assign``.  ``least`` (J,):
+        the smallest R resolution="auto" may give each job."""
         J = len(p.vertex)
         G = len(p.groups)
+        if self.bar is not None:
+            self.bar.add(J)
         # Half the eye's offset: the receiver's own plane is culled, the eye is above.
         planes = vx.receiver_planes(p, self.rec, self.corners, self.rec.near * 0.05)
         models, straddle = vx.horizon_models(p, self.rec, planes, self.origin, self.extent)
@@ -439,12 +510,16 @@ class _Runner:
                 for light, _, on in group:
                     e_job += on * self.e_un[p.vertex, light]
             res = auto_resolution(e_job, self.tolerance, self.estimator)
+            if least is not None:
+                res = np.maximum(res, least)
             # No occluder reaches the frustum: visibility 1 without drawing anything.
             inside = (boxes_in_frusta(p.mvps, self.occ_bounds, planes)
                       if len(self.occ_bounds) else np.zeros((J, 0), dtype=bool))
             free = ~inside.any(axis=1)
             res[free] = 0
             self.run["queries known without drawing"] += 2 * G * int(free.sum())
+            if self.tick is not None:
+                self.tick(int(free.sum()))  # done already
         else:
             res = np.full(J, self.resolution)
             inside = None  # run_pass culls chunk by chunk
@@ -556,9 +631,80 @@ def _reusable(reuse: tuple, scene, method: str, resolution: int, mode: str,  # n
     return keep, (old.counts[r, light], old.unoccluded[r, light], *weighted)
 
 
-def _progress(enabled: bool, method: str):  # noqa: ANN202 - a tqdm update or None
-    if not enabled:
-        return None
-    from tqdm import tqdm
+def _in_front(light, points: np.ndarray) -> bool:  # noqa: ANN001 - softocc.scene.Light
+    """Whether any of ``points`` (V, 3) lies in front of an emitting plane of ``light``
+    (an omni light emits every way)."""
+    sides = light_stage.light_sides(light)
+    c = np.asarray(light.center, dtype=np.float64)
+    return not sides or any(bool(((points - c) @ n > 0).any()) for n in sides)
 
-    return tqdm(desc=f"sampling ({method})", unit="job", leave=False)
+
+# numba's compile events, timed for the whole process: a stage's share is the difference
+# across it.  Loading a kernel from the on-disk cache is no compile event.
+_COMPILING = event.TimingListener()
+event.register("numba:compile", _COMPILING)
+
+
+def _compiled() -> float:
+    return _COMPILING.duration if _COMPILING.done else 0.0
+
+
+def _clock() -> tuple[float, float]:
+    """A stage's start: (wall clock, compile time so far), seconds."""
+    return time.perf_counter(), _compiled()
+
+
+def _lap(start: tuple[float, float]) -> dict:
+    """The stats of a stage begun at ``start``: "seconds" (wall time, compiling included)
+    and "compile seconds" (the part numba spent compiling kernels)."""
+    return {"seconds": time.perf_counter() - start[0], "compile seconds": _compiled() - start[1]}
+
+
+# Seconds between the progress lines written when stderr is not a terminal.
+PROGRESS_INTERVAL = 5.0
+LINE_FORMAT = "{desc}: {n_fmt}/{total_fmt} {unit}s ({percentage:.0f}%), {elapsed} elapsed, " \
+    "ETA {remaining}"
+
+
+class _Progress:
+    """Jobs done out of the jobs known so far, with an ETA, on stderr: a tqdm bar on a
+    terminal; elsewhere (a log, a pipe) a plain line every PROGRESS_INTERVAL seconds and a
+    last one at the end, so a log gets lines, not carriage returns."""
+
+    def __init__(self, desc: str) -> None:
+        from tqdm import tqdm
+
+        self.desc, self.n, self.total, self.shown = desc, 0, 0, None
+        self.start = self.last = time.perf_counter()
+        self.bar = (tqdm(desc=desc, total=0, unit="job", leave=False)
+                    if sys.stderr.isatty() else None)
+
+    def add(self, jobs: int) -> None:
+        """Jobs about to be run join the total."""
+        self.total += jobs
+        if self.bar is not None:
+            self.bar.total = self.total
+            self.bar.refresh()
+
+    def update(self, jobs: int) -> None:
+        """``jobs`` more are done."""
+        self.n += jobs
+        if self.bar is not None:
+            self.bar.update(jobs)
+        elif time.perf_counter() - self.last >= PROGRESS_INTERVAL:
+            self._line()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        elif self.shown is not None and self.shown != self.n:
+            self._line()  # a log that had lines gets the last one too
+
+    def _line(self) -> None:
+        from tqdm import tqdm
+
+        self.last = time.perf_counter()
+        self.shown = self.n
+        print(tqdm.format_meter(self.n, max(self.total, 1), self.last - self.start,
+                                prefix=self.desc, unit="job", bar_format=LINE_FORMAT),
+              file=sys.stderr, flush=True)

@@ -13,21 +13,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import softocc
 from softocc.sampling import SampleResult, sample
 from tests.stages import box, camera, plane, quad_light, scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
+TIMES = {"seconds", "compile seconds"}
 STAGE_KEYS = {
-    "1 view frustum": {"objects in", "objects out", "lights in", "lights out", "seconds"},
-    "2 view occlusion": {"objects in", "objects out", "queries", "seconds"},
-    "3 light frustum": {"objects in", "objects out", "occluders", "seconds"},
-    "4 back faces": {"faces in", "faces out", "vertices out", "skipped", "seconds"},
+    "1 view frustum": {"objects in", "objects out", "lights in", "lights out", *TIMES},
+    "2 view occlusion": {"objects in", "objects out", "queries", *TIMES},
+    "3 light frustum": {"objects in", "objects out", "occluders", *TIMES},
+    "4 back faces": {"faces in", "faces out", "vertices out", "skipped", *TIMES},
     "5-7 per vertex": {"vertices in", "vertex-light pairs lit", "vertex-light pairs unlit",
                        "jobs", "queries", "estimator",
                        "queries known without drawing", "occluder_draws", "hq fallbacks",
                        "fragments", "occluders", "c_deg",
-                       "resolution", "backend", "seconds"},
+                       "resolution", "backend", *TIMES},
 }
 
 
@@ -52,7 +54,7 @@ def test_stats_structure_perspective(results):
         assert list(r.stats) == list(STAGE_KEYS), method
         for stage, keys in STAGE_KEYS.items():
             assert set(r.stats[stage]) == keys, (method, stage)
-            assert r.stats[stage]["seconds"] >= 0
+            assert 0 <= r.stats[stage]["compile seconds"] <= r.stats[stage]["seconds"]
         s = r.stats["5-7 per vertex"]
         assert s["resolution"] == 12 and s["backend"] == "soft"
         assert s["vertices in"] == r.stats["4 back faces"]["vertices out"] == r.sampled.sum()
@@ -140,7 +142,9 @@ def test_nothing_in_view():
     cam = camera((0, 0, 1), (0, 0, 5), up=(0, 1, 0), size=(16, 16))
     scn = scene([floor], [quad_light("light", (1, 1), center=(0, 0, 4))], cam)
     for method in ("hq", "lq", "lq5"):
-        r = sample(scn, method=method, resolution=8)
+        with pytest.warns(UserWarning, match=r"all zero: no vertex was sampled \(stage 1: "
+                          r"the camera sees no object\)"):
+            r = sample(scn, method=method, resolution=8)
         np.testing.assert_array_equal(r.culled_by, [1])
         assert not r.sampled.any() and r.stats["5-7 per vertex"]["jobs"] == 0
         assert r.counts.shape == (9, 1) and not r.counts.any() and not r.irradiance.any()
@@ -157,19 +161,118 @@ def test_save_npz_writes_the_named_arrays(results, tmp_path):
             arrays = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
                       "irradiance", "unshadowed", "pair_resolution", "known")
             assert set(z.files) == {*arrays, "light_names", "method", "estimator",
-                                    "resolution"}
+                                    "resolution", "mode", "backend", "version", "stats"}
             for key in arrays:
                 np.testing.assert_array_equal(z[key], getattr(r, key))
                 assert z[key].dtype == getattr(r, key).dtype
             assert z["light_names"].tolist() == r.light_names
             assert (str(z["method"]), str(z["estimator"]), str(z["resolution"])) == \
                 (method, "ratio", "12")
+            assert (str(z["mode"]), str(z["backend"]), str(z["version"])) == \
+                ("perspective", "soft", softocc.__version__)
+            stats = json.loads(str(z["stats"]))
+            assert stats["5-7 per vertex"]["jobs"] == r.stats["5-7 per vertex"]["jobs"] > 0
     w = sample(small_scene(with_camera=False), resolution=8, estimator="weighted_ratio")
     with np.load(w.save_npz(tmp_path / "w.npz")) as z:
         np.testing.assert_array_equal(z["weighted"], w.weighted)
         np.testing.assert_array_equal(z["weighted_unoccluded"], w.weighted_unoccluded)
         assert str(z["estimator"]) == "weighted_ratio"
     assert isinstance(res["hq"], SampleResult)
+
+
+def test_save_npz_per_object_round_trip(tmp_path):
+    """With the scene, save_npz writes each object's data in its own vertex order: its
+    positions, normals and faces as the scene has them, and every per-row array gathered
+    through object_vertices (the floor and the box share no row; the box's 24 vertices
+    are 24 rows)."""
+    scn = small_scene(with_camera=False)
+    r = sample(scn, resolution=8, estimator="weighted_ratio")
+    path = r.save_npz(tmp_path / "bake.data", scn)  # any name, kept as given
+    assert path.name == "bake.data"
+    with np.load(path) as z:
+        assert z["object_names"].tolist() == ["floor", "occ"]
+        for k, o in enumerate(scn.objects):
+            key = f"objects/{o.name}/"
+            np.testing.assert_array_equal(z[key + "positions"], o.positions)
+            np.testing.assert_array_equal(z[key + "normals"], o.normals)
+            np.testing.assert_array_equal(z[key + "faces"], o.triangles)
+            rows = r.object_vertices[k]
+            np.testing.assert_array_equal(z[key + "rows"], rows)
+            assert z[key + "irradiance"].shape == (len(o.positions), 2, 3)
+            assert z[key + "visibility"].shape == (len(o.positions), 2)
+            for a in ("irradiance", "visibility", "counts", "unoccluded", "unshadowed",
+                      "sampled", "known", "pair_resolution", "weighted",
+                      "weighted_unoccluded"):
+                np.testing.assert_array_equal(z[key + a], getattr(r, a)[rows])
+        # The floor's lit centre and the box's top corner: real light, in linear units.
+        floor_irr = z["objects/floor/irradiance"].sum(axis=(1, 2))
+        assert (floor_irr > 0).any() and (z["objects/occ/irradiance"] > 0).any()
+        assert str(z["mode"]) == "global"
+    with pytest.raises(ValueError, match="not the ones this result"):
+        r.save_npz(tmp_path / "x.npz", scene(scn.objects[:1], scn.lights))
+
+
+def test_progress_lines_with_total_and_eta_when_not_a_terminal(capsys, monkeypatch):
+    """stderr is no terminal under capsys: plain lines (no carriage return) with the
+    jobs done of the total and an ETA; the last line has every job, auto's jobs decided
+    without drawing included."""
+    import softocc.sampling as sampling
+
+    monkeypatch.setattr(sampling, "PROGRESS_INTERVAL", 0.0)
+    scn = small_scene(with_camera=False)
+    for kw in ({"resolution": 8, "chunk": 10}, {"resolution": "auto", "tolerance": 0.01}):
+        r = sample(scn, progress=True, **kw)
+        err = capsys.readouterr().err
+        assert "\r" not in err
+        lines = err.splitlines()
+        assert len(lines) >= 2 and all(x.startswith("sampling (hq): ") for x in lines)
+        total = r.stats["5-7 per vertex"]["vertex-light pairs lit"]
+        assert f"{total}/{total} jobs (100%)" in lines[-1] and "ETA" in lines[-1]
+        if kw["resolution"] == 8:
+            assert lines[0].split(": ")[1].startswith(f"10/{total} jobs")
+    # Quiet by default.
+    sample(scn, resolution=8)
+    assert capsys.readouterr().err == ""
+
+
+def test_progress_bar_on_a_terminal(monkeypatch):
+    """On a terminal: tqdm's bar, redrawn in place, with the total and an ETA (a run this
+    short shows only its first frame: tqdm redraws at most every 0.1 s)."""
+    import io
+    import sys
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    r = sample(small_scene(with_camera=False), resolution=8, progress=True)
+    total = r.stats["5-7 per vertex"]["jobs"]
+    frames = term.getvalue().split("\r")
+    assert any(f.startswith("sampling (hq): ") and f"| 0/{total} [00:00<" in f
+               for f in frames), frames
+
+
+def test_stage_clock_separates_compiling_from_running():
+    """_lap's "compile seconds" is the time numba spent compiling in the stage: a new
+    kernel's first call compiles, its second call does not."""
+    import numba
+
+    from softocc.sampling import _clock, _lap
+
+    @numba.njit
+    def fresh(x):
+        return x * 3 + 1
+
+    t = _clock()
+    assert fresh(2) == 7
+    first = _lap(t)
+    t = _clock()
+    assert fresh(3) == 10
+    second = _lap(t)
+    assert 0 < first["compile seconds"] <= first["seconds"]
+    assert second["compile seconds"] == 0.0
 
 
 def test_softocc_sample_is_the_function_on_every_access():

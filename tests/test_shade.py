@@ -170,34 +170,85 @@ def test_debug_vertex_half_covered_light():
         shade.debug_vertex(scn, r, rows_of(r, scn, "half")[0])
 
 
-def test_lit_mesh_ply_and_glb(shadowed, tmp_path):
+def test_lit_mesh_ply_and_gltf_round_trip(shadowed, tmp_path):
+    """The PLY and glTF bakes, read back with trimesh: each object's own vertices and faces
+    in order, tone-mapped colors (8-bit sRGB in the PLY, linear float COLOR_0 in glTF),
+    and the linear irradiance summed over the lights, exact in float32."""
     import trimesh  # a runtime dependency of softocc
+
     scn, r = shadowed
     irr = r.irradiance.sum(axis=1)
-    want = []
-    for k, o in enumerate(scn.objects):
-        rgb = to_srgb8(reinhard(np.asarray(o.material.color) * irr[r.object_vertices[k]]
-                                / np.pi))
-        want.append(np.concatenate([rgb, np.full((len(rgb), 1), 255, np.uint8)], axis=1))
+    linear = [reinhard(np.asarray(o.material.color) * irr[r.object_vertices[k]] / np.pi)
+              for k, o in enumerate(scn.objects)]
+    want = [np.concatenate([to_srgb8(c), np.full((len(c), 1), 255, np.uint8)], axis=1)
+            for c in linear]
+    e = [irr[v].astype(np.float32) for v in r.object_vertices]
     ply = tmp_path / "lit.ply"
-    shade.lit_mesh(scn, r, str(ply))
+    assert shade.lit_mesh(scn, r, str(ply)) == ply
     m = trimesh.load(ply, process=False)
     assert len(m.vertices) == sum(len(o.positions) for o in scn.objects) == 81 + 4
-    assert len(m.faces) == 128 + 2
-    np.testing.assert_allclose(m.vertices, np.concatenate([o.positions for o in scn.objects]),
-                               atol=1e-6)
+    np.testing.assert_array_equal(m.faces, np.concatenate(
+        [scn.objects[0].triangles, scn.objects[1].triangles + 81]))
+    np.testing.assert_array_equal(m.vertices, np.concatenate(
+        [o.positions for o in scn.objects]).astype(np.float32))
     np.testing.assert_array_equal(m.visual.vertex_colors, np.concatenate(want))
-    # The umbra's centre is black, a lit corner is not.
+    raw = m.metadata["_ply_raw"]["vertex"]["data"]
+    got = np.stack([raw[f"irradiance_{c}"] for c in "rgb"], axis=1)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, np.concatenate(e))
+    # The umbra's centre is black and gets no light; the corner (-2, -2, 0), unshadowed,
+    # gets about L A cos^2 / r^2 = 10 (16 / 24) / 24 from the small light 4 above.
     centre = int(np.flatnonzero((scn.objects[0].positions == 0).all(axis=1))[0])
-    assert tuple(m.visual.vertex_colors[centre]) == (0, 0, 0, 255)
+    assert tuple(m.visual.vertex_colors[centre]) == (0, 0, 0, 255) and (got[centre] == 0).all()
     assert (m.visual.vertex_colors[0, :3] > 0).all()
-    glb = tmp_path / "lit.glb"
-    shade.lit_mesh(scn, r, str(glb))
-    g = trimesh.load(glb, process=False)
-    meshes = list(g.geometry.values())
-    assert [len(x.vertices) for x in meshes] == [81, 4]
-    for x, w in zip(meshes, want, strict=True):
-        np.testing.assert_array_equal(x.visual.vertex_colors, w)
+    np.testing.assert_allclose(got[0], 10 * (16 / 24) / 24, rtol=0.01)
+    for suffix in (".glb", ".gltf"):
+        path = shade.lit_mesh(scn, r, tmp_path / f"lit{suffix}")
+        g = trimesh.load(path, process=False)
+        assert sorted(g.geometry) == ["floor", "sheet"]
+        for k, o in enumerate(scn.objects):
+            x = g.geometry[o.name]
+            np.testing.assert_array_equal(x.faces, o.triangles)
+            np.testing.assert_array_equal(x.vertices, o.positions.astype(np.float32))
+            np.testing.assert_array_equal(x.vertex_attributes["_IRRADIANCE"], e[k])
+            color = x.visual.vertex_attributes["color"]
+            assert color.dtype == np.float32
+            np.testing.assert_array_equal(color, linear[k].astype(np.float32))
+    with pytest.raises(ValueError, match=r"\.ply, \.glb, \.gltf"):
+        shade.lit_mesh(scn, r, tmp_path / "lit.obj")
+
+
+def test_glb_layout_follows_the_specification(shadowed, tmp_path):
+    """The .glb's header, chunk lengths and alignment, the accessors' types and the
+    unlit material, read with struct and json (no loader's leniency)."""
+    import json
+    import struct
+
+    scn, r = shadowed
+    data = shade.lit_mesh(scn, r, tmp_path / "lit.glb").read_bytes()
+    magic, version, length = struct.unpack("<III", data[:12])
+    assert (magic, version, length) == (0x46546C67, 2, len(data))
+    n_json, kind = struct.unpack("<II", data[12:20])
+    assert kind == 0x4E4F534A and n_json % 4 == 0
+    doc = json.loads(data[20:20 + n_json])
+    n_bin, kind = struct.unpack("<II", data[20 + n_json:28 + n_json])
+    assert kind == 0x004E4942 and 28 + n_json + n_bin == len(data)
+    assert doc["buffers"] == [{"byteLength": n_bin}]
+    assert [n["name"] for n in doc["nodes"]] == ["floor", "sheet"]
+    assert doc["materials"][0]["extensions"] == {"KHR_materials_unlit": {}}
+    assert doc["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] == 0.0
+    for mesh, o in zip(doc["meshes"], scn.objects, strict=True):
+        prim = mesh["primitives"][0]
+        acc = {k: doc["accessors"][i] for k, i in prim["attributes"].items()}
+        assert set(acc) == {"POSITION", "NORMAL", "COLOR_0", "_IRRADIANCE"}
+        for a in acc.values():
+            assert (a["componentType"], a["type"], a["count"]) == (5126, "VEC3",
+                                                                   len(o.positions))
+        np.testing.assert_allclose(acc["POSITION"]["min"], o.bounds[0], atol=1e-6)
+        np.testing.assert_allclose(acc["POSITION"]["max"], o.bounds[1], atol=1e-6)
+        idx = doc["accessors"][prim["indices"]]
+        assert (idx["componentType"], idx["count"]) == (5125, 3 * len(o.triangles))
+    assert all(v["byteOffset"] % 4 == 0 for v in doc["bufferViews"])
 
 
 def test_debug_vertex_honours_occluders_receivers():
@@ -263,3 +314,72 @@ def test_render_texture_orientation():
     # -y; the pixel centres are not exactly at the points).
     np.testing.assert_allclose(img[pixel(cam, (-1, 1, 0))].astype(int),
                                img[pixel(cam, (1, -1, 0))].astype(int), atol=2)
+
+
+def _checker(n: int) -> np.ndarray:
+    """An n x n black and white checker texture of one-texel squares (sRGB 0 / 255)."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    return np.repeat((((i + j) % 2) * 255).astype(np.uint8)[:, :, None], 3, axis=2)
+
+
+def test_mip_levels_halve_and_keep_the_linear_mean():
+    rng = np.random.default_rng(5)
+    tex = rng.integers(0, 256, (5, 7, 4), dtype=np.uint8)  # odd sizes, with alpha
+    levels = shade.mip_levels(tex)
+    assert [lv.shape for lv in levels] == [(5, 7, 3), (2, 3, 3), (1, 1, 3)]
+    assert levels[0].dtype == np.uint8 and levels[1].dtype == np.float32
+    linear = shade._linear(tex[..., :3])
+    for lv in levels[1:]:
+        # Area averages: every level keeps the texture's linear mean.
+        np.testing.assert_allclose(shade._linear(lv).mean(axis=(0, 1)),
+                                   linear.mean(axis=(0, 1)), rtol=1e-6)
+    # A checker's 2 x 2 blocks average to linear 0.5 exactly.
+    np.testing.assert_array_equal(shade.mip_levels(_checker(8))[1], 0.5)
+
+
+def test_albedo_magnified_is_the_nearest_texel_and_minified_the_mean():
+    """Filtering of _albedo on a 16 x 16 checker over one triangle whose uvs span the
+    texture: a footprint under a texel reads the texel holding the uv, as before (sRGB
+    decoded); a footprint of 2 texels or more reads the checker's mean, linear 0.5."""
+    from softocc.scene.model import Material, Object
+
+    tex = _checker(16)
+    pos = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    o = Object("t", pos, np.array([[0, 1, 2]]), uvs=pos[:, :2],
+               material=Material(texture=tex))
+    rng = np.random.default_rng(2)
+    bary = rng.dirichlet([1, 1, 1], 200)
+    corners = np.zeros((200, 3), int) + [0, 1, 2]
+    uv = bary[:, 1:]  # the uvs are the positions' x, y
+    texel = tex[np.minimum(((1 - uv[:, 1]) * 16).astype(int), 15),
+                np.minimum((uv[:, 0] * 16).astype(int), 15), 0] / 255.0
+    for step, want in ((0.2 / 16, texel), (2.0 / 16, 0.5), (40.0 / 16, 0.5)):
+        steps = [bary + [-step, step, 0], bary + [-step, 0, step]]  # du, dv = step
+        got = shade._albedo(o, corners, bary, steps, {})
+        np.testing.assert_allclose(got, np.repeat(np.broadcast_to(want, (200,))[:, None], 3,
+                                                  axis=1), atol=1e-6)
+    # In between (1.4 texels: lod 0.5), a blend of level 0 bilinear and level 1.
+    steps = [bary + [-1.4 / 16, 1.4 / 16, 0], bary + [-1.4 / 16, 0, 1.4 / 16]]
+    got = shade._albedo(o, corners, bary, steps, {})[:, 0]
+    assert (got >= 0.25 - 1e-9).all() and (got <= 0.75 + 1e-9).all() and got.std() > 0.05
+
+
+def test_render_distant_checker_is_its_mean_grey():
+    """A 512 x 512 one-texel checker on a floor seen far away (574 pixels, 26 to 34 texels
+    a pixel): the textured image equals the image of a plain linear 0.5 albedo, pixel
+    for pixel (a nearest lookup, as before, fails this: black and white noise)."""
+    from softocc.scene.model import Material, Object
+
+    f = plane("floor", (4, 4), subdivisions=4)
+    light = quad_light("light", (1, 1), center=(0, 0, 4), intensity=20.0)
+    cam = camera((0, -20, 12), (0, 0, 0), fov_y=14, size=(64, 48))
+    images = []
+    for material in (Material(texture=_checker(512)), Material(color=(0.5, 0.5, 0.5))):
+        floor = Object("floor", f.positions, f.triangles, f.normals, f.uvs, material=material)
+        scn = scene([floor], [light], cam)
+        images.append(shade.render(scn, sample(scn, resolution=8)).astype(int))
+    textured, plain = images
+    ids = shade.id_buffer(scn)[::-1]
+    on_floor = (ids >= 1) & (ids <= len(f.triangles))
+    assert on_floor.sum() > 400 and plain[on_floor].min() > 40
+    assert np.abs(textured - plain)[on_floor].max() <= 1
