@@ -32,8 +32,6 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -224,16 +222,3 @@ class _CompileTimer(event.Listener):
 COMPILES = _CompileTimer()
 event.register("numba:compile", COMPILES)
 
-
-@contextmanager
-def compile_time() -> Iterator[dict[str, float]]:
-    """Measure the numba compilation inside the block: yields a dict whose ``"seconds"``
-    (wall seconds spent compiling kernels, cache loads excluded) and ``"kernels"`` (number
-    of kernels compiled) are filled in when the block ends."""
-    out = {"seconds": 0.0, "kernels": 0}
-    s0, c0 = COMPILES.seconds, COMPILES.count
-    try:
-        yield out
-    finally:
-        out["seconds"] = COMPILES.seconds - s0
-        out["kernels"] = COMPILES.count - c0

@@ -14,9 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from numba.core import event
 
-from . import diagnostics
+from . import diagnostics, kernel_cache
 from .lighting import polygon_irradiance
 from .stages import light as light_stage
 from .stages import vertex as vx
@@ -639,14 +638,10 @@ def _in_front(light, points: np.ndarray) -> bool:  # noqa: ANN001 - softocc.scen
     return not sides or any(bool(((points - c) @ n > 0).any()) for n in sides)
 
 
-# numba's compile events, timed for the whole process: a stage's share is the difference
-# across it.  Loading a kernel from the on-disk cache is no compile event.
-_COMPILING = event.TimingListener()
-event.register("numba:compile", _COMPILING)
-
-
 def _compiled() -> float:
-    return _COMPILING.duration if _COMPILING.done else 0.0
+    # numba's compile events, timed for the whole process (kernel_cache): a stage's share
+    # is the difference across it.  A kernel loaded from the on-disk cache is no compile.
+    return kernel_cache.COMPILES.seconds
 
 
 def _clock() -> tuple[float, float]:
