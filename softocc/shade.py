@@ -355,14 +355,21 @@ def lit_mesh(scene, result, path: str | Path, exposure: float = 1.0) -> Path:  #
     linear irradiance summed over the lights as floats (PLY ``irradiance_r/g/b``, glTF
     ``_IRRADIANCE``) and its color, diffuse albedo x irradiance / pi tone mapped: 8-bit
     sRGB in the PLY, linear float ``COLOR_0`` in glTF.  Vertices and faces are each
-    object's own, in order (``softocc.meshio``)."""
+    object's own, in order (``softocc.meshio``).  Axes: glTF is y-up by specification,
+    so a .glb / .gltf is always written y-up; a PLY in the source model's own axes
+    (``scene.up``), so it lies over the model it was baked from."""
     from .meshio import BakedPart, write_mesh
+    from .scene.loaders import Y_UP
 
+    gltf = Path(path).suffix.lower() in (".glb", ".gltf")
+    # Row vectors: world = model @ R.T, so model = world @ R (R = Y_UP's rotation).
+    axes = Y_UP[:3, :3] if gltf or scene.up == "y" else np.eye(3)
     irr = result.irradiance.sum(axis=1)
     parts = []
     for k, o in enumerate(scene.objects):
         e = irr[result.object_vertices[k]]
         color = reinhard(np.asarray(o.material.color) * e / np.pi, exposure)
-        parts.append(BakedPart(o.name, np.asarray(o.positions), np.asarray(o.normals),
-                               np.asarray(o.triangles), to_srgb8(color), color, e))
+        parts.append(BakedPart(o.name, np.asarray(o.positions) @ axes,
+                               np.asarray(o.normals) @ axes, np.asarray(o.triangles),
+                               to_srgb8(color), color, e))
     return write_mesh(path, parts)

@@ -209,7 +209,9 @@ def test_lit_mesh_ply_and_gltf_round_trip(shadowed, tmp_path):
         for k, o in enumerate(scn.objects):
             x = g.geometry[o.name]
             np.testing.assert_array_equal(x.faces, o.triangles)
-            np.testing.assert_array_equal(x.vertices, o.positions.astype(np.float32))
+            # glTF is y-up: the z-up world's +z is the file's +y, its -y the file's +z.
+            want_v = np.stack([o.positions[:, 0], o.positions[:, 2], -o.positions[:, 1]], 1)
+            np.testing.assert_array_equal(x.vertices, want_v.astype(np.float32))
             np.testing.assert_array_equal(x.vertex_attributes["_IRRADIANCE"], e[k])
             color = x.visual.vertex_attributes["color"]
             assert color.dtype == np.float32
@@ -383,3 +385,24 @@ def test_render_distant_checker_is_its_mean_grey():
     on_floor = (ids >= 1) & (ids <= len(f.triangles))
     assert on_floor.sum() > 400 and plain[on_floor].min() > 40
     assert np.abs(textured - plain)[on_floor].max() <= 1
+
+
+def test_baked_meshes_keep_the_models_axes(tmp_path):
+    """A y-up model baked to glTF comes back y-up (the specification's axes) and to PLY in
+    its own axes: the baked vertices are the file's vertices, bit for bit."""
+    import trimesh
+
+    import softocc
+
+    box = trimesh.creation.box((1.0, 2.0, 0.5))
+    box.apply_translation((0.3, 1.0, -0.2))  # y-up: it stands on y = 0
+    src = tmp_path / "model.glb"
+    box.export(src)
+    want = trimesh.load(src, force="mesh", process=False).vertices.astype(np.float32)
+    scn = softocc.load_scene(src)
+    assert scn.up == "y" and np.isclose(scn.objects[0].bounds[0][2], 0.0)  # now z-up
+    r = softocc.sample(scn, resolution=8, mode="global")
+    for suffix in (".glb", ".ply"):
+        out = shade.lit_mesh(scn, r, tmp_path / f"baked{suffix}")
+        got = trimesh.load(out, force="mesh", process=False).vertices
+        np.testing.assert_array_equal(got, want)
