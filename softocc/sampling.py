@@ -82,7 +82,8 @@ class SampleResult:
         (the per-stage stats as JSON text).  With ``scene`` (the scene that was sampled)
         also the data per object, in the model's own vertex order: ``object_names`` (K,)
         and, for the object named n, ``objects/n/positions`` (N_k, 3) and
-        ``objects/n/normals`` (N_k, 3) (the scene object's, world units), ``objects/n/faces``
+        ``objects/n/normals`` (N_k, 3) (the scene object's, world units, in the source
+        model's own axes: ``up`` says which axis is up there), ``objects/n/faces``
         (M_k, 3) int32 indices into them, ``objects/n/rows`` (N_k,) each vertex's result
         row, and ``objects/n/<a>`` = ``<a>[rows]`` for every other per-row array a:
         ``irradiance`` (N_k, L, 3) linear, ``visibility`` (N_k, L), ``counts``,
@@ -109,11 +110,15 @@ class SampleResult:
         if [len(o.positions) for o in objects] != [len(v) for v in self.object_vertices]:
             raise ValueError("save_npz: the scene's objects are not the ones this result "
                              "was sampled from (object or vertex counts differ)")
-        out = {"object_names": np.array([o.name for o in objects])}
+        from .scene.loaders import Y_UP
+
+        # Row vectors: world = model @ R.T, so model = world @ R (a y-up model's rotation).
+        axes = Y_UP[:3, :3] if scene.up == "y" else np.eye(3)
+        out = {"object_names": np.array([o.name for o in objects]), "up": np.array(scene.up)}
         for o, rows in zip(objects, self.object_vertices, strict=True):
             key = f"objects/{o.name}/"
-            out |= {key + "positions": np.asarray(o.positions),
-                    key + "normals": np.asarray(o.normals),
+            out |= {key + "positions": np.asarray(o.positions) @ axes,
+                    key + "normals": np.asarray(o.normals) @ axes,
                     key + "faces": np.asarray(o.triangles), key + "rows": rows}
             out |= {key + k: a[rows] for k, a in arrays.items()
                     if k not in ("positions", "normals")}

@@ -406,3 +406,8 @@ def test_baked_meshes_keep_the_models_axes(tmp_path):
         out = shade.lit_mesh(scn, r, tmp_path / f"baked{suffix}")
         got = trimesh.load(out, force="mesh", process=False).vertices
         np.testing.assert_array_equal(got, want)
+        if suffix == ".ply":  # the vertex data lies over the model's file too
+            data = np.load(r.save_npz(tmp_path / "baked.npz", scn))
+            assert str(data["up"]) == "y"
+            np.testing.assert_array_equal(
+                data[f"objects/{scn.objects[0].name}/positions"].astype(np.float32), want)
