@@ -297,7 +297,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk,
                      None if bar is None else bar.update, rec, corners,
                      e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator,
-                     origin, 4.0 * scale)
+                     origin)
 
     max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))
     if method == "hq":
@@ -402,11 +402,11 @@ class _Runner:
                  occ_bounds: np.ndarray, lights: list, chunk: int, tick,  # noqa: ANN001
                  rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
                  resolution: int | str, tolerance: float | None, estimator: str,
-                 origin: np.ndarray, extent: float) -> None:
+                 origin: np.ndarray) -> None:
         self.create_context, self.backend = create_context, backend
         self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
         self.chunk, self.tick, self.rec, self.e_un = chunk, tick, rec, e_un
-        self.corners, self.origin, self.extent = corners, origin, extent
+        self.corners, self.origin = corners, origin
         self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
         self.contexts: dict[int, tuple] = {}
         self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
@@ -431,7 +431,9 @@ class _Runner:
         G = len(p.groups)
         # Half the eye's offset: the receiver's own plane is culled, the eye is above.
         planes = vx.receiver_planes(p, self.rec, self.corners, self.rec.near * 0.05)
-        models, straddle = vx.horizon_models(p, self.rec, planes, self.origin, self.extent)
+        # Jobs with a light not wholly above the receiver's plane hide the part below it.
+        quads, straddle = vx.horizon_quads(p.mvps, self.rec.normals[p.vertex],
+                                           ~planes[:, :3].any(axis=1))
         if self.resolution == "auto":
             # The unshadowed irradiance each job's queries cover (all its enabled lights).
             e_job = np.zeros(J)
@@ -457,7 +459,7 @@ class _Runner:
             r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
                             self.tick, self.rec.normals[sub.vertex]
                             if self.estimator != "ratio" else None, planes[sel],
-                            self.origin, (horizon, models[sel], straddle[sel]),
+                            self.origin, (horizon, quads[sel], straddle[sel]),
                             None if inside is None else inside[sel])
             occ[sel], unocc[sel] = r.occluded, r.unoccluded
             if r.w_occluded is not None:

@@ -110,11 +110,12 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     ``origin`` (3,): the world point the meshes' positions are relative to (``p.mvps`` map
     world coordinates; the draws get ``mvp @ translate(origin)``, made in float64, so a
     scene far from the world origin keeps float32 precision).  ``horizon`` = (mesh,
-    (J, 4, 4) model matrices, (J,) bool): drawn into depth before both light queries of
-    the jobs marked, it hides the part of a light below the receiver's plane from both
-    counts alike (that part gives no irradiance; without it only the occluded count would
-    lose it, behind the receiver's own surface).  ``inside`` (J, K) bool: the occluder cull
-    (``boxes_in_frusta`` with ``planes``) when the caller has it already."""
+    (J, 4, 4) clip-space matrices, (J,) bool) of ``horizon_quads``: drawn into depth
+    before both light queries of the jobs marked, it hides the part of a light below the
+    receiver's plane from both counts alike (that part gives no irradiance; without it
+    only the occluded count would lose it, behind the receiver's own surface).
+    ``inside`` (J, K) bool: the occluder cull (``boxes_in_frusta`` with ``planes``) when
+    the caller has it already."""
     J = len(p.vertex)
     G = len(p.groups)
     occluded = np.zeros((J, G), dtype=np.int64)
@@ -155,8 +156,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         b.depth_mask = True
         b.clear(depth=1.0)
         if horizon is not None and horizon[2][j0:j1].any():
-            mesh, models, on = horizon
-            b.draw(mesh, mvp=(local @ models[j0:j1]).astype(np.float32),
+            mesh, quads, on = horizon
+            b.draw(mesh, mvp=quads[j0:j1].astype(np.float32),
                    enabled=np.ascontiguousarray(on[j0:j1]))
         b.depth_mask = False
         qu = [_count_lights(b, grp, j0, j1, mvps, lights, None, wts) for grp in p.groups]
@@ -185,26 +186,52 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
                        "queries known without drawing": known, "occluder_draws": drawn})
 
 
-HORIZON = (np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float32),
-           np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32))  # the unit quad of z = 0
+# The unit half-square below the line y = 0: ``horizon_quads`` maps it, per job, onto the
+# part of the viewport below the receiver's horizon.
+HORIZON = (np.array([[-1, -1, 0], [1, -1, 0], [1, 0, 0], [-1, 0, 0]], dtype=np.float32),
+           np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32))
 
 
-def horizon_models(p: Pass, rec: Receivers, planes: np.ndarray, origin: np.ndarray,
-                   extent: float) -> tuple[np.ndarray, np.ndarray]:
-    """Model matrices (J, 4, 4) taking ``HORIZON`` (relative to ``origin``) onto a square
-    of half-side ``extent`` in each job's receiver plane, centred on the receiver, and
-    which jobs need it: those whose ``planes`` row keeps everything (a light not wholly
-    above the receiver's plane)."""
-    n = rec.normals[p.vertex]
-    t2 = robust_up(n)
-    t1 = np.cross(t2, n)
-    models = np.zeros((len(p.vertex), 4, 4))
-    models[:, :3, 0] = t1 * extent
-    models[:, :3, 1] = t2 * extent
-    models[:, :3, 2] = n
-    models[:, :3, 3] = rec.points[p.vertex] - origin
-    models[:, 3, 3] = 1.0
-    return models, ~planes[:, :3].any(axis=1)
+def horizon_quads(mvps: np.ndarray, normals: np.ndarray,
+                  wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per job, the clip-space matrix (J, 4, 4) float64 that maps ``HORIZON`` onto the
+    half-plane of normalised device coordinates whose rays d leave the frustum's eye
+    downwards, n . d < 0 (n the receiver's unit world normal, ``normals`` (J, 3)): the
+    pixels whose ``form_factor_weights`` are 0.  It lies at window depth 0 (clip z = -w),
+    in front of everything else.  Also returns which jobs draw it: the ``wanted`` (J,)
+    bool ones whose viewport reaches below the horizon.
+
+    Why in clip space: the receiver's plane moved to the eye (a hair above the receiver)
+    projects to a line, so "below the plane" is exactly a half-plane of the image, at
+    every resolution and scale; the receiver's plane itself drawn as geometry, a hair
+    below the eye, was cut away by the near plane wherever a ray dips below it more
+    steeply than ~ atan(eye offset / near), ~6 degrees.
+
+    ``mvps`` (J, 4, 4) world -> clip (float64) of frusta whose eye has clip x = y = w = 0:
+    n . (p - eye) is then linear in (x, y, w) of p's clip coordinates, k . (x, y, w) with
+    k = A^-T n, A = rows 0, 1, 3 of the matrix's 3 x 3 part."""
+    m = np.asarray(mvps, dtype=np.float64)
+    A = m[:, [0, 1, 3], :3]
+    k = np.linalg.solve(np.transpose(A, (0, 2, 1)), np.asarray(normals, np.float64)[..., None])
+    k = k[..., 0]
+    g = np.hypot(k[:, 0], k[:, 1])
+    # The lowest value of k . (x, y, 1) over the viewport's corners: > 0, nothing below.
+    on = np.asarray(wanted, dtype=bool) & (k[:, 2] - np.abs(k[:, 0]) - np.abs(k[:, 1]) <= 0)
+    flat = g == 0  # the horizon is at infinity: the whole view is below (where on)
+    gx = np.where(flat, 0.0, k[:, 0] / np.where(flat, 1.0, g))
+    gy = np.where(flat, 1.0, k[:, 1] / np.where(flat, 1.0, g))
+    # The line's signed distance from the centre of the view, kept within the corners'
+    # sqrt(2): the quad, 4 along the line either way and 4 below it, then covers every
+    # pixel of the view below the line.
+    delta = np.clip(np.where(flat, -np.inf, k[:, 2] / np.where(flat, 1.0, g)),
+                    -np.sqrt(2.0), np.sqrt(2.0))
+    quads = np.zeros((len(m), 4, 4))
+    quads[:, 0, 0], quads[:, 1, 0] = 4.0 * gy, -4.0 * gx  # along the line
+    quads[:, 0, 1], quads[:, 1, 1] = 4.0 * gx, 4.0 * gy  # across it, towards "above"
+    quads[:, 0, 3], quads[:, 1, 3] = -delta * gx, -delta * gy  # the line's nearest point
+    quads[:, 2, 3] = -1.0
+    quads[:, 3, 3] = 1.0
+    return quads, on
 
 
 def receiver_planes(p: Pass, rec: Receivers, light_corners: np.ndarray,

@@ -29,3 +29,20 @@ def test_cornell_counts_and_image_identical_on_both_backends() -> None:
     assert img_soft.shape == (512, 512, 3) and img_soft.max() > 200
     assert np.array_equal(img_soft, img_gl)
     assert np.array_equal(lit_map(scene, soft, "soft"), lit_map(scene, gl, "moderngl"))
+
+
+def test_horizon_quads_count_alike_on_both_backends() -> None:
+    """Convex receivers beside a light straddling their planes: the clip-space horizon
+    quads (depth 0, clip z = -w) hide the same pixels on llvmpipe as in the software
+    pipeline."""
+    require_gl()
+    from tests.stages import plate_on_block, sphere_beside_light
+
+    for scene, receivers in ((plate_on_block(), ["plate"]), (sphere_beside_light(), None)):
+        for method in ("hq", "lq5"):
+            soft = sample(scene, method=method, resolution=32, receivers=receivers)
+            gl = sample(scene, method=method, resolution=32, receivers=receivers,
+                        backend="moderngl")
+            assert (soft.unoccluded > 0).sum() > 10
+            assert np.array_equal(soft.counts, gl.counts)
+            assert np.array_equal(soft.unoccluded, gl.unoccluded)

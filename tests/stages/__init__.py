@@ -44,6 +44,31 @@ def omni_light(name: str, extents=(0.2, 0.2, 0.2), center=(0.0, 0.0, 4.0),
     return Light(name, g.positions, g.triangles, kind="omni", **kw)
 
 
+def sphere(name: str, radius=1.0, center=(0.0, 0.0, 0.0), subdivisions=2) -> Object:
+    """An icosphere object (radial normals)."""
+    g = build("sphere", radius=radius, subdivisions=subdivisions, center=list(center))
+    return Object(name, g.positions, g.triangles, g.normals, g.uvs, material=Material())
+
+
+def plate_on_block(s: float = 1.0) -> Scene:
+    """A convex receiver: a 2 x 2 x 0.2 plate (top at z = 1.2 s) on a narrower 1 x 1 x 1
+    block, beside a 3 x 1 light (z from 1.05 s to 2.05 s, facing -x) that straddles the
+    plate's top plane and its y = +-s side planes; the block lies behind the plane of
+    every plate vertex the light reaches, so nothing can shadow the plate.  ``s``: scale."""
+    return scene([box("plate", (2 * s, 2 * s, 0.2 * s), center=(0, 0, 1.1 * s)),
+                  box("block", (s, s, s), center=(0, 0, 0.5 * s))],
+                 [quad_light("light", (3 * s, s), center=(1.6 * s, 0, 1.55 * s),
+                             normal=(-1, 0, 0))])
+
+
+def sphere_beside_light(s: float = 1.0) -> Scene:
+    """A convex receiver: a unit sphere (times ``s``) and a 2 x 2 light at x = 2.5 s facing
+    it, which straddles the tangent plane of every vertex on the sphere's top and bottom."""
+    return scene([sphere("sphere", s)],
+                 [quad_light("light", (2 * s, 2 * s), center=(2.5 * s, 0, 0),
+                             normal=(-1, 0, 0))])
+
+
 def camera(eye, target, up=UP, fov_y=45.0, near=0.05, far=100.0, size=(64, 48)) -> Camera:
     return Camera(eye=eye, target=target, up=up, fov_y=fov_y, near=near, far=far, size=size)
 
