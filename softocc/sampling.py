@@ -29,18 +29,23 @@ class SampleResult:
     L = lights (one combined column for ``lq``).
 
     ``counts`` / ``unoccluded`` (V, L) int64: light fragments that passed with occluders /
-    without them, at ``pair_resolution`` (V, L) (the R x R viewport of each pair's query,
-    0 where none ran); ``visibility`` = counts / unoccluded (0 where nothing was counted):
-    the fraction of the light's *image-plane footprint* that is unoccluded, which weighs
-    each piece of the light by its projected size in the query frustum (not the
-    area-uniform visibility, not irradiance); ``unshadowed`` (V, L, 3): Lambert's analytic
+    without them (none of a light's part below the receiver's plane), at
+    ``pair_resolution`` (V, L) (the R x R viewport of each pair's query, 0 where none ran);
+    ``visibility`` = counts / unoccluded (0 where nothing was counted): the fraction of the
+    light's *image-plane footprint* that is unoccluded, which weighs each piece of the
+    light by its projected size in the query frustum (not the area-uniform visibility, not
+    irradiance) -- except for ``lq``, whose visibility is always weighted / weighted_unoccluded
+    (its 170-degree view gives a pixel at its rim ~1/cos^3 less solid angle than one on
+    its axis, so counts would let a sliver of light near the horizon outweigh a light
+    overhead); ``unshadowed`` (V, L, 3): Lambert's analytic
     unshadowed irradiance of the light's polygons (radiance x color), in the scene's
     radiance units times steradians; ``irradiance`` (V, L, 3), same units, estimates the
     physical (shadowed) irradiance: with ``estimator="ratio"`` unshadowed x visibility
     (biased where the footprint weighting differs from cos / r^2), with ``"weighted"``
     radiance x color x ``weighted``, where ``weighted`` / ``weighted_unoccluded`` (V, L)
     are the weighted queries' sums of pixel solid angle x receiver cosine over the
-    visible / all light pixels (steradians; None for "ratio"), which converge to the
+    visible / all light pixels (steradians; None for "ratio" but with ``lq``; ``lq``'s
+    lights share its one pair of sums, as if of one radiance), which converge to the
     physical values as R grows; with ``"weighted_ratio"`` unshadowed x weighted /
     weighted_unoccluded (the analytic light, the weighted queries' shadow fraction: no
     footprint bias, and the light's own pixel quantisation cancels).  ``known`` (V, L)
@@ -126,8 +131,9 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     viewport, or "auto": each job's R (4 ... 256) chosen from the unshadowed irradiance its
     lights give the vertex, for a mean relative irradiance error of about ``tolerance``
     (the error model ``AUTO_MODEL``, calibrated on the benchmark scene); ``estimator``:
-    "ratio" (analytic unshadowed irradiance x counts / unoccluded: the seed's counts made
-    physical) or "weighted" (weighted queries summing each visible light pixel's solid
+    "ratio" (analytic unshadowed irradiance x visibility: the seed's counts made physical;
+    ``lq``'s visibility is already weighted, so there it equals "weighted_ratio") or
+    "weighted" (weighted queries summing each visible light pixel's solid
     angle x receiver cosine: unbiased as R grows) or "weighted_ratio" (the analytic
     unshadowed irradiance x the weighted queries' visible fraction; the most accurate per
     pixel); ``mode``: "perspective" (needs a
@@ -280,7 +286,11 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                                               light.intensity, two_sided=light.two_sided)
     colors = np.array([np.asarray(lt.color, dtype=np.float64) for lt in lights]).reshape(L, 3)
     ncol = 1 if method == "lq" else L
-    out = _Counts(V, ncol, estimator != "ratio")
+    # lq's one query mixes lights seen anywhere in its 170-degree view, so its counts weigh
+    # a pixel at the rim ~1/cos^3 more per steradian than one on the axis: its result is
+    # always the weighted queries' (solid angle x receiver cosine) fraction.
+    weighted = estimator != "ratio" or method == "lq"
+    out = _Counts(V, ncol, weighted)
     # Occluders as clusters: a frustum skips the parts of a large mesh it cannot see.
     # Meshes relative to the scene's centre (float64 before the float32 cast): a scene far
     # from the world origin keeps its precision.
@@ -297,7 +307,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk,
                      None if bar is None else bar.update, rec, corners,
                      e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator,
-                     origin)
+                     weighted, origin)
 
     max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))
     if method == "hq":
@@ -350,7 +360,11 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     # Visibility and irradiance; a pair known without drawing (no occluder in its frustum,
     # resolution="auto") is fully visible.
     known = out.known
-    visibility = np.where(known, 1.0, counts / np.maximum(unocc, 1))
+    fraction = np.where(known, 1.0, out.w_occluded / np.where(out.w_unoccluded > 0,
+                                                              out.w_unoccluded, 1.0)) \
+        if weighted else None
+    visibility = fraction if method == "lq" else np.where(known, 1.0,
+                                                          counts / np.maximum(unocc, 1))
     unshadowed = np.zeros((V, L, 3))
     unshadowed[sv] = e_un[:, :, None] * colors[None]
     base = unshadowed.sum(axis=1, keepdims=True) if method == "lq" else unshadowed
@@ -361,8 +375,6 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         irradiance = np.where(known[:, :, None], base,
                               out.w_occluded[:, :, None] * radiance[None])
     elif estimator == "weighted_ratio":
-        fraction = np.where(known, 1.0, out.w_occluded / np.where(out.w_unoccluded > 0,
-                                                                   out.w_unoccluded, 1.0))
         irradiance = base * fraction[:, :, None]
     else:
         irradiance = base * visibility[:, :, None]
@@ -402,12 +414,13 @@ class _Runner:
                  occ_bounds: np.ndarray, lights: list, chunk: int, tick,  # noqa: ANN001
                  rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
                  resolution: int | str, tolerance: float | None, estimator: str,
-                 origin: np.ndarray) -> None:
+                 weighted: bool, origin: np.ndarray) -> None:
         self.create_context, self.backend = create_context, backend
         self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
         self.chunk, self.tick, self.rec, self.e_un = chunk, tick, rec, e_un
         self.corners, self.origin = corners, origin
         self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
+        self.weighted = weighted
         self.contexts: dict[int, tuple] = {}
         self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
                     "occluder_draws": 0, "hq fallbacks": 0}
@@ -458,7 +471,7 @@ class _Runner:
             sub = p.subset(sel)
             r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
                             self.tick, self.rec.normals[sub.vertex]
-                            if self.estimator != "ratio" else None, planes[sel],
+                            if self.weighted else None, planes[sel],
                             self.origin, (horizon, quads[sel], straddle[sel]),
                             None if inside is None else inside[sel])
             occ[sel], unocc[sel] = r.occluded, r.unoccluded

@@ -4,6 +4,8 @@ drawing, and equality with fixed-resolution runs where it draws."""
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -133,3 +135,29 @@ def test_reuse_keeps_the_weighted_sums() -> None:
     assert 0 < fast.stats["5-7 per vertex"]["reused"] < full.stats["5-7 per vertex"]["jobs"]
     np.testing.assert_array_equal(fast.weighted, full.weighted)
     np.testing.assert_array_equal(fast.irradiance, full.irradiance)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("embreex") is None,
+                    reason="embreex (softocc[ray]) missing")
+def test_lq_irradiance_error_within_twice_hq_beside_a_straddling_light() -> None:
+    """Against Embree shadow rays, on a floor beside a light that straddles its plane:
+    lq's one-query result weighted by solid angle x cosine (R = 1024: the light ~22
+    pixels across, as hq's R = 32 fits its box) stays within 2x of hq's error.  Measured:
+    hq 0.015, lq 0.020 (0.90 when lq weighed its lights by pixels)."""
+    from softocc.reference import reference
+    from tests.stages import blocked_beside_straddling
+
+    scn = blocked_beside_straddling()
+    hq = sample(scn, resolution=32, receivers=["floor"])
+    lq = sample(scn, method="lq", resolution=1024, receivers=["floor"])
+    lit = hq.sampled & (hq.unshadowed[..., 0].sum(axis=1) > 0)
+    ref = reference(scn, hq.positions[lit], hq.normals[lit], samples=1024, passes=4)
+    truth = ref.irradiance.sum(axis=1).mean(axis=1)
+
+    def error(r) -> float:  # noqa: ANN001
+        e = r.irradiance[lit].sum(axis=1).mean(axis=1)
+        return float(np.abs(e - truth).mean() / truth.mean())
+
+    e_hq, e_lq = error(hq), error(lq)
+    assert e_hq < 0.02 and e_lq < 0.03, (e_hq, e_lq)
+    assert e_lq <= 2 * e_hq, (e_hq, e_lq)

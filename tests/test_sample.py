@@ -156,6 +156,9 @@ def test_save_npz_writes_the_named_arrays(results, tmp_path):
         with np.load(path) as z:
             arrays = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
                       "irradiance", "unshadowed", "pair_resolution", "known")
+            # lq's visibility is its weighted sums' fraction whatever the estimator.
+            if method == "lq":
+                arrays += ("weighted", "weighted_unoccluded")
             assert set(z.files) == {*arrays, "light_names", "method", "estimator",
                                     "resolution"}
             for key in arrays:

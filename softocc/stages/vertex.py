@@ -47,12 +47,15 @@ class Pass:
     vertex: np.ndarray  # (J,) receiver index
     groups: list[list[tuple[int, int, np.ndarray]]] = field(default_factory=list)
     # groups[g] = [(light index, side, enabled (J,) bool), ...]: one query pair per group
+    along_normal: float | None = None
+    # lq: every frustum looks along its receiver's normal with this tan(fov / 2), so one
+    # weight image (``normal_weights``) serves every job
 
     def subset(self, sel: np.ndarray) -> Pass:
         """The pass of the jobs ``sel`` (a (J,) bool mask or job indices), in order."""
         return Pass(self.mvps[sel], self.vertex[sel],
                     [[(li, s, np.ascontiguousarray(m[sel])) for li, s, m in g]
-                     for g in self.groups])
+                     for g in self.groups], self.along_normal)
 
 
 @dataclass
@@ -97,6 +100,14 @@ def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int) -> np.nda
     return out
 
 
+def normal_weights(half_tan: float, R: int) -> np.ndarray:
+    """The (R, R) float32 ``form_factor_weights`` of a frustum that looks along the
+    receiver's normal with tan(fov / 2) = ``half_tan``: pixel solid angle x cosine,
+    dA / (1 + u^2 + v^2)^2 at image-plane point (u, v), the same for every such job."""
+    view_normal = np.array([[0.0, 0.0, -1.0]])  # the view's forward axis
+    return form_factor_weights(perspective(half_tan, 1.0, 2.0)[None], view_normal, R)[0]
+
+
 def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,  # noqa: ANN001
              chunk: int = 8192, progress=None,  # noqa: ANN001 - a callable or None
              normals: np.ndarray | None = None, planes: np.ndarray | None = None,
@@ -123,7 +134,9 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     weighted = normals is not None
     w_occ = np.zeros((J, G)) if weighted else None
     w_unocc = np.zeros((J, G)) if weighted else None
-    if weighted:
+    shared = (normal_weights(p.along_normal, ctx.width)
+              if weighted and p.along_normal is not None else None)
+    if weighted and shared is None:
         # Weight images are J x R x R floats: keep a chunk's to about 16 MB.
         chunk = max(16, min(chunk, 2 ** 22 // (ctx.width * ctx.height)))
     drawn = 0
@@ -137,7 +150,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         mvps = local.astype(np.float32)
         wts = (form_factor_weights(np.ascontiguousarray(p.mvps[j0:j1]),
                                    np.ascontiguousarray(normals[j0:j1], dtype=np.float64),
-                                   ctx.width) if weighted else None)
+                                   ctx.width) if weighted and shared is None else shared)
         if inside is not None:
             enabled = inside[j0:j1]
         elif len(occluders):
@@ -291,7 +304,7 @@ def lq_pass(rec: Receivers, sides: np.ndarray, far: np.ndarray, c_deg: float) ->
     mvps = perspective(np.full(len(v), half_tan), rec.near[v], far[v]) @ view
     group = [(lo, s, np.ascontiguousarray(sides[v, lo] == s))
              for lo in range(sides.shape[1]) for s in (0, 1)]
-    return Pass(mvps, v, [group])
+    return Pass(mvps, v, [group], float(half_tan))
 
 
 def cube_axes(normals: np.ndarray) -> np.ndarray:

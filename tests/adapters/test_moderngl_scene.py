@@ -46,3 +46,19 @@ def test_horizon_quads_count_alike_on_both_backends() -> None:
             assert (soft.unoccluded > 0).sum() > 10
             assert np.array_equal(soft.counts, gl.counts)
             assert np.array_equal(soft.unoccluded, gl.unoccluded)
+
+
+def test_lq_weighted_visibility_alike_on_both_backends() -> None:
+    """lq's result is its weighted queries' fraction (one weight image for every job):
+    the same counts on llvmpipe, the weighted sums to float32 blending's rounding."""
+    require_gl()
+    from tests.stages import blocked_beside_straddling
+
+    scene = blocked_beside_straddling()
+    soft = sample(scene, method="lq", resolution=256, receivers=["floor"])
+    gl = sample(scene, method="lq", resolution=256, receivers=["floor"], backend="moderngl")
+    assert (soft.unoccluded > 0).sum() > 100
+    assert np.array_equal(soft.counts, gl.counts)
+    assert np.array_equal(soft.unoccluded, gl.unoccluded)
+    np.testing.assert_allclose(gl.weighted, soft.weighted, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(gl.visibility, soft.visibility, rtol=1e-5, atol=1e-9)

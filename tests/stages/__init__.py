@@ -69,6 +69,18 @@ def sphere_beside_light(s: float = 1.0) -> Scene:
                              normal=(-1, 0, 0))])
 
 
+def blocked_beside_straddling() -> Scene:
+    """A 6 x 6 floor (13 x 13 vertices) under a 1.5 x 1.5 light at height 3 centred on
+    (-1, 0), a 2 x 2 slab at height 1.5 over x in [-2, 0] that hides it wholly from the
+    floor vertex (-1, 0, 0), and a 2 x 2 light beside the floor (x = 4.5, facing -x) that
+    straddles the floor's plane: its upper half lights every floor vertex from within
+    ~14 degrees of the horizon, the rim of lq's 170-degree view."""
+    return scene([plane("floor", (6, 6), subdivisions=12),
+                  box("slab", (2.0, 2.0, 0.1), center=(-1.0, 0, 1.5))],
+                 [quad_light("over", (1.5, 1.5), center=(-1.0, 0, 3.0)),
+                  quad_light("side", (2, 2), center=(4.5, 0, 0.0), normal=(-1, 0, 0))])
+
+
 def camera(eye, target, up=UP, fov_y=45.0, near=0.05, far=100.0, size=(64, 48)) -> Camera:
     return Camera(eye=eye, target=target, up=up, fov_y=fov_y, near=near, far=far, size=size)
 

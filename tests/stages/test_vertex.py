@@ -10,7 +10,16 @@ import pytest
 from softocc.sampling import sample
 from softocc.stages import light as light_stage
 from softocc.stages import vertex as vx
-from tests.stages import DOWN, box, plane, quad_light, row, rows_of, scene
+from tests.stages import (
+    DOWN,
+    blocked_beside_straddling,
+    box,
+    plane,
+    quad_light,
+    row,
+    rows_of,
+    scene,
+)
 
 
 def _floor(size=2.0, subdivisions=2):
@@ -163,6 +172,26 @@ def test_lq_at_high_resolution_agrees_with_hq():
     left = [row(hq, (-1, y, 0)) for y in (-1, 0, 1)]
     np.testing.assert_array_equal(hq.visibility[left, 0], 0.0)
     np.testing.assert_array_equal(lq.visibility[left, 0], 0.0)
+
+
+def test_lq_weighs_its_lights_by_solid_angle_and_cosine_not_by_pixels():
+    """At (-1, 0, 0) the only real light is hidden by the slab; a light beside the floor
+    is seen near the rim of lq's view, where a pixel spans ~1/cos^3 less solid angle than
+    on the axis: its sliver has 98.7 % of the raw counts but gives 2.4 % of the unshadowed
+    irradiance.  lq's visibility is the solid angle x cosine fraction (measured 0.019;
+    the counts' ratio, lq's visibility before, 0.987)."""
+    scn = blocked_beside_straddling()
+    r = sample(scn, method="lq", resolution=1024, receivers=["floor"])
+    i = row(r, (-1, 0, 0))
+    assert r.counts[i, 0] / r.unoccluded[i, 0] > 0.95  # the raw counts, as they are
+    assert r.visibility[i, 0] == r.weighted[i, 0] / r.weighted_unoccluded[i, 0] < 0.03
+    np.testing.assert_allclose(r.irradiance[i, 0], r.unshadowed[i].sum(axis=0)
+                               * r.visibility[i, 0])
+    # The truth is about the side light's unshadowed irradiance (the slab hides the other
+    # wholly); lq misses the side light's strip within 5 degrees of the horizon (measured
+    # 0.80 of it).
+    side = r.unshadowed[i, 1, 0]
+    assert 0.6 * side < r.irradiance[i, 0, 0] < side
 
 
 def test_lq_misses_a_light_too_small_for_its_pixels():
