@@ -180,7 +180,9 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     if reuse is not None and (method != "hq" or occluders != "all" or resolution == "auto"):
         raise ValueError("reuse (minimal recomputation) works with method='hq', "
                          "occluders='all' and a fixed resolution only")
-    if resolution == "auto" and estimator == "ratio" and tolerance < AUTO_RATIO_FLOOR:
+    # (lq's ratio estimator is weighted: no footprint bias.)
+    if resolution == "auto" and estimator == "ratio" and method != "lq" \
+            and tolerance < AUTO_RATIO_FLOOR:
         warnings.warn(f"tolerance {tolerance:g} is below the ratio estimator's footprint bias "
                       f"(about {AUTO_RATIO_FLOOR:g} on the benchmark scene), which no "
                       "resolution removes; estimator='weighted_ratio' converges",

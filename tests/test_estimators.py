@@ -5,6 +5,7 @@ drawing, and equality with fixed-resolution runs where it draws."""
 from __future__ import annotations
 
 import importlib.util
+import warnings
 
 import numpy as np
 import pytest
@@ -121,6 +122,9 @@ def test_estimator_and_auto_argument_errors() -> None:
     assert lq.irradiance.shape[1] == 1 and (lq.irradiance > 0).any()
     with pytest.warns(UserWarning, match="footprint bias"):
         sample(scn, resolution="auto", tolerance=1e-4, estimator="ratio")
+    with warnings.catch_warnings():  # lq's ratio estimator is weighted: no such bias
+        warnings.simplefilter("error")
+        sample(scn, method="lq", resolution="auto", tolerance=1e-4, estimator="ratio")
 
 
 def test_reuse_keeps_the_weighted_sums() -> None:
