@@ -115,7 +115,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
              inside: np.ndarray | None = None) -> PassResult:
     """Run a pass's jobs in batches of ``chunk`` on ``ctx`` (meshes made on it); returns
     the counts per job and query group.  With receiver ``normals`` (J, 3) the light
-    queries are weighted by ``form_factor_weights`` (the R x R viewport is ctx's size).
+    queries are weighted by ``form_factor_weights`` (the R x R viewport is ctx's size;
+    one ``normal_weights`` image for every job of a pass with ``along_normal``).
     ``planes`` (J, 4): per job a world plane (``receiver_planes``) whose negative side
     holds nothing that can occlude the job's lights; occluders wholly there are skipped.
     ``origin`` (3,): the world point the meshes' positions are relative to (``p.mvps`` map
