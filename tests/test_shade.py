@@ -246,8 +246,9 @@ def test_glb_layout_follows_the_specification(shadowed, tmp_path):
         for a in acc.values():
             assert (a["componentType"], a["type"], a["count"]) == (5126, "VEC3",
                                                                    len(o.positions))
-        np.testing.assert_allclose(acc["POSITION"]["min"], o.bounds[0], atol=1e-6)
-        np.testing.assert_allclose(acc["POSITION"]["max"], o.bounds[1], atol=1e-6)
+        y_up = np.stack([o.positions[:, 0], o.positions[:, 2], -o.positions[:, 1]], 1)
+        np.testing.assert_allclose(acc["POSITION"]["min"], y_up.min(axis=0), atol=1e-6)
+        np.testing.assert_allclose(acc["POSITION"]["max"], y_up.max(axis=0), atol=1e-6)
         idx = doc["accessors"][prim["indices"]]
         assert (idx["componentType"], idx["count"]) == (5125, 3 * len(o.triangles))
     assert all(v["byteOffset"] % 4 == 0 for v in doc["bufferViews"])
