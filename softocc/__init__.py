@@ -11,6 +11,7 @@ from __future__ import annotations
 from . import kernel_cache  # noqa: F401
 from .errors import GLError
 from .pipeline.context import QUERY_TARGETS, BaseContext, Query, QueryLog
+from .pipeline.items import ItemHistogram, item_colors
 from .pipeline.mesh import Mesh
 
 __version__ = "0.1.0"
@@ -18,10 +19,13 @@ __all__ = [
     "QUERY_TARGETS",
     "BaseContext",
     "GLError",
+    "ItemHistogram",
     "Mesh",
     "Query",
     "QueryLog",
     "create_context",
+    "global_illumination",
+    "item_colors",
     "load_scene",
     "sample",
 ]
@@ -31,6 +35,8 @@ def __getattr__(name: str) -> object:
     # The algorithm and the scene loaders import trimesh and friends: load them on use.
     if name == "sample":
         from .sampling import sample as fn
+    elif name == "global_illumination":
+        from .radiosity import global_illumination as fn
     elif name == "load_scene":
         from .scene import load as fn
     else:

@@ -115,6 +115,15 @@ def run() -> dict:
         out["results"].append(digest(qq.result))
         out[f"batch_sum{k}"] = int(np.asarray(qq.result, dtype=np.int64).sum())
     out["batch_fragments"] = digest(qa.fragments)
+    # Item histograms of a batch: triangle ids in the colors, weighted per pixel.
+    tri_pos = pos[tris].reshape(-1, 4)
+    items = ctx.mesh(tri_pos, np.arange(len(tri_pos)).reshape(-1, 3), name="items")
+    b = ctx.batch(J)
+    b.clear(color=(0, 0, 0, 0), depth=1.0)
+    b.draw(items, mvp=mvps, colors=softocc.item_colors(np.repeat(np.arange(1, 301), 3)))
+    h = b.items(weights=rng.random((H, W)).astype(np.float32)).result
+    out["items"] = [digest(h.offsets), digest(h.ids), digest(h.weights)]
+    out["items_n"] = int(h.offsets[-1])
     out["after_batch"] = [digest(ctx.read_color()), digest(ctx.read_depth()),
                           digest(ctx.read_stencil())]
     out["results"] = [int(r) if isinstance(r, (bool, int)) else r for r in out["results"]]
@@ -143,6 +152,7 @@ def test_bit_identical_across_thread_counts_and_runs():
     assert first["results"][0] > 0
     assert first["batch_sum0"] > 0 and first["batch_sum2"] > 0
     assert 0 < first["batch_sum1"] < 500
+    assert first["items_n"] > 500
     assert outs[1] == outs[0], "NUMBA_NUM_THREADS=1 and =2 differ"
     assert outs[2] == outs[1], "two runs with NUMBA_NUM_THREADS=2 differ"
 

@@ -58,6 +58,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..pipeline.context import BaseContext, Query, to_unorm8
+from ..pipeline.items import histogram
 from ..pipeline.mesh import Mesh
 from ..pipeline.state import (
     NSTATE,
@@ -803,11 +804,13 @@ class ModernGLContext(BaseContext):
             if self._recording is not None:
                 self._begin_recording(self._recording.weights)
 
-    def _run_batch(self, batch: Any) -> tuple[np.ndarray, dict, np.ndarray]:
+    def _run_batch(self, batch: Any) -> tuple[np.ndarray, dict, np.ndarray, list]:
         """Replay a batch's commands once per job on a copy of the framebuffer; returns
         (counts (J, slots) int64, {slot: (J, H, W) uint32 fragments}, weighted sums (J,
-        slots) float64), one slot per begin.  For the any-samples targets a count is 0 or
-        1.  The framebuffer is unchanged."""
+        slots) float64, one ItemHistogram per items command), one slot per begin.  For the
+        any-samples targets a count is 0 or 1.  An items command reads the RGBA8 color
+        attachment back (glReadPixels), reduced in numpy as the compiled pass reduces it.
+        The framebuffer is unchanged."""
         self._enter()
         GL = self._GL
         J = batch.jobs
@@ -823,12 +826,14 @@ class ModernGLContext(BaseContext):
                     if q.record or q.weights is not None}
             self._scissor_off()
             self._blit(self._fbo, self._save_fbo)
+            colors = [np.empty((J, self.height, self.width, 4), np.uint8)
+                      for _ in batch.item_slots]
             try:
                 for j in range(J):
                     if j:
                         self._scissor_off()
                         self._blit(self._save_fbo, self._fbo)
-                    self._replay(batch.commands, j, ids[j], targets, pbos, frame)
+                    self._replay(batch.commands, j, ids[j], targets, pbos, frame, colors)
                 self._scissor_off()
                 self._blit(self._save_fbo, self._fbo)
                 for j in range(J):
@@ -846,15 +851,19 @@ class ModernGLContext(BaseContext):
                     GL.glDeleteQueries(ids.size, ids.astype(np.uint32).ravel())
                 for buf in pbos.values():
                     buf.release()
-        return counts, frags, wsums
+        items = [histogram(c, h.weights) for c, h in zip(colors, batch.item_slots, strict=True)]
+        return counts, frags, wsums, items
 
     def _replay(self, commands: list, j: int, ids: np.ndarray, targets: list, pbos: dict,
-                frame: int) -> None:
-        """Issue job ``j`` of a batch's commands (its GL queries are ``ids`` per slot)."""
+                frame: int, colors: list) -> None:
+        """Issue job ``j`` of a batch's commands (its GL queries are ``ids`` per slot;
+        items commands read the color buffer into ``colors[k][j]``)."""
         GL = self._GL
         for cmd in commands:
             kind = cmd[0]
-            if kind == "draw":
+            if kind == "items":
+                colors[cmd[2]][j] = self.read_color()
+            elif kind == "draw":
                 _, mesh, mvp, rgba, vcol, packed, enabled = cmd
                 if enabled is not None and not enabled[j]:
                     continue

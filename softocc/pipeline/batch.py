@@ -15,6 +15,11 @@ of the same calls made one by one on a fresh copy of the context.
     with q:
         b.draw(light, mvp=mvps)
     counts = q.result            # (J,) int64
+
+``b.items(weights=W)`` reduces each job's color buffer, at that point of the command list,
+to a sparse histogram of item ids (see softocc.pipeline.items): ``.result`` is an
+``ItemHistogram`` with one row per job.  The compiled pass keeps up to H x W entries per
+job and items command until it compresses them: 12 bytes x J x H x W.
 """
 
 from __future__ import annotations
@@ -24,7 +29,25 @@ from typing import Any
 import numpy as np
 
 from .context import BaseContext, Query
+from .items import ItemHistogram
 from .mesh import Mesh, as_float_array
+
+
+class Items:
+    """A batch's items command; ``result`` (running the batch if it has not run) is the
+    ``ItemHistogram`` of every job's color buffer at that point."""
+
+    def __init__(self, batch: Batch, weights: np.ndarray | None) -> None:
+        self._batch = batch
+        self.weights = weights
+        self._result: ItemHistogram | None = None
+
+    @property
+    def result(self) -> ItemHistogram:
+        """(J jobs) the item ids each job's color buffer showed, with summed weights."""
+        self._batch.run()
+        assert self._result is not None
+        return self._result
 
 
 class Batch(BaseContext):
@@ -45,6 +68,7 @@ class Batch(BaseContext):
         self.slots: list[Query] = []
         self._slot: dict[Query, int] = {}
         self._ended: list[tuple[Query, int, list]] = []
+        self.item_slots: list[Items] = []
         self._ran = False
 
     def _mesh_owner(self) -> BaseContext:
@@ -111,6 +135,17 @@ class Batch(BaseContext):
         self._last_weights = (weights, out)
         return out
 
+    def items(self, weights: object = None) -> Items:  # type: ignore[override]
+        """Record an items command: each job's color buffer, as it is here, reduced to
+        the histogram of its item ids weighted by ``weights`` ((H, W) shared or (J, H, W)
+        per job; 1 per pixel when None).  Returns the handle whose ``result`` is the
+        ``ItemHistogram``."""
+        self._check_open()
+        h = Items(self, None if weights is None else self._check_weights(weights))
+        self.commands.append(("items", h, len(self.item_slots)))
+        self.item_slots.append(h)
+        return h
+
     def _begin_query(self, q: Query) -> None:
         self._check_open()
         super()._begin_query(q)
@@ -132,13 +167,16 @@ class Batch(BaseContext):
     def run(self) -> None:
         """Execute every job (once); results become readable.  The backend's
         ``_run_batch(batch)`` returns (counts (J, len(slots)) int64, {slot: (J, H, W)
-        uint32 fragments of recording queries}, weighted sums (J, len(slots)) float64)."""
+        uint32 fragments of recording queries}, weighted sums (J, len(slots)) float64, one
+        ItemHistogram per items command)."""
         if self._ran:
             return
         if self._active is not None:
             raise ValueError("cannot run a batch while one of its queries is active")
-        counts, frags, wsums = self._parent._run_batch(self)
+        counts, frags, wsums, items = self._parent._run_batch(self)
         self._ran = True
+        for h, hist in zip(self.item_slots, items, strict=True):
+            h._result = hist
         for q, slot in self._slot.items():  # each query's latest begin
             q._count = counts[:, slot]
             q._wsum = wsums[:, slot]

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import GLError
+from .items import ItemHistogram, histogram
 from .mesh import Mesh, as_float_array, as_matrix, as_rgba
 from .state import (
     CULL_MODES,
@@ -387,6 +388,17 @@ class BaseContext:
                 raise ValueError("a query is either weighted or recording, not both")
             w = self._check_weights(weights)
         return Query(self, target, record, w)
+
+    def items(self, weights: object = None) -> ItemHistogram:
+        """The item histogram of the color buffer now (see ``softocc.pipeline.items``):
+        each item id seen (R << 16 | G << 8 | B of a pixel, 0 = none) with the sum of
+        ``weights`` (an (H, W) image of finite floats, rows bottom-up; 1 per pixel when
+        None) over the pixels that show it; one job."""
+        w = None if weights is None else self._check_weights(weights)
+        return histogram(self.read_color()[None], w)
+
+    def read_color(self) -> np.ndarray:
+        raise NotImplementedError
 
     def _check_weights(self, weights: object) -> np.ndarray:
         """The (H, W) float32 weight image, or a ValueError naming what is wrong."""

@@ -16,8 +16,17 @@ from ..raster.draw import (
     workspace,
 )
 from .context import _CLEAR_DEPTH, BaseContext, Query, to_unorm8
+from .items import from_lists
 from .mesh import _LAST_FINITE, HIGH_BYTES, TOP_BYTES, Mesh, as_rgba
-from .state import S_DEPTH_MASK, S_DEPTH_TEST, S_FRONT, S_SCISSOR_ON, S_STENCIL_TEST, ST_WMASK
+from .state import (
+    S_COLOR_MASK,
+    S_DEPTH_MASK,
+    S_DEPTH_TEST,
+    S_FRONT,
+    S_SCISSOR_ON,
+    S_STENCIL_TEST,
+    ST_WMASK,
+)
 
 _NO_MVP = np.eye(4, dtype=np.float32)
 _NO_COLORS = np.zeros((1, 4), dtype=np.float32)
@@ -325,6 +334,17 @@ class SoftContext(BaseContext):
                 state_rows.append(packed)
             return states[key]
 
+        def add_weights(weights: np.ndarray) -> tuple[int, int]:
+            # Commands sharing one weight array (both of a job's light queries) share one
+            # copy of it; returns its base and stride.
+            nonlocal nw
+            if id(weights) not in wbase:
+                w = weights if weights.ndim == 3 else weights[None]
+                wbase[id(weights)] = nw
+                wimgs.append(w)
+                nw += w.shape[0]
+            return wbase[id(weights)], int(weights.ndim == 3)
+
         for cmd in batch.commands:
             kind = cmd[0]
             row = [0] * ex.CMD_WIDTH
@@ -376,14 +396,12 @@ class SoftContext(BaseContext):
                 if kind == "begin" and q.record:
                     row[2] = rec_slots.setdefault(slot, len(rec_slots))
                 if kind == "begin" and q.weights is not None:
-                    # Queries sharing one weight array (both of a job's light queries)
-                    # share one copy of it.
-                    if id(q.weights) not in wbase:
-                        w = q.weights if q.weights.ndim == 3 else q.weights[None]
-                        wbase[id(q.weights)] = nw
-                        wimgs.append(w)
-                        nw += w.shape[0]
-                    row[3], row[4] = wbase[id(q.weights)], int(q.weights.ndim == 3)
+                    row[3], row[4] = add_weights(q.weights)
+            elif kind == "items":
+                _, h, k = cmd
+                row[0], row[1], row[2], row[3] = ex.OP_ITEMS, k, -1, 0
+                if h.weights is not None:
+                    row[2], row[3] = add_weights(h.weights)
             else:
                 _, q, slot = cmd
                 row[0] = ex.OP_COND_END if q is None else ex.OP_COND_BEGIN
@@ -397,7 +415,12 @@ class SoftContext(BaseContext):
         wresults = np.zeros(results.shape, dtype=np.float64)
         frags = np.zeros((J, len(rec_slots), self.height, self.width) if rec_slots
                          else (1, 1, 1, 1), dtype=np.uint32)
-        copy_depth, copy_stencil = self._buffers_read(batch.commands)
+        copy_depth, copy_stencil, copy_color = self._buffers_read(batch.commands)
+        K = len(batch.item_slots)
+        cap = self.height * self.width
+        item_ids = np.zeros((J, K, cap) if K else (1, 1, 1), dtype=np.int32)
+        item_sums = np.zeros(item_ids.shape)
+        item_n = np.zeros((J, max(K, 1)), dtype=np.int64)
         workers = max(1, min(J, numba.get_num_threads()))
         ex.run_jobs(
             J, workers, np.array(cmds, dtype=np.int64).reshape(-1, ex.CMD_WIDTH),
@@ -410,28 +433,34 @@ class SoftContext(BaseContext):
             cat(enables, (1,), np.uint8), self._depth, self._stencil, self._color,
             results, frags, (wimgs[0] if len(wimgs) == 1 and wimgs[0].flags.writeable
                              else cat(wimgs, (1, 1, 1), np.float32)), wresults, copy_depth,
-            copy_stencil,
+            copy_stencil, copy_color, item_ids, item_sums, item_n,
         )
-        return results, {slot: frags[:, k] for slot, k in rec_slots.items()}, wresults
+        items = [from_lists(item_ids[:, k], item_sums[:, k], item_n[:, k]) for k in range(K)]
+        return results, {slot: frags[:, k] for slot, k in rec_slots.items()}, wresults, items
 
     @staticmethod
-    def _buffers_read(commands: list) -> tuple[bool, bool]:
-        """Whether a batch's jobs may read the depth / stencil they start with: depth is
-        not read when a full depth clear (no scissor) comes before any draw; stencil is
-        read only by draws with the stencil test on, unless a full clear came first."""
-        depth_set = stencil_set = False
-        read_depth = read_stencil = False
+    def _buffers_read(commands: list) -> tuple[bool, bool, bool]:
+        """Whether a batch's jobs may read the depth / stencil / color they start with:
+        depth is not read when a full depth clear (no scissor) comes before any draw;
+        stencil is read only by draws with the stencil test on, unless a full clear came
+        first; color only by an items command, unless a full clear of every channel came
+        first."""
+        depth_set = stencil_set = color_set = False
+        read_depth = read_stencil = read_color = False
         for cmd in commands:
-            if cmd[0] == "clear":
-                _, packed, _, depth, stencil = cmd
+            if cmd[0] == "items":
+                read_color |= not color_set
+            elif cmd[0] == "clear":
+                _, packed, rgba, depth, stencil = cmd
                 full = packed[S_SCISSOR_ON] == 0
                 depth_set |= full and depth is not None and packed[S_DEPTH_MASK] != 0
                 stencil_set |= full and stencil is not None and packed[S_FRONT + ST_WMASK] == 0xFF
+                color_set |= full and rgba is not None and packed[S_COLOR_MASK] == 15
             elif cmd[0] == "draw":
                 packed = cmd[5]
                 read_depth |= not depth_set and packed[S_DEPTH_TEST] != 0
                 read_stencil |= not stencil_set and packed[S_STENCIL_TEST] != 0
-        return read_depth, read_stencil
+        return read_depth, read_stencil, read_color
 
     def read_color(self) -> np.ndarray:
         """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order)."""

@@ -24,7 +24,51 @@ OP_BEGIN = 2  # query slot, record slot (-1 none), weight image base (-1 none), 
 OP_END = 3  # query slot
 OP_COND_BEGIN = 4  # query slot
 OP_COND_END = 5
+OP_ITEMS = 6  # item slot, weight image base (-1: weight 1), weight stride (0 shared /
+#               1 per job)
 CMD_WIDTH = 9
+# Multiplicative hashing (Knuth) of item ids into a job's open-addressing table.
+ITEM_HASH = 2654435761
+
+
+@nb.njit(**NO_ALLOC)
+def reduce_items(color: np.ndarray, wimg: np.ndarray, w_on: bool, table: np.ndarray,
+                 where: np.ndarray, ids: np.ndarray, sums: np.ndarray) -> int:
+    """The item histogram of the RGBA8 ``color`` buffer (H, W, 4): each pixel's item id
+    (R << 16 | G << 8 | B; 0 is no item) gains its ``wimg`` (H, W) float32 weight (1 when
+    not ``w_on``), in float64, pixels in row-major order.  Writes the distinct ids in the
+    order first seen to ``ids`` and their sums to ``sums`` (each of at least H x W
+    entries); returns how many.  ``table`` (a power of two of at least 2 H W entries, all
+    -1) maps hashed ids to entries and is left all -1 again (``where`` is scratch of H W
+    entries)."""
+    h, w = color.shape[0], color.shape[1]
+    mask = np.uint64(table.shape[0] - 1)
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            item = ((np.int64(color[y, x, 0]) << 16) | (np.int64(color[y, x, 1]) << 8)
+                    | np.int64(color[y, x, 2]))
+            if item == 0:
+                continue
+            wt = np.float64(wimg[y, x]) if w_on else 1.0
+            s = (np.uint64(item) * np.uint64(ITEM_HASH)) & mask
+            while True:
+                e = table[s]
+                if e < 0:
+                    table[s] = n
+                    where[n] = s
+                    ids[n] = item
+                    sums[n] = 0.0  # then + wt: the bits numpy's np.add.at gives
+                    sums[n] += wt
+                    n += 1
+                    break
+                if ids[e] == item:
+                    sums[e] += wt
+                    break
+                s = (s + np.uint64(1)) & mask
+    for i in range(n):
+        table[where[i]] = -1
+    return n
 
 
 @nb.njit(**NO_ALLOC)
@@ -33,11 +77,15 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             rgbas: np.ndarray, zvals: np.ndarray, enables: np.ndarray, depth: np.ndarray,
             stencil: np.ndarray, color: np.ndarray, counts: np.ndarray,
             record: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
-            wresults: np.ndarray, ws: tuple) -> None:
+            wresults: np.ndarray, ws: tuple, table: np.ndarray, where: np.ndarray,
+            item_ids: np.ndarray, item_sums: np.ndarray, item_n: np.ndarray) -> None:
     """Run the command list for job ``j`` on the given framebuffer; each query's count goes
     to ``results[j, slot]``, a weighted query's sum to ``wresults[j, slot]`` and a
-    recording query's image to ``frags[j, record slot]`` when it ends.  ``counts`` and
-    ``record`` are the worker's own scratch; ``wimgs`` (K, H, W) the weight images."""
+    recording query's image to ``frags[j, record slot]`` when it ends; an items command
+    writes the histogram of the color buffer (see reduce_items) to ``item_ids[j, k]``,
+    ``item_sums[j, k]`` and its length to ``item_n[j, k]``.  ``counts``, ``record``,
+    ``table`` and ``where`` are the worker's own scratch; ``wimgs`` (K, H, W) the weight
+    images."""
     active = -1
     rec = -1
     wimg = -1
@@ -94,8 +142,13 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             wimg = -1
         elif op == OP_COND_BEGIN:
             skip = counts[cmds[c, 1]] == 0
-        else:
+        elif op == OP_COND_END:
             skip = False
+        else:
+            k = cmds[c, 1]
+            wi = cmds[c, 2]
+            item_n[j, k] = reduce_items(color, wimgs[max(wi + cmds[c, 3] * j, 0)], wi >= 0,
+                                        table, where, item_ids[j, k], item_sums[j, k])
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -104,7 +157,8 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              mvps: np.ndarray, states: np.ndarray, rgbas: np.ndarray, zvals: np.ndarray,
              enables: np.ndarray, depth0: np.ndarray, stencil0: np.ndarray,
              color0: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
-             wresults: np.ndarray, copy_depth: bool, copy_stencil: bool) -> None:
+             wresults: np.ndarray, copy_depth: bool, copy_stencil: bool, copy_color: bool,
+             item_ids: np.ndarray, item_sums: np.ndarray, item_n: np.ndarray) -> None:
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
     a contiguous block of jobs.  The split changes nothing but speed.  Mesh i's vertices
     are ``meshes[i]``'s span v0..v1 of ``pos``, its components row by row (4, v1 - v0)
@@ -112,9 +166,11 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
     images of weighted queries (read-only, shared: copying per-job images per worker
     would cost more than the reference counting it avoids).
 
-    A job's color buffer is never read (there is no blending) and is discarded, so it is
-    not copied; depth and stencil are copied only when the command list may read them
-    before overwriting them (``copy_depth``, ``copy_stencil``, decided by the caller)."""
+    A job's color buffer is read only by items commands (there is no blending), so it is
+    copied per job only when ``copy_color``; depth and stencil are copied only when the
+    command list may read them before overwriting them (``copy_depth``, ``copy_stencil``,
+    ``copy_color`` decided by the caller).  Items commands write (J, K, H W) ``item_ids``
+    (int64) and ``item_sums`` (float64), their lengths (J, K) ``item_n``."""
     h, w = depth0.shape
     n_slots = results.shape[1]
     for wk in nb.prange(n_workers):
@@ -142,6 +198,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         cf = color.ravel()
         counts = np.zeros(n_slots, dtype=np.int64)
         record = np.zeros((h, w), dtype=np.uint32)
+        # An items command's hash table: a power of two of at least 2 H W entries.
+        table = np.full(1 << int(np.ceil(np.log2(2 * h * w))), -1, dtype=np.int64)
+        where = np.empty(h * w, dtype=np.uint64)
         n_max = 0
         for mi in range(meshes.shape[0]):
             n_max = max(n_max, meshes[mi, 1] - meshes[mi, 0])
@@ -162,6 +221,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         bcounts, brecord = borrow(counts), borrow(record)
         bres, bfrags = borrow(results), borrow(frags)
         bwimgs, bwres = borrow(wimgs), borrow(wresults)
+        btable, bwhere = borrow(table), borrow(where)
+        bitems = (borrow(item_ids), borrow(item_sums), borrow(item_n))
+        bcf, bc0 = borrow(cf), borrow(c0)
         bws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
                borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
         for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
@@ -171,13 +233,17 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
             if copy_stencil:
                 for i in range(bs0.shape[0]):
                     bsf[i] = bs0[i]
+            if copy_color:
+                for i in range(bc0.shape[0]):
+                    bcf[i] = bc0[i]
             run_job(j, b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10],
                     bdepth, bstencil, bcolor, bcounts, brecord, bres, bfrags, bwimgs, bwres,
-                    bws)
+                    bws, btable, bwhere, bitems[0], bitems[1], bitems[2])
         alive = (l_cmds.size + l_meshes.size + l_pos.size + l_tris.size + l_colspans.size
                  + l_cols.size + l_mvps.size + l_states.size + l_rgbas.size + l_zvals.size
                  + l_enables.size + d0.size + s0.size + c0.size + depth.size + stencil.size
                  + color.size + df.size + sf.size + cf.size + counts.size + record.size
+                 + table.size + where.size
                  + ws[0].size + ws[1].size + ws[2].size + ws[3].size + ws[4].size
                  + ws[5].size + ws[6].size + ws[7].size + ws[8].size)
         if alive < 0:
