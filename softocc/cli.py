@@ -39,8 +39,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--backend", choices=("soft", "moderngl"), default="soft")
     r.add_argument("--mode", choices=("perspective", "global"), default=None)
     r.add_argument("--exposure", type=float, default=1.0, help="Reinhard exposure")
-    r.add_argument("--bounces", type=int, default=0,
-                   help="diffuse interreflection bounces (radiosity, hemicubes) to add")
+    r.add_argument("--bounces", type=_bounces, default=0,
+                   help="diffuse interreflection bounces (radiosity, hemicubes) to add, or "
+                        "'auto': until the total irradiance changes by less than 1e-3")
     r.add_argument("--light-pattern", default=None,
                    help="regex: objects of a model file whose names match are lights")
     r.add_argument("--vertex-data", default=None, help="write the per-vertex results (.npz)")
@@ -140,21 +141,22 @@ def _render(args: argparse.Namespace) -> None:
               f"pairs saw their light: mean visibility {vis.mean():.4f}, fully shadowed "
               f"{(vis == 0).mean():.1%}")
     if args.bounces:
-        import dataclasses
+        from .radiosity import global_illumination
 
-        from .radiosity import gather
-
-        if not 0 < args.bounces <= 64:
-            raise ValueError(f"--bounces must lie in [0, 64], got {args.bounces}")
+        if args.bounces != "auto" and not 0 < args.bounces <= 64:
+            raise ValueError(f"--bounces must lie in [0, 64] or be 'auto', got {args.bounces}")
         t = time.perf_counter()
-        hemicube = 32 if args.resolution == "auto" else args.resolution
-        total = gather(scene, result, resolution=hemicube, bounces=args.bounces,
-                       backend=args.backend)
-        direct = result.irradiance.sum(axis=1)
+        hemicube = 32 if args.resolution == "auto" else args.resolution + args.resolution % 2
+        # The light transport needs every vertex: its direct pass runs in global mode.
+        gi = global_illumination(
+            scene, resolution=hemicube, bounces=args.bounces, backend=args.backend,
+            result=result if result.mode == "global" else None,
+            direct={"method": args.method, "resolution": args.resolution,
+                    "estimator": args.estimator, "tolerance": args.tolerance})
         # The shaded outputs use the total irradiance as one combined column.
-        result = dataclasses.replace(result, irradiance=total[:, None, :])
-        print(f"  radiosity: {args.bounces} bounces, mean irradiance {direct.mean():.4f} -> "
-              f"{total.mean():.4f}, {time.perf_counter() - t:.2f} s")
+        result = gi.sample_result()
+        print(f"  radiosity: {gi.bounces} bounces, mean irradiance {gi.direct.mean():.4f} -> "
+              f"{gi.total.mean():.4f}, {time.perf_counter() - t:.2f} s")
     if args.vertex_data:
         print(f"  vertex data: {result.save_npz(args.vertex_data)}")
     if args.mesh_out:
@@ -184,6 +186,17 @@ def _render(args: argparse.Namespace) -> None:
         imsave(png, shade.debug_vertex(scene, result, index, backend=args.backend),
                check_contrast=False)
         print(f"  sampling of vertex {index}: {png}")
+
+
+def _bounces(text: str) -> int | str:
+    """--bounces: an integer or 'auto'."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") \
+            from None
 
 
 def main(argv: list[str] | None = None) -> int:

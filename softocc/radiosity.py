@@ -1,22 +1,45 @@
-"""The seed's unfinished global illumination (radiosity) version: diffuse interreflection
-gathered with hemicubes rendered through the pipeline.
+"""Global illumination: diffuse interreflection gathered with hemicubes through the pipeline.
 
-For every sampled receiver vertex, five 90-degree frusta (the front face and the upper
-halves of four side faces of a hemicube along its normal) are drawn with each object
-triangle's index encoded in its color; each pixel adds its hemicube delta form factor
-(Cohen & Greenberg: dF = dA / (pi (x^2 + y^2 + 1)^2) on the top face,
-dF = z dA / (pi (x^2 + z^2 + 1)^2) on a side) to the form factor from the vertex to the
-triangle it sees.  Then, with L_t the mean outgoing radiance of triangle t's vertices,
-the irradiance is iterated (Jacobi):  E = E_direct + pi * sum_t F[v, t] L_t,  with
-L = albedo * E / pi  (Lambertian surfaces), for ``bounces`` bounces.
+Every surface takes part.  The direct pass (``softocc.sample``) runs in global mode, so every
+object vertex gets its direct irradiance whatever a camera would see; then every vertex,
+of the objects and of the lights (emitters reflect too), gathers the light the others
+reflect.  Patches are triangles: triangle t reflects the radiance B_t = rho_t E_t / pi of
+a Lambertian surface, rho_t its albedo (the material color, or the mean of its texture
+over the triangle) and E_t the mean irradiance of its three vertices.  A vertex's
+hemicube (a top face along its normal and the upper halves of four side faces) draws
+every triangle with its patch id in its color (``softocc.item_colors``) and the lights as
+occluders with their own ids, and each pixel adds its delta form factor (Cohen &
+Greenberg: dA / (pi (x^2 + y^2 + 1)^2) on the top face, z dA / (pi (x^2 + z^2 + 1)^2) on a
+side) to the patch it sees: ``F[v, t]``, stored sparse per receiver (CSR: only the
+patches it sees).  All hemicubes of a chunk of vertices run as one batch, each job's
+items histogram reduced in the compiled pass (``Batch.items``), so the gathering speaks
+only the public API and runs on both backends.
+
+The bounces iterate (Jacobi) E = E_direct + pi sum_t F[v, t] B_t: bounce k adds the light
+reflected k times.  Irradiance is in the unit of ``SampleResult.irradiance``: the scene's
+radiance unit times steradians (E = integral of L cos dw, no 1 / pi).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
 import numpy as np
 
-from .stages.frusta import look_at, perspective
+from .pipeline.items import MAX_ITEM, item_colors
+from .scene.model import area_weighted_normals
+from .stages.frusta import boxes_in_frusta, look_at, perspective
 from .stages.vertex import cube_axes, form_factor_weights
+
+# The eye of a vertex's hemicube moves this fraction of the mean edge length of its
+# triangles into them (along their mean centroid's direction), and this much along its
+# normal: a vertex on a concave edge or corner then sees the adjacent wall face-on, not
+# edge-on, and with it its whole hemisphere.  The near plane lies closer than any wall.
+EYE_INTO_FACE = 0.05
+EYE_ABOVE = 0.01
+EYE_NEAR = 0.005
 
 
 def hemicube_frusta(point: np.ndarray, normal: np.ndarray, near: float, far: float,
@@ -40,58 +63,348 @@ def hemicube_weights(mvps: np.ndarray, normal: np.ndarray, resolution: int) -> n
                                resolution) / np.float32(np.pi)
 
 
-def form_factors(scene, result, resolution: int = 32, backend: str = "soft") -> np.ndarray:  # noqa: ANN001
-    """(V, T) form factors from each result row (sampled vertices only; others 0) to each
-    object triangle (objects in order, T = all their triangles), from hemicubes of
-    ``resolution`` pixels a face."""
+def hemicube_layout(resolution: int) -> tuple[np.ndarray, list, list]:
+    """The hemicube of side R packed into one R x 3R framebuffer (rows bottom-up): the top
+    face in rows 0..R-1, then the upper half of side face f in rows R + f R/2 ... Returns
+    (the (3R, R) float32 image of delta form factors, summing to 1 up to pixels; the five
+    viewports; the five scissor boxes)."""
+    R = resolution
+    n = np.array([0.0, 0.0, 1.0])
+    w5 = hemicube_weights(hemicube_frusta(np.zeros(3), n, 0.01, 10.0, 0.0), n, R)
+    h = R // 2
+    image = np.concatenate([w5[0]] + [w5[f][h:] for f in range(1, 5)])
+    viewports = [(0, 0, R, R)] + [(0, R + f * h - h, R, R) for f in range(4)]
+    scissors = [(0, 0, R, R)] + [(0, R + f * h, R, h) for f in range(4)]
+    return np.ascontiguousarray(image, dtype=np.float32), viewports, scissors
+
+
+@dataclass
+class Patches:
+    """The scene's triangles as patches, objects first (in order), then lights: ``corners``
+    (T, 3) the receiver rows of each triangle's vertices, ``albedo`` (T, 3) linear RGB,
+    ``positions`` (T, 3, 3) world coordinates, ``two_sided`` / ``closed`` (T,) per
+    triangle's mesh."""
+
+    corners: np.ndarray
+    albedo: np.ndarray
+    positions: np.ndarray
+    two_sided: np.ndarray
+    closed: np.ndarray
+    mesh: np.ndarray  # (T,) the index of the triangle's mesh (objects, then lights)
+
+
+@dataclass
+class GIResult:
+    """Irradiance with interreflection per receiver row: the rows of the direct pass's
+    ``result`` (every object vertex, unique by position and normal), then one row per
+    light vertex (``light_vertices[l]`` maps light l's vertices to rows).
+
+    ``direct``, ``indirect``, ``total`` (V, 3) float64 per channel, in the unit of
+    ``SampleResult.irradiance`` (the scene's radiance unit times steradians: E = integral
+    of L cos dw, no 1 / pi), ``direct`` summed over the lights; ``total = direct +
+    indirect``.  ``positions`` / ``normals`` (V, 3) world coordinates; ``form_factors``
+    the sparse (V, T) hemicube form factors (scipy CSR, T = the patches, object
+    triangles then light triangles); ``bounces`` the bounces done and ``changes`` the
+    relative change of the total irradiance each made; ``stats`` timings in seconds."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    direct: np.ndarray
+    indirect: np.ndarray
+    total: np.ndarray
+    result: object  # the direct pass's SampleResult
+    light_vertices: list[np.ndarray]
+    form_factors: object
+    patches: Patches
+    bounces: int
+    changes: list[float] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+    def sample_result(self):  # noqa: ANN201 - SampleResult
+        """The direct pass's ``SampleResult`` with the total irradiance as its one
+        irradiance column, for the shaded outputs."""
+        n = len(self.result.positions)
+        return dataclasses.replace(self.result, irradiance=self.total[:n, None, :])
+
+
+def triangle_albedo(obj, samples: int = 6) -> np.ndarray:  # noqa: ANN001 - Object
+    """(M, 3) linear RGB albedo of ``obj``'s triangles: its material color, or the mean of
+    its (sRGB) texture over each triangle, sampled at the ``samples`` (samples + 1) / 2
+    points of a barycentric grid."""
+    mat = obj.material
+    tri = np.asarray(obj.triangles)
+    if mat.texture is None or obj.uvs is None:
+        return np.repeat(np.asarray(mat.color, np.float64)[None], len(tri), axis=0)
+    i, j = np.meshgrid(np.arange(samples), np.arange(samples), indexing="ij")
+    keep = i + j < samples
+    a = (i[keep] + 1 / 3) / samples
+    b = (j[keep] + 1 / 3) / samples
+    bary = np.stack([a, b, 1 - a - b], axis=1)  # (S, 3), inside the triangle
+    uv = np.einsum("sk,mkc->msc", bary, np.asarray(obj.uvs)[tri])
+    tex = mat.texture
+    th, tw = tex.shape[:2]
+    x = np.clip((uv[..., 0] % 1.0) * tw, 0, tw - 1).astype(int)
+    y = np.clip((1.0 - uv[..., 1] % 1.0) * th, 0, th - 1).astype(int)
+    srgb = tex[y, x, :3] / 255.0
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    return linear.mean(axis=1)
+
+
+def _split(centroids: np.ndarray, idx: np.ndarray, size: int) -> list[np.ndarray]:
+    """Triangle index sets of at most ``size``, by median splits along the longest axis."""
+    out, stack = [], [idx]
+    while stack:
+        i = stack.pop()
+        if len(i) <= size:
+            out.append(i)
+            continue
+        c = centroids[i]
+        axis = int(np.argmax(np.ptp(c, axis=0)))
+        order = np.argsort(c[:, axis], kind="stable")
+        stack += [i[order[len(i) // 2:]], i[order[:len(i) // 2]]]
+    return out
+
+
+@dataclass
+class _Cluster:
+    front: object  # Mesh: the triangles, patch ids in their colors
+    colors: np.ndarray
+    back: object  # Mesh: reversed copies (their back sides)
+    back_colors: np.ndarray | None  # None: black (nothing to gather) ...
+    bounds: np.ndarray
+    plane: np.ndarray | None  # (4,) n, -n.p when the cluster is planar
+    inside: np.ndarray | None  # a closed mesh's bounds: only an eye in them sees a back
+
+
+def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:  # noqa: ANN001
+    """The patches as meshes of ``ctx`` in clusters of at most ``size`` triangles, one
+    mesh per cluster.  A triangle's back side is a reversed copy (drawn with back faces
+    culled): black for a one-sided mesh (it hides what lies behind it and reflects
+    nothing there), the triangle's own id for a two-sided one.  A closed mesh shows its
+    back only to an eye inside it (a vertex under a box standing on the floor)."""
+    out = []
+    pos = patches.positions
+    for k in np.unique(patches.mesh):
+        tri = np.flatnonzero(patches.mesh == k)
+        whole = pos[tri].reshape(-1, 3)
+        inside = (np.array([whole.min(axis=0), whole.max(axis=0)])
+                  if patches.closed[tri[0]] else None)
+        for idx in _split(pos[tri].mean(axis=1), tri, size):
+            p = pos[idx].reshape(-1, 3)
+            ids = np.repeat(idx + 1, 3)
+            front = ctx.mesh(p, np.arange(len(p)).reshape(-1, 3))
+            lo, hi = p.min(axis=0), p.max(axis=0)
+            cross = np.cross(pos[idx, 1] - pos[idx, 0], pos[idx, 2] - pos[idx, 0])
+            n = cross.sum(axis=0)
+            n /= max(np.linalg.norm(n), 1e-300)
+            d = (pos[idx] - pos[idx[0], 0]) @ n
+            unit = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-300)
+            planar = (np.abs(d).max() <= 1e-6 * max(np.linalg.norm(hi - lo), 1e-300)
+                      and (unit @ n).min() > 1 - 1e-9)
+            back = ctx.mesh(p, np.arange(len(p)).reshape(-1, 3)[:, ::-1].copy())
+            back_colors = item_colors(ids) if patches.two_sided[idx[0]] else None
+            out.append(_Cluster(front, item_colors(ids), back, back_colors,
+                                np.array([lo, hi]),
+                                np.append(n, -n @ pos[idx[0], 0]) if planar else None,
+                                inside))
+    return out
+
+
+def _patches(scene, result, light_albedo: float) -> tuple:  # noqa: ANN001
+    """The ``Patches`` of ``scene`` with object vertices as ``result``'s rows and light
+    vertices as new rows after them; returns (patches, light rows per light, positions,
+    normals of every row)."""
+    from .scene.model import is_closed
+
+    n_obj = len(result.positions)
+    corners, albedo, tpos, two, closed, mesh = [], [], [], [], [], []
+    for k, o in enumerate(scene.objects):
+        tri = np.asarray(o.triangles)
+        corners.append(result.object_vertices[k][tri])
+        albedo.append(triangle_albedo(o))
+        tpos.append(np.asarray(o.positions)[tri])
+        two.append(np.full(len(tri), o.two_sided))
+        closed.append(np.full(len(tri), is_closed(o.positions, tri)))
+        mesh.append(np.full(len(tri), k))
+    light_rows, lpos, lnorm = [], [], []
+    base = n_obj
+    for i, lt in enumerate(scene.lights):
+        tri = np.asarray(lt.triangles)
+        rows = base + np.arange(len(lt.positions))
+        light_rows.append(rows)
+        lpos.append(np.asarray(lt.positions))
+        lnorm.append(area_weighted_normals(np.asarray(lt.positions), tri))
+        base += len(lt.positions)
+        corners.append(rows[tri])
+        albedo.append(np.full((len(tri), 3), float(light_albedo)))
+        tpos.append(np.asarray(lt.positions)[tri])
+        two.append(np.full(len(tri), lt.two_sided))
+        closed.append(np.full(len(tri), lt.kind == "omni"))
+        mesh.append(np.full(len(tri), len(scene.objects) + i))
+    cat = np.concatenate
+    p = Patches(cat(corners), cat(albedo), cat(tpos), cat(two), cat(closed), cat(mesh))
+    positions = cat([result.positions, *lpos]) if lpos else result.positions
+    normals = cat([result.normals, *lnorm]) if lnorm else result.normals
+    return p, light_rows, positions, normals
+
+
+def hemicube_eyes(positions: np.ndarray, normals: np.ndarray,
+                  patches: Patches) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's hemicube eye (V, 3) and near-plane distance (V,): moved EYE_INTO_FACE of
+    the mean edge length of the row's triangles towards their mean centroid (in the
+    tangent plane) and EYE_ABOVE of it along the normal (see the constants)."""
+    V = len(positions)
+    rows = patches.corners.reshape(-1)
+    cen = np.repeat(patches.positions.mean(axis=1), 3, axis=0)
+    edges = np.linalg.norm(patches.positions - np.roll(patches.positions, 1, axis=1), axis=2)
+    count = np.bincount(rows, minlength=V).astype(np.float64)
+    size = np.bincount(rows, np.repeat(edges.mean(axis=1), 3), minlength=V)
+    size = size / np.maximum(count, 1)
+    size = np.where(count > 0, size, 1.0)
+    toward = np.stack([np.bincount(rows, cen[:, c], minlength=V) for c in range(3)], axis=1)
+    toward = toward / np.maximum(count, 1)[:, None] - positions
+    toward -= np.einsum("vc,vc->v", toward, normals)[:, None] * normals
+    length = np.linalg.norm(toward, axis=1)
+    # A vertex amid its triangles (a smooth interior vertex) stays where it is.
+    unit = np.where((length > 1e-3 * size)[:, None],
+                    toward / np.maximum(length, 1e-300)[:, None], 0.0)
+    eyes = positions + EYE_INTO_FACE * size[:, None] * unit + EYE_ABOVE * size[:, None] * normals
+    return eyes, EYE_NEAR * size
+
+
+def form_factors(scene, result, resolution: int = 32, backend: str = "soft",  # noqa: ANN001
+                 light_albedo: float = 0.8, chunk: int = 1024, cluster: int = 1024) -> tuple:
+    """The sparse hemicube form factors from every receiver row (``result``'s rows, then
+    the lights' vertices) to every patch, from hemicubes of ``resolution`` (even) pixels
+    a side, ``chunk`` hemicubes per batch.  Returns (F as a scipy CSR (V, T) matrix,
+    Patches, light rows, positions, normals)."""
+    import scipy.sparse as sp
+
     from . import create_context
 
-    objects = list(scene.objects)
-    T = sum(len(o.triangles) for o in objects)
-    if T >= (1 << 24) - 1:
-        raise ValueError(f"{T} triangles do not fit a 24-bit index")
-    pos = np.concatenate([np.asarray(o.positions)[np.asarray(o.triangles)].reshape(-1, 3)
-                          for o in objects])
-    ids = np.repeat(np.arange(1, T + 1), 3)
-    rgb = np.stack([(ids >> 16) & 255, (ids >> 8) & 255, ids & 255], axis=1) / 255.0
-    ctx = create_context(resolution, resolution, backend=backend)
-    mesh = ctx.mesh(pos, np.arange(len(pos)).reshape(-1, 3))
-    ctx.depth_test = True
-    rows = np.flatnonzero(result.sampled)
-    scale = float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
-    F = np.zeros((len(result.positions), T))
-    for r in rows:
-        n = result.normals[r]
-        mvps = hemicube_frusta(result.positions[r], n, 1e-4 * scale, 2.0 * scale,
-                               1e-5 * scale)
-        weights = hemicube_weights(mvps, n, resolution)
-        for face in range(5):
-            w = weights[face]
-            ctx.clear(color=(0, 0, 0, 0), depth=1.0)
-            ctx.draw(mesh, mvp=mvps[face].astype(np.float32), colors=rgb)
-            c = ctx.read_color().astype(np.int64)
-            hit = (c[..., 0] << 16) | (c[..., 1] << 8) | c[..., 2]
-            seen = hit > 0
-            np.add.at(F[r], hit[seen] - 1, w[seen])
-    return F
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) \
+            or resolution < 2 or resolution % 2:
+        raise ValueError(f"the hemicube resolution must be an even integer >= 2, got "
+                         f"{resolution!r}")
+    patches, light_rows, positions, normals = _patches(scene, result, light_albedo)
+    T = len(patches.corners)
+    if T > MAX_ITEM:
+        raise ValueError(f"{T} patches do not fit a 24-bit item id")
+    V = len(positions)
+    R = resolution
+    weights, viewports, scissors = hemicube_layout(R)
+    ctx = create_context(R, 3 * R, backend=backend)
+    clusters = _clusters(ctx, patches, cluster)
+    bounds = np.array([c.bounds for c in clusters])
+    planes = [c.plane for c in clusters]
+    eyes, near = hemicube_eyes(positions, normals, patches)
+    far = 2.0 * float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
+    axes = cube_axes(normals)  # (V, 5, 3)
+    ups = np.stack([axes[:, 1]] + [normals] * 4, axis=1)
+    indptr, indices, data = [np.zeros(1, np.int64)], [], []
+    for s in range(0, V, chunk):
+        e = min(V, s + chunk)
+        view = look_at(eyes[s:e, None], axes[s:e], ups[s:e])
+        mvps = (perspective(np.ones((e - s, 1)), near[s:e, None], far) @ view)
+        b = ctx.batch(jobs=e - s)
+        b.depth_test = True
+        b.cull_face = "back"
+        b.clear(color=(0, 0, 0, 0), depth=1.0)
+        # A cluster wholly below the receiver's plane cannot be seen.
+        tangent = np.concatenate([normals[s:e], -np.einsum("vc,vc->v", normals[s:e],
+                                                            eyes[s:e])[:, None]], axis=1)
+        sides = [None if pl is None else eyes[s:e] @ pl[:3] + pl[3] for pl in planes]
+        inside = [None if c.inside is None else
+                  ((eyes[s:e] >= c.inside[0]) & (eyes[s:e] <= c.inside[1])).all(axis=1)
+                  for c in clusters]
+        for f in range(5):
+            b.viewport, b.scissor = viewports[f], scissors[f]
+            m = mvps[:, f].astype(np.float32)
+            seen = boxes_in_frusta(mvps[:, f], bounds, tangent)
+            for k, c in enumerate(clusters):
+                # A planar cluster shows the eye its front or its back, not both.
+                front = seen[:, k] if sides[k] is None else seen[:, k] & (sides[k] > 0)
+                if front.any():
+                    b.draw(c.front, mvp=m, colors=c.colors, enabled=front)
+                back = seen[:, k] if sides[k] is None else seen[:, k] & (sides[k] < 0)
+                if inside[k] is not None:
+                    back &= inside[k]
+                if back.any():
+                    if c.back_colors is None:
+                        b.draw(c.back, mvp=m, color=(0, 0, 0, 0), enabled=back)
+                    else:
+                        b.draw(c.back, mvp=m, colors=c.back_colors, enabled=back)
+        h = b.items(weights=weights).result
+        indptr.append(indptr[-1][-1] + h.offsets[1:])
+        indices.append(h.ids - 1)
+        data.append(h.weights)
+    F = sp.csr_matrix((np.concatenate(data), np.concatenate(indices),
+                       np.concatenate(indptr)), shape=(V, T))
+    return F, patches, light_rows, positions, normals
 
 
-def gather(scene, result, resolution: int = 32, bounces: int = 3,  # noqa: ANN001
-           backend: str = "soft") -> np.ndarray:
-    """Total irradiance (V, 3) per result row, direct (``result.irradiance`` summed over
-    lights) plus ``bounces`` bounces of diffuse interreflection (see the module
-    docstring); same units as the direct irradiance."""
-    if bounces < 0:
-        raise ValueError(f"bounces must be >= 0, got {bounces}")
-    F = form_factors(scene, result, resolution, backend)
-    direct = result.irradiance.sum(axis=1)
-    # Triangle t's vertices as result rows, and its albedo.
-    corners = np.concatenate([result.object_vertices[k][np.asarray(o.triangles)]
-                              for k, o in enumerate(scene.objects)])
-    albedo = np.concatenate([np.repeat(np.asarray(o.material.color, np.float64)[None],
-                                       len(o.triangles), axis=0) for o in scene.objects])
-    E = direct.copy()
-    for _ in range(bounces):
-        radiance = albedo * E[corners].mean(axis=1) / np.pi  # (T, 3)
-        E = direct + np.pi * F @ radiance
-    return E
+def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # noqa: ANN001
+                        tolerance: float = 1e-3, max_bounces: int = 64,
+                        result=None, backend: str = "soft",  # noqa: ANN001 - SampleResult
+                        light_albedo: float = 0.8, chunk: int = 1024,
+                        direct: dict | None = None) -> GIResult:
+    """Direct light plus diffuse interreflection at every vertex of ``scene``.
+
+    ``result``: the direct pass (a ``SampleResult`` of every vertex: global mode), else
+    ``softocc.sample(scene, mode="global", backend=backend, **direct)`` runs (``direct``:
+    sample's method, resolution, estimator ...; default hq, R = 32, weighted_ratio).
+    ``resolution``: the hemicubes' side R (even; five faces of R x R, the four side
+    faces' upper halves: 3 R^2 pixels a vertex).  ``bounces``: how many times light
+    reflects (0: direct only), or "auto": until the relative change of the total
+    irradiance (summed over every vertex and channel) falls below ``tolerance``, at most
+    ``max_bounces``.  ``light_albedo``: the diffuse reflectance of the lights' surfaces
+    (a light has no material; 0.8 is the default material color).  Light vertices
+    receive no direct light (exact for one planar light, which does not light its own
+    plane).  ``chunk``: hemicubes per batch.  Returns a ``GIResult`` (units there)."""
+    from .sampling import sample
+
+    if bounces != "auto" and (isinstance(bounces, bool) or not isinstance(
+            bounces, (int, np.integer)) or not 0 <= bounces <= max_bounces):
+        raise ValueError(f"bounces must be an integer in [0, {max_bounces}] or 'auto', got "
+                         f"{bounces!r}")
+    if not 0 < tolerance < 1:
+        raise ValueError(f"tolerance must lie in (0, 1), got {tolerance!r}")
+    if not 0 <= light_albedo <= 1:
+        raise ValueError(f"light_albedo must lie in [0, 1], got {light_albedo!r}")
+    stats = {}
+    t = time.perf_counter()
+    if result is None:
+        options = {"estimator": "weighted_ratio", **(direct or {})}
+        result = sample(scene, mode="global", backend=backend, **options)
+        stats["direct"] = time.perf_counter() - t
+    elif result.mode != "global" or not all(
+            result.sampled[rows].all() for rows, by in zip(result.object_vertices,
+                                                           result.culled_by, strict=True)
+            if by != 3):  # stage 3 drops only what no light reaches: its direct light is 0
+        raise ValueError("global illumination needs the direct light of every vertex: a "
+                         "SampleResult of mode='global' sampling every object")
+    t = time.perf_counter()
+    F, patches, light_rows, positions, normals = form_factors(
+        scene, result, resolution, backend, light_albedo, chunk)
+    stats["form factors"] = time.perf_counter() - t
+    t = time.perf_counter()
+    V = len(positions)
+    E_d = np.zeros((V, 3))
+    E_d[:len(result.positions)] = np.asarray(result.irradiance).sum(axis=1)
+    E = E_d
+    changes: list[float] = []
+    n = max_bounces if bounces == "auto" else int(bounces)
+    # Each reflection: B = rho E_t / pi per patch, gathered as pi F B.
+    gain = patches.albedo / 3.0
+    for _ in range(n):
+        radiance = gain * (E[patches.corners[:, 0]] + E[patches.corners[:, 1]]
+                           + E[patches.corners[:, 2]])
+        new = E_d + F @ radiance
+        changes.append(float(np.abs(new - E).sum() / max(np.abs(new).sum(), 1e-300)))
+        E = new
+        if bounces == "auto" and changes[-1] < tolerance:
+            break
+    stats["bounces"] = time.perf_counter() - t
+    return GIResult(positions, normals, E_d, E - E_d, E, result, light_rows, F, patches,
+                    len(changes), changes, stats)
+

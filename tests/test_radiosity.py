@@ -1,29 +1,43 @@
 """The radiosity version: hemicube form factors and gathered interreflection."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from softocc.radiosity import form_factors, gather, hemicube_frusta, hemicube_weights
+from softocc import load_scene
+from softocc.radiosity import (
+    form_factors,
+    global_illumination,
+    hemicube_frusta,
+    hemicube_weights,
+    triangle_albedo,
+)
 from softocc.sampling import sample
+from softocc.scene.model import Material
 
 from .stages import plane, quad_light, scene
 
+ROOT = Path(__file__).resolve().parents[1]
 
-def closed_room(albedo=0.8):
+
+def closed_room(albedo=0.8, two_sided_light=False, light_size=1.0, light_z=3.9,
+                subdivisions=None):
     up, down = (0, 0, 1), (0, 0, -1)
     walls = [
-        plane("floor", (4, 4), center=(0, 0, 0), normal=up, subdivisions=4),
-        plane("ceiling", (4, 4), center=(0, 0, 4), normal=down, subdivisions=2),
-        plane("w1", (4, 4), center=(2, 0, 2), normal=(-1, 0, 0), subdivisions=2),
-        plane("w2", (4, 4), center=(-2, 0, 2), normal=(1, 0, 0), subdivisions=2),
-        plane("w3", (4, 4), center=(0, 2, 2), normal=(0, -1, 0), subdivisions=2),
-        plane("w4", (4, 4), center=(0, -2, 2), normal=(0, 1, 0), subdivisions=2),
+        plane("floor", (4, 4), center=(0, 0, 0), normal=up, subdivisions=subdivisions or 4),
+        plane("ceiling", (4, 4), center=(0, 0, 4), normal=down, subdivisions=subdivisions or 2),
+        plane("w1", (4, 4), center=(2, 0, 2), normal=(-1, 0, 0), subdivisions=subdivisions or 2),
+        plane("w2", (4, 4), center=(-2, 0, 2), normal=(1, 0, 0), subdivisions=subdivisions or 2),
+        plane("w3", (4, 4), center=(0, 2, 2), normal=(0, -1, 0), subdivisions=subdivisions or 2),
+        plane("w4", (4, 4), center=(0, -2, 2), normal=(0, 1, 0), subdivisions=subdivisions or 2),
     ]
     for w in walls:
         object.__setattr__(w.material, "color", np.full(3, albedo))
-    return scene(walls, [quad_light("light", size=(1, 1), center=(0, 0, 3.9))])
+    return scene(walls, [quad_light("light", size=(light_size, light_size),
+                                    center=(0, 0, light_z), two_sided=two_sided_light,
+                                    normal=(0, 0, -1 if light_z < 4 else 1))])
 
 
 def planes_through(r) -> np.ndarray:
@@ -32,11 +46,6 @@ def planes_through(r) -> np.ndarray:
     p = r.positions
     on = np.isclose(np.abs(p[:, 0]), 2) * 1 + np.isclose(np.abs(p[:, 1]), 2)
     return on + (np.isclose(p[:, 2], 0) | np.isclose(p[:, 2], 4))
-
-
-def interior(r) -> np.ndarray:
-    """Sampled rows not on an edge or corner of the room."""
-    return np.flatnonzero(r.sampled & (planes_through(r) == 1))
 
 
 @pytest.mark.parametrize("normal", [(0, 0, 1), (0.6, 0, 0.8), (-0.3, 0.5, -0.8)])
@@ -53,57 +62,140 @@ def test_hemicube_weights_sum_to_one(normal):
     np.testing.assert_allclose(w[1], side, rtol=1e-5, atol=1e-12)
 
 
-def test_form_factors_of_a_closed_room_sum_to_one():
+def room_result(scn, resolution=8):
+    return sample(scn, mode="global", resolution=resolution)
+
+
+def test_form_factors_of_a_closed_room_sum_to_one_at_every_vertex():
+    # Any point of a closed room sees the room all round: sum F = 1 inside a wall and on
+    # its edges and corners alike (the hemicube's eye moves into the face, so the wall
+    # beside an edge is seen face-on).  The light is two-sided here, so that its back
+    # (seen from the ceiling above it) is a patch too.
+    scn = closed_room(two_sided_light=True)
+    r = room_result(scn)
+    F, patches, light_rows, _, _ = form_factors(scn, r, resolution=32)
+    sums = np.asarray(F.sum(axis=1)).ravel()
+    kinds = planes_through(r)
+    for k in (1, 2, 3):  # inside a wall, on an edge, in a corner
+        assert (kinds == k).any()
+        assert np.abs(sums[:len(r.positions)][kinds == k] - 1.0).max() < 0.01, k
+    assert np.abs(sums[np.concatenate(light_rows)] - 1.0).max() < 0.01
+    assert F.shape == (len(r.positions) + 4, len(patches.corners))
+    assert (F.data >= 0).all()
+
+
+def test_hemicubes_draw_the_lights():
+    # A one-sided light just below the ceiling hides the ceiling above it: its back is
+    # black, so the ceiling vertices right above it see (almost) nothing but it.
     scn = closed_room()
-    r = sample(scn, resolution=8)
-    F = form_factors(scn, r, resolution=32)
-    rows = interior(r)
-    # A vertex inside a closed room sees a surface in every direction...
-    sums = F[rows].sum(axis=1)
-    assert np.abs(sums - 1.0).max() < 0.02, sums.min()
-    # ... and one on an edge of the room half of it (the rest lies beyond the wall plane
-    # through it), one in a corner a quarter.
-    edge = np.flatnonzero(r.sampled & (planes_through(r) == 2))
-    corner = np.flatnonzero(r.sampled & (planes_through(r) == 3))
-    assert len(edge) and len(corner)
-    assert np.abs(F[edge].sum(axis=1) - 0.5).max() < 0.02
-    assert np.abs(F[corner].sum(axis=1) - 0.25).max() < 0.02
-    assert (F >= 0).all() and not F[~r.sampled].any()
+    r = room_result(scn)
+    F, patches, light_rows, _, _ = form_factors(scn, r, resolution=32)
+    sums = np.asarray(F.sum(axis=1)).ravel()
+    above = np.flatnonzero((np.abs(r.positions[:, :2]).max(axis=1) < 0.4)
+                           & np.isclose(r.positions[:, 2], 4))
+    assert len(above) and (sums[above] < 0.05).all()
+    # ... and the floor sees the light's front as patches (it reflects).
+    floor = np.flatnonzero(np.isclose(r.positions[:, 2], 0))
+    light_patches = np.flatnonzero(patches.mesh == len(scn.objects))
+    assert (F[floor][:, light_patches].sum(axis=1) > 0.004).all()
 
 
-def test_gather_adds_interreflection_and_converges():
-    scn = closed_room(albedo=0.5)
-    r = sample(scn, resolution=8)
-    direct = r.irradiance.sum(axis=1)
-    e0 = gather(scn, r, resolution=16, bounces=0)
-    assert np.array_equal(e0, direct)
-    e1 = gather(scn, r, resolution=16, bounces=1)
-    e4 = gather(scn, r, resolution=16, bounces=4)
-    rows = interior(r)
-    assert (e1[rows] > direct[rows]).all() and (e4[rows] >= e1[rows] - 1e-12).all()
-    assert (e4[rows] - e1[rows]).max() < (e1[rows] - direct[rows]).max()  # bounces shrink
-    with pytest.raises(ValueError, match="bounces"):
-        gather(scn, r, bounces=-1)
+def test_every_surface_is_gathered_whatever_the_camera_sees():
+    scn = load_scene(ROOT / "scenes" / "cornell.toml")
+    gi = global_illumination(scn, resolution=16, bounces=2, direct={"resolution": 8})
+    ceiling = gi.result.object_vertices[[o.name for o in scn.objects].index("ceiling")]
+    assert gi.result.mode == "global"
+    assert (gi.direct[ceiling] == 0).all()  # it lies in the light's plane ...
+    # ... and is lit by the room, but above the light, whose back hides the room from it
+    assert (gi.total[ceiling] > 0.1).mean() > 0.9
+    assert gi.total[ceiling].mean() > 0.3 * gi.total.mean()
+    assert (gi.indirect >= 0).all() and (gi.total[gi.light_vertices[0]] > 0).all()
+    # Color bleeding: the red wall reddens the floor beside it more than the green side.
+    floor = gi.result.object_vertices[0]
+    p = gi.positions[floor]
+    red_side = floor[p[:, 0] < -0.8]
+    green_side = floor[p[:, 0] > 0.8]
+    ratio = gi.indirect[:, 0] / np.maximum(gi.indirect[:, 1], 1e-12)
+    assert ratio[red_side].mean() > 1.2 * ratio[green_side].mean()
+    # The display keeps the direct pass's rows, now with the total.
+    shown = gi.sample_result()
+    assert np.array_equal(shown.irradiance[:, 0], gi.total[:len(gi.result.positions)])
+
+
+def test_bounces_converge_to_the_closed_room_limit():
+    # Energy conservation: in a closed room of albedo a the reflections sum to a geometric
+    # series, and the area-weighted mean irradiance converges to E_direct / (1 - a) (a
+    # small light: its black back absorbs a little of the light that falls on it).  The
+    # vertices sample each patch's form factors over the receivers' area: 3 % short on
+    # 2 m quads, 0.15 % on these 0.5 m ones (measured).
+    a = 0.5
+    scn = closed_room(albedo=a, light_size=0.2, subdivisions=8)
+    r = room_result(scn, 16)
+    gi = global_illumination(scn, resolution=32, bounces="auto", tolerance=1e-6,
+                             result=r, light_albedo=a)
+    area = np.zeros(len(gi.positions))
+    p = gi.patches.positions
+    tri_area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) / 2
+    np.add.at(area, gi.patches.corners.reshape(-1), np.repeat(tri_area / 3, 3))
+    mean = lambda e: (area[:, None] * e).sum(axis=0) / area.sum()  # noqa: E731
+    np.testing.assert_allclose(mean(gi.total), mean(gi.direct) / (1 - a), rtol=0.005)
+    assert gi.changes[-1] < 1e-6 and gi.bounces < 40
+    assert all(x > y for x, y in zip(gi.changes, gi.changes[1:], strict=False))
+    # bounces=N stops at N; 0 is the direct light
+    gi0 = global_illumination(scn, resolution=16, bounces=0, result=r)
+    assert gi0.bounces == 0 and np.array_equal(gi0.total, gi0.direct)
+    for bad in (-1, 1.5, "many"):
+        with pytest.raises(ValueError, match="bounces"):
+            global_illumination(scn, bounces=bad, result=r)
+    with pytest.raises(ValueError, match="global"):
+        global_illumination(scn, result=sample(scn, receivers=["floor"], resolution=4))
+
+
+def test_furnace_every_vertex_converges_to_the_geometric_series():
+    # Uniform direct irradiance 1 on every wall of a closed room of albedo a (its light
+    # outside, facing away): every vertex, on edges and in corners too, converges to
+    # 1 / (1 - a).
+    a = 0.7
+    scn = closed_room(albedo=a, light_z=4.5)
+    r = room_result(scn)
+    uniform = dataclasses.replace(r, irradiance=np.ones_like(r.irradiance[:, :1]))
+    gi = global_illumination(scn, resolution=32, bounces="auto", tolerance=1e-7,
+                             result=uniform)
+    room = np.arange(len(r.positions))
+    np.testing.assert_allclose(gi.total[room], 1 / (1 - a), rtol=0.01)
 
 
 def test_one_bounce_of_uniform_light_in_a_closed_room():
-    # Uniform direct irradiance E0 on every surface of albedo rho: one bounce brings each
-    # interior vertex (which sees surfaces all round, sum F = 1) exactly E0 (1 + rho).
+    # Uniform direct irradiance E0 on every surface of albedo rho: one bounce brings every
+    # vertex (which sees surfaces all round, sum F = 1), edges and corners too, E0 (1 + rho).
     rho = 0.6
-    scn = closed_room(albedo=rho)
-    r = sample(scn, resolution=8)
+    scn = closed_room(albedo=rho, two_sided_light=True)
+    r = room_result(scn)
     uniform = dataclasses.replace(r, irradiance=np.ones_like(r.irradiance[:, :1]))
-    e1 = gather(scn, uniform, resolution=32, bounces=1)
-    rows = interior(r)
-    assert np.abs(e1[rows] - (1 + rho)).max() < 0.02 * (1 + rho)
+    gi = global_illumination(scn, resolution=32, bounces=1, result=uniform, light_albedo=rho)
+    rows = np.arange(len(r.positions))
+    far_from_light = np.abs(gi.positions[rows, 2] - 4) > 0.5  # the light's vertices get 0
+    assert np.abs(gi.total[rows[far_from_light]] - (1 + rho)).max() < 0.01 * (1 + rho)
+
+
+def test_albedo_is_the_mean_of_the_texture_over_each_triangle():
+    g = plane("t", (2, 2), subdivisions=1)
+    tex = np.zeros((2, 2, 3), np.uint8)
+    tex[:, 0] = 255  # left half white (sRGB 1 = linear 1), right half black
+    mat = Material(color=(0.3, 0.3, 0.3), texture=tex)
+    o = dataclasses.replace(g, material=mat)
+    alb = triangle_albedo(o, samples=12)
+    assert alb.shape == (len(o.triangles), 3)
+    # Either diagonal splits the square into triangles a quarter and three quarters white.
+    np.testing.assert_allclose(np.sort(alb[:, 0]), [0.25, 0.75], atol=0.03)
+    assert np.array_equal(alb[:, 0], alb[:, 2])
+    assert np.array_equal(triangle_albedo(g), np.full((len(g.triangles), 3), 0.8))
 
 
 def test_cli_bounces(tmp_path, capsys):
-    from pathlib import Path
-
     from softocc.cli import main
 
-    scene_file = Path(__file__).resolve().parents[1] / "scenes" / "cornell.toml"
+    scene_file = ROOT / "scenes" / "cornell.toml"
     out = tmp_path / "gi.png"
     assert main(["render", str(scene_file), "--resolution", "8", "--bounces", "1",
                  "--quiet", "-o", str(out)]) == 0
