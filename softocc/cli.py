@@ -154,7 +154,7 @@ def _render(args: argparse.Namespace) -> None:
             direct={"method": args.method, "resolution": args.resolution,
                     "estimator": args.estimator, "tolerance": args.tolerance})
         # The shaded outputs use the total irradiance as one combined column.
-        result = gi.sample_result()
+        result, scene = gi.sample_result(), gi.scene
         print(f"  radiosity: {gi.bounces} bounces, mean irradiance {gi.direct.mean():.4f} -> "
               f"{gi.total.mean():.4f}, {time.perf_counter() - t:.2f} s")
     if args.vertex_data:

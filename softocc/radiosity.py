@@ -105,7 +105,9 @@ class GIResult:
     indirect``.  ``positions`` / ``normals`` (V, 3) world coordinates; ``form_factors``
     the sparse (V, T) hemicube form factors (scipy CSR, T = the patches, object
     triangles then light triangles); ``bounces`` the bounces done and ``changes`` the
-    relative change of the total irradiance each made; ``stats`` timings in seconds."""
+    relative change of the total irradiance each made; ``stats`` timings in seconds;
+    ``scene`` the scene whose vertices the rows are (refined when ``max_edge`` was
+    given)."""
 
     positions: np.ndarray
     normals: np.ndarray
@@ -113,6 +115,7 @@ class GIResult:
     indirect: np.ndarray
     total: np.ndarray
     result: object  # the direct pass's SampleResult
+    scene: object  # the scene of the rows (refined when max_edge was given)
     light_vertices: list[np.ndarray]
     form_factors: object
     patches: Patches
@@ -150,8 +153,37 @@ def triangle_albedo(obj, samples: int = 6) -> np.ndarray:  # noqa: ANN001 - Obje
     return linear.mean(axis=1)
 
 
+def refine(obj, max_edge: float):  # noqa: ANN001, ANN201 - Object
+    """``obj`` with every triangle split into 4 at its edges' midpoints (crack-free: the
+    midpoint of an edge is shared by both of its triangles; normals and uvs interpolated)
+    as many times as its longest edge needs to be at most ``max_edge`` (world units)."""
+    from .scene.model import Object
+
+    pos, tri = np.asarray(obj.positions), np.asarray(obj.triangles)
+    nrm = np.asarray(obj.normals)
+    uv = None if obj.uvs is None else np.asarray(obj.uvs)
+    longest = np.linalg.norm(pos[tri] - pos[np.roll(tri, 1, axis=1)], axis=2).max()
+    levels = max(0, int(np.ceil(np.log2(longest / max_edge)))) if longest > max_edge else 0
+    if levels == 0:
+        return obj
+    for _ in range(levels):
+        edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
+        ab, bc, ca = (len(pos) + inv.reshape(3, -1)).astype(np.int32)
+        pos = np.concatenate([pos, pos[uniq].mean(axis=1)])
+        n = nrm[uniq].sum(axis=1)
+        nrm = np.concatenate([nrm, n / np.linalg.norm(n, axis=1, keepdims=True)])
+        if uv is not None:
+            uv = np.concatenate([uv, uv[uniq].mean(axis=1)])
+        a, b, c = tri.T
+        tri = np.concatenate([np.stack(t, axis=1) for t in
+                              ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+    return Object(obj.name, pos, tri, nrm, uv, obj.material, obj.two_sided)
+
+
 def _split(centroids: np.ndarray, idx: np.ndarray, size: int) -> list[np.ndarray]:
-    """Triangle index sets of at most ``size``, by median splits along the longest axis."""
+    """Sets of at most ``size`` of the triangles ``idx``, by median splits of their
+    ``centroids`` (indexed by triangle) along the longest axis."""
     out, stack = [], [idx]
     while stack:
         i = stack.pop()
@@ -184,12 +216,13 @@ def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:  # noqa: ANN0
     back only to an eye inside it (a vertex under a box standing on the floor)."""
     out = []
     pos = patches.positions
+    centroids = pos.mean(axis=1)
     for k in np.unique(patches.mesh):
         tri = np.flatnonzero(patches.mesh == k)
         whole = pos[tri].reshape(-1, 3)
         inside = (np.array([whole.min(axis=0), whole.max(axis=0)])
                   if patches.closed[tri[0]] else None)
-        for idx in _split(pos[tri].mean(axis=1), tri, size):
+        for idx in _split(centroids, tri, size):
             p = pos[idx].reshape(-1, 3)
             ids = np.repeat(idx + 1, 3)
             front = ctx.mesh(p, np.arange(len(p)).reshape(-1, 3))
@@ -347,7 +380,7 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
                         tolerance: float = 1e-3, max_bounces: int = 64,
                         result=None, backend: str = "soft",  # noqa: ANN001 - SampleResult
                         light_albedo: float = 0.8, chunk: int = 1024,
-                        direct: dict | None = None) -> GIResult:
+                        direct: dict | None = None, max_edge: float | None = None) -> GIResult:
     """Direct light plus diffuse interreflection at every vertex of ``scene``.
 
     ``result``: the direct pass (a ``SampleResult`` of every vertex: global mode), else
@@ -360,7 +393,12 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
     ``max_bounces``.  ``light_albedo``: the diffuse reflectance of the lights' surfaces
     (a light has no material; 0.8 is the default material color).  Light vertices
     receive no direct light (exact for one planar light, which does not light its own
-    plane).  ``chunk``: hemicubes per batch.  Returns a ``GIResult`` (units there)."""
+    plane).  ``chunk``: hemicubes per batch.  ``max_edge``: first split every object's
+    triangles (``refine``) until no edge is longer (world units): patches are triangles,
+    lit by the mean of their vertices, so a coarse mesh (a box of 12 triangles) reflects
+    the mean of its corners and misses its gradients; the refined scene is
+    ``GIResult.scene`` (its rows are the result's).  Returns a ``GIResult`` (units
+    there)."""
     from .sampling import sample
 
     if bounces != "auto" and (isinstance(bounces, bool) or not isinstance(
@@ -372,6 +410,13 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
     if not 0 <= light_albedo <= 1:
         raise ValueError(f"light_albedo must lie in [0, 1], got {light_albedo!r}")
     stats = {}
+    if max_edge is not None:
+        if result is not None:
+            raise ValueError("max_edge refines the scene: its direct pass cannot be given")
+        from .scene.model import Scene
+
+        scene = Scene(tuple(refine(o, max_edge) for o in scene.objects), scene.lights,
+                      scene.camera, scene.source)
     t = time.perf_counter()
     if result is None:
         options = {"estimator": "weighted_ratio", **(direct or {})}
@@ -405,6 +450,6 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
         if bounces == "auto" and changes[-1] < tolerance:
             break
     stats["bounces"] = time.perf_counter() - t
-    return GIResult(positions, normals, E_d, E - E_d, E, result, light_rows, F, patches,
-                    len(changes), changes, stats)
+    return GIResult(positions, normals, E_d, E - E_d, E, result, scene, light_rows, F,
+                    patches, len(changes), changes, stats)
 

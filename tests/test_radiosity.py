@@ -12,6 +12,7 @@ from softocc.radiosity import (
     global_illumination,
     hemicube_frusta,
     hemicube_weights,
+    refine,
     triangle_albedo,
 )
 from softocc.sampling import sample
@@ -192,6 +193,21 @@ def test_albedo_is_the_mean_of_the_texture_over_each_triangle():
     assert np.array_equal(triangle_albedo(g), np.full((len(g.triangles), 3), 0.8))
 
 
+def test_refine_splits_long_edges_without_cracks():
+    g = plane("p", (2, 2), subdivisions=1)
+    r = refine(g, 0.6)  # edges 2 and 2.8: two levels -> 0.5 and 0.71 ... three: 0.35
+    edges = np.linalg.norm(r.positions[r.triangles] - r.positions[np.roll(r.triangles, 1, 1)],
+                           axis=2)
+    assert edges.max() <= 0.6 and len(r.triangles) == len(g.triangles) * 4 ** 3
+    np.testing.assert_allclose(r.area, g.area)
+    # crack-free: every interior edge is shared by exactly two triangles
+    e = np.sort(np.concatenate([r.triangles[:, [0, 1]], r.triangles[:, [1, 2]],
+                                r.triangles[:, [2, 0]]]), axis=1)
+    _, count = np.unique(e, axis=0, return_counts=True)
+    assert set(count) == {1, 2} and (count == 1).sum() == 4 * 2 ** 3
+    assert refine(g, 5.0) is g
+
+
 def test_cli_bounces(tmp_path, capsys):
     from softocc.cli import main
 
@@ -204,3 +220,7 @@ def test_cli_bounces(tmp_path, capsys):
                      .split(" -> "))
     assert after > before > 0 and out.stat().st_size > 1000
     assert main(["render", str(scene_file), "--bounces", "-2", "--quiet"]) == 2
+    assert main(["render", str(scene_file), "--resolution", "8", "--bounces", "auto",
+                 "--quiet"]) == 0
+    with pytest.raises(SystemExit, match="2"):  # argparse's usage error
+        main(["render", str(scene_file), "--bounces", "x", "--quiet"])

@@ -83,9 +83,10 @@ def from_lists(ids: np.ndarray, sums: np.ndarray, n: np.ndarray) -> ItemHistogra
     """The ``ItemHistogram`` of the compiled pass's per-job lists: ``ids`` (J, cap),
     ``sums`` (J, cap), the first ``n[j]`` entries of row j in the order first seen."""
     J, cap = ids.shape
-    filled = np.arange(cap)[None, :] < n[:, None]
-    job = np.broadcast_to(np.arange(J)[:, None], ids.shape)[filled]
-    i, s = ids[filled].astype(np.int64), sums[filled]
-    order = np.lexsort((i, job))
     offsets = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
-    return ItemHistogram(offsets, i[order], s[order])
+    job = np.repeat(np.arange(J), n)
+    flat = job * cap + np.arange(offsets[-1]) - offsets[:-1][job]
+    i = ids.reshape(-1)[flat].astype(np.int64)
+    # Ids are distinct within a job: sorting (job, id) keys orders each job's ids.
+    order = np.argsort((job << 24) | i)
+    return ItemHistogram(offsets, i[order], sums.reshape(-1)[flat][order])

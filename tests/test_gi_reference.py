@@ -1,0 +1,72 @@
+"""Global illumination against an independent path tracer: Mitsuba 3's, stored.
+
+``docs/gi_reference_cornell.npz`` holds Mitsuba's direct and indirect irradiance at every
+vertex of the Cornell box (tools/gi_reference.py: its own BVH, light sampling and path
+integrator), so this comparison needs no Mitsuba; the Lambert check of its light model
+runs where Mitsuba is installed."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softocc import load_scene
+from softocc.radiosity import global_illumination
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = ROOT / "docs" / "gi_reference_cornell.npz"
+
+
+def matched_rows(gi, ref) -> np.ndarray:
+    key = {tuple(np.round(np.r_[p, n], 9)): i
+           for i, (p, n) in enumerate(zip(gi.positions, gi.normals, strict=True))}
+    return np.array([key[tuple(np.round(np.r_[p, n], 9))]
+                     for p, n in zip(ref["positions"], ref["normals"], strict=True)])
+
+
+def nmae(a, b) -> float:
+    return float(np.abs(a - b).mean() / np.abs(b).mean())
+
+
+def test_cornell_box_against_mitsuba():
+    ref = np.load(REF)
+    scn = load_scene(ROOT / "scenes" / "cornell.toml")
+    gi = global_illumination(scn, resolution=32, bounces=int(ref["bounces"]))
+    rows = matched_rows(gi, ref)
+    assert len(rows) == len(gi.positions)  # every vertex, the lights' included
+    total = ref["direct"] + ref["indirect"]
+    assert nmae(gi.direct[rows], ref["direct"]) < 2e-3
+    # The reference's own noise is far below the error measured.
+    assert ref["stderr"].mean() / np.abs(total).mean() < 4e-3
+    err = nmae(gi.total[rows], total)
+    assert err < 0.03, err  # measured 2.4e-2: see the refined test below
+    # every surface, the ceiling (no direct light at all) included
+    for k, o in enumerate(scn.objects):
+        r = np.flatnonzero(np.isin(rows, gi.result.object_vertices[k]))
+        assert nmae(gi.total[rows[r]], total[r]) < 0.08, o.name
+
+
+@pytest.mark.slow
+def test_cornell_box_refined_meets_the_target():
+    # Patches are triangles lit by the mean of their vertices: the boxes' faces (two
+    # triangles each) reflect the mean of their corners.  Split so that no edge exceeds
+    # 0.1, the error at the original vertices falls below 1e-2 (measured 7.0e-3).
+    ref = np.load(REF)
+    scn = load_scene(ROOT / "scenes" / "cornell.toml")
+    gi = global_illumination(scn, resolution=32, bounces=int(ref["bounces"]), max_edge=0.1)
+    assert len(gi.positions) > 4 * len(ref["positions"])
+    rows = matched_rows(gi, ref)  # the original vertices are vertices of the refined mesh
+    assert nmae(gi.total[rows], ref["direct"] + ref["indirect"]) < 1e-2
+
+
+@pytest.mark.slow
+def test_mitsuba_light_model_is_lamberts():
+    if importlib.util.find_spec("mitsuba") is None:
+        pytest.skip("mitsuba is not installed (pip install mitsuba==3.8.0 drjit==1.3.1)")
+    spec = importlib.util.spec_from_file_location("gi_reference",
+                                                  ROOT / "tools" / "gi_reference.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    got, want = mod.lambert_check(1 << 20)
+    assert abs(got / want - 1) < 3e-3

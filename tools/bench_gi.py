@@ -1,0 +1,162 @@
+"""Global illumination figures: time and error of ``softocc.global_illumination``.
+
+Prints, on this machine: the Cornell box's direct pass, form factors and bounces at
+hemicube R = 8 ... 64 and its total-irradiance error against the stored Mitsuba reference
+(``docs/gi_reference_cornell.npz``, made by ``tools/gi_reference.py``); Jacobi against
+progressive refinement (Southwell shooting) per second of solving; and
+``scenes/large.toml`` with 3 bounces (``--large``).
+
+    python tools/bench_gi.py [--large]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import softocc  # noqa: E402
+from softocc.radiosity import global_illumination  # noqa: E402
+from softocc.sampling import sample  # noqa: E402
+
+
+def reference_error(gi, path: Path) -> float | None:  # noqa: ANN001 - GIResult
+    """nMAE of ``gi.total`` against the stored reference (rows matched by position and
+    normal), or None when it is missing or was made with other bounces."""
+    if not path.exists():
+        return None
+    ref = np.load(path)
+    if int(ref["bounces"]) != gi.bounces:
+        return None
+    key = {tuple(np.round(np.r_[p, n], 9)): i
+           for i, (p, n) in enumerate(zip(gi.positions, gi.normals, strict=True))}
+    rows = np.array([key[tuple(np.round(np.r_[p, n], 9))]
+                     for p, n in zip(ref["positions"], ref["normals"], strict=True)])
+    total = ref["direct"] + ref["indirect"]
+    return float(np.abs(gi.total[rows] - total).mean() / np.abs(total).mean())
+
+
+@nb.njit(cache=True)
+def southwell(col_ptr: np.ndarray, col_rows: np.ndarray, col_f: np.ndarray,
+              vert_ptr: np.ndarray, vert_tris: np.ndarray, corners: np.ndarray,
+              gain: np.ndarray, area: np.ndarray, direct: np.ndarray,
+              shots: int) -> np.ndarray:
+    """Progressive refinement of E = E_d + F B(E): shoot the patch of most unshot power
+    (area x unshot pi B) to every vertex that sees it, ``shots`` times."""
+    E = direct.copy()
+    T = corners.shape[0]
+    U = np.zeros((T, 3))
+    for t in range(T):
+        for c in range(3):
+            U[t, c] = gain[t, c] * (direct[corners[t, 0], c] + direct[corners[t, 1], c]
+                                    + direct[corners[t, 2], c])
+    for _ in range(shots):
+        best, t = -1.0, 0
+        for s in range(T):
+            p = area[s] * (U[s, 0] + U[s, 1] + U[s, 2])
+            if p > best:
+                best, t = p, s
+        u0, u1, u2 = U[t, 0], U[t, 1], U[t, 2]
+        U[t, 0] = U[t, 1] = U[t, 2] = 0.0
+        for k in range(col_ptr[t], col_ptr[t + 1]):
+            v = col_rows[k]
+            f = col_f[k]
+            E[v, 0] += f * u0
+            E[v, 1] += f * u1
+            E[v, 2] += f * u2
+            for m in range(vert_ptr[v], vert_ptr[v + 1]):
+                s = vert_tris[m]
+                U[s, 0] += gain[s, 0] * f * u0
+                U[s, 1] += gain[s, 1] * f * u1
+                U[s, 2] += gain[s, 2] * f * u2
+    return E
+
+
+def solvers(gi) -> list[tuple[str, float, float]]:  # noqa: ANN001 - GIResult
+    """(solver, seconds, relative error against the converged solution) for Jacobi
+    sweeps and progressive refinement shots on ``gi``'s form factors."""
+    F = gi.form_factors.tocsr()
+    p = gi.patches
+    gain = p.albedo / 3.0
+    E_d = gi.direct
+    E = E_d
+    for _ in range(200):
+        E = E_d + F @ (gain * E[p.corners].sum(axis=1))
+    exact = E
+    out = []
+    for n in (1, 2, 3, 5, 8, 12):
+        t = time.perf_counter()
+        E = E_d
+        for _ in range(n):
+            E = E_d + F @ (gain * E[p.corners].sum(axis=1))
+        dt = time.perf_counter() - t
+        out.append((f"Jacobi {n} sweeps", dt, float(np.abs(E - exact).sum()
+                                                     / np.abs(exact).sum())))
+    C = F.tocsc()
+    area = np.linalg.norm(np.cross(p.positions[:, 1] - p.positions[:, 0],
+                                   p.positions[:, 2] - p.positions[:, 0]), axis=1) / 2
+    order = np.argsort(p.corners.reshape(-1), kind="stable")
+    vert_tris = (order // 3).astype(np.int64)
+    vert_ptr = np.searchsorted(p.corners.reshape(-1)[order], np.arange(len(E_d) + 1))
+    args = (C.indptr.astype(np.int64), C.indices.astype(np.int64), C.data, vert_ptr,
+            vert_tris, p.corners.astype(np.int64), gain, area, E_d)
+    southwell(*args, 1)  # compile
+    T = len(p.corners)
+    for frac in (0.25, 0.5, 1, 2, 4):
+        t = time.perf_counter()
+        E = southwell(*args, int(frac * T))
+        dt = time.perf_counter() - t
+        out.append((f"progressive {frac:g} T shots", dt,
+                    float(np.abs(E - exact).sum() / np.abs(exact).sum())))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--large", action="store_true", help="also scenes/large.toml, 3 bounces")
+    args = ap.parse_args()
+    scn = softocc.load_scene(ROOT / "scenes" / "cornell.toml")
+    global_illumination(scn, 8, 1)  # compile / load the kernels
+    t = time.perf_counter()
+    direct = sample(scn, mode="global", estimator="weighted_ratio")
+    t_direct = time.perf_counter() - t
+    print(f"Cornell box: {len(direct.positions)} object vertices; direct pass (global, hq "
+          f"R=32 weighted_ratio) {t_direct:.3f} s")
+    print("| R | bounces | form factors s | bounces s | total beyond direct s | nMAE |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    ref = ROOT / "docs" / "gi_reference_cornell.npz"
+    keep = None
+    for R in (8, 16, 32, 64):
+        for b in (1, 3, 8):
+            gi = global_illumination(scn, R, b, result=direct)
+            err = reference_error(gi, ref)
+            s = gi.stats
+            print(f"| {R} | {b} | {s['form factors']:.3f} | {s['bounces']:.4f} | "
+                  f"{s['form factors'] + s['bounces']:.3f} | "
+                  f"{'-' if err is None else f'{err:.2e}'} |")
+            if R == 32 and b == 3:
+                keep = gi
+    print(f"form factors stored: {keep.form_factors.nnz} of {keep.form_factors.shape} "
+          f"({keep.form_factors.nnz * 12 / 1e6:.1f} MB)")
+    print("| solver | s | error vs converged |")
+    print("|---|---:|---:|")
+    for name, dt, err in solvers(keep):
+        print(f"| {name} | {dt:.4f} | {err:.2e} |")
+    if args.large:
+        big = softocc.load_scene(ROOT / "scenes" / "large.toml")
+        t = time.perf_counter()
+        gi = global_illumination(big, 32, 3)
+        print(f"large.toml: {len(gi.positions)} vertices, {len(gi.patches.corners)} patches: "
+              f"{time.perf_counter() - t:.1f} s ({gi.stats}), nnz {gi.form_factors.nnz}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
