@@ -37,6 +37,7 @@ def reference_error(gi, path: Path) -> float | None:  # noqa: ANN001 - GIResult
         return None
     key = {tuple(np.round(np.r_[p, n], 9)): i
            for i, (p, n) in enumerate(zip(gi.positions, gi.normals, strict=True))}
+    # the original vertices are vertices of a refined mesh too
     rows = np.array([key[tuple(np.round(np.r_[p, n], 9))]
                      for p, n in zip(ref["positions"], ref["normals"], strict=True)])
     total = ref["direct"] + ref["indirect"]
@@ -143,6 +144,13 @@ def main() -> int:
                   f"{'-' if err is None else f'{err:.2e}'} |")
             if R == 32 and b == 3:
                 keep = gi
+    for edge in (0.3, 0.1):
+        t = time.perf_counter()
+        gi = global_illumination(scn, 32, 3, max_edge=edge)
+        err = reference_error(gi, ref)
+        print(f"refined to max_edge {edge}: {len(gi.positions)} vertices, "
+              f"{time.perf_counter() - t:.2f} s with its direct pass, nMAE "
+              f"{'-' if err is None else f'{err:.2e}'} (at the original vertices)")
     print(f"form factors stored: {keep.form_factors.nnz} of {keep.form_factors.shape} "
           f"({keep.form_factors.nnz * 12 / 1e6:.1f} MB)")
     print("| solver | s | error vs converged |")
