@@ -186,22 +186,40 @@ def lambert_check(n_rays: int = 1 << 20) -> tuple[float, float]:
 
 
 def main() -> int:
+    import argparse
+    import time
+
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import softocc
     from softocc.radiosity import global_illumination
 
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("scene", nargs="?", default=str(Path(__file__).resolve().parents[1]
+                                                    / "scenes" / "cornell.toml"))
+    ap.add_argument("--bounces", type=int, default=3)
+    ap.add_argument("--spp", type=int, default=2048, help="paths per vertex and pass")
+    ap.add_argument("--passes", type=int, default=4)
+    ap.add_argument("--out", help="save the reference (.npz: positions, normals, direct, "
+                                  "indirect, stderr)")
+    args = ap.parse_args()
     got, want = lambert_check()
     print(f"unoccluded light: Mitsuba {got:.5f}, Lambert {want:.5f} ({got / want - 1:+.2e})")
-    scn = softocc.load_scene(Path(__file__).resolve().parents[1] / "scenes" / "cornell.toml")
-    gi = global_illumination(scn, 32, 3, estimator="weighted_ratio")
+    scn = softocc.load_scene(args.scene)
+    gi = global_illumination(scn, 32, args.bounces)
     pts, nrm = reference_points(gi)
     ms = mitsuba_scene(scn)
+    t = time.perf_counter()
     e_d = direct(ms, scn, pts, nrm)
-    e_i, se = indirect(ms, pts, nrm, 3, spp=1024, passes=4)
+    e_i, se = indirect(ms, pts, nrm, args.bounces, spp=args.spp, passes=args.passes)
+    print(f"reference: {len(pts)} vertices, {args.spp * args.passes} paths each, "
+          f"{time.perf_counter() - t:.1f} s")
     ref = e_d + e_i
+    if args.out:
+        np.savez_compressed(args.out, positions=gi.positions, normals=gi.normals,
+                            direct=e_d, indirect=e_i, stderr=se, bounces=args.bounces)
     print("direct nMAE", np.abs(gi.direct - e_d).mean() / np.abs(e_d).mean())
     print("total nMAE", np.abs(gi.total - ref).mean() / np.abs(ref).mean(),
-          "reference noise", se.mean() / np.abs(ref).mean())
+          "reference noise (mean standard error / mean)", se.mean() / np.abs(ref).mean())
     return 0
 
 
