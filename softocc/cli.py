@@ -43,8 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--backend", choices=("soft", "moderngl"), default="soft")
     r.add_argument("--mode", choices=("perspective", "global"), default=None)
     r.add_argument("--exposure", type=float, default=1.0, help="Reinhard exposure")
-    r.add_argument("--bounces", type=int, default=0,
-                   help="diffuse interreflection bounces (radiosity, hemicubes) to add")
+    r.add_argument("--bounces", type=_bounces, default=0,
+                   help="diffuse interreflection bounces (radiosity, hemicubes) to add, or "
+                        "'auto': until the total irradiance changes by less than 1e-3")
     r.add_argument("--vertex-data", default=None, help="write the per-vertex results (.npz)")
     r.add_argument("--mesh-out", default=None, help="write the lit mesh (.ply or .glb)")
     r.add_argument("--debug-vertex", nargs=2, metavar=("INDEX", "PNG"), default=None,
@@ -166,7 +167,7 @@ def _render(args: argparse.Namespace) -> None:
         t = time.perf_counter()
         result = _sample(args, scene, mode)
         _report(args, result, why, time.perf_counter() - t)
-        result = _bounce(args, scene, result)
+        scene, result = _bounce(args, scene, result)
         _write_outputs(args, scene, result)
 
 
@@ -177,8 +178,8 @@ def _check_arguments(args: argparse.Namespace) -> None:
                          f"{args.resolution}")
     if not 0 < args.tolerance < 1:
         raise ValueError(f"--tolerance must lie in (0, 1), got {args.tolerance}")
-    if not 0 <= args.bounces <= 64:
-        raise ValueError(f"--bounces must lie in [0, 64], got {args.bounces}")
+    if args.bounces != "auto" and not 0 <= args.bounces <= 64:
+        raise ValueError(f"--bounces must lie in [0, 64] or be 'auto', got {args.bounces}")
     if not 0 < args.exposure < float("inf"):
         raise ValueError(f"--exposure must be a positive number, got {args.exposure}")
     if args.debug_vertex:
@@ -268,25 +269,24 @@ def _report(args: argparse.Namespace, result, why: str, seconds: float) -> None:
     print(line)
 
 
-def _bounce(args: argparse.Namespace, scene, result):  # noqa: ANN001, ANN202 - SampleResult
-    """The result with --bounces of diffuse interreflection added (one combined column)."""
+def _bounce(args: argparse.Namespace, scene, result) -> tuple:  # noqa: ANN001
+    """(scene, result) with --bounces of diffuse interreflection added: the total
+    irradiance as one combined column, over the GI's scene (its receivers, refined where
+    asked).  The light transport needs every vertex: its direct pass runs in global mode."""
     if not args.bounces:
-        return result
-    import dataclasses
-
-    from .radiosity import gather
+        return scene, result
+    from .radiosity import global_illumination
 
     t = time.perf_counter()
-    hemicube = 32 if args.resolution == "auto" else args.resolution
-    total = gather(scene, result, resolution=hemicube, bounces=args.bounces,
-                   backend=args.backend)
-    direct = result.irradiance.sum(axis=1)
-    print(f"  radiosity: {args.bounces} bounces, mean irradiance {direct.mean():.4f} -> "
-          f"{total.mean():.4f}, {time.perf_counter() - t:.2f} s")
-    stats = {**result.stats, "radiosity": {
-        "bounces": args.bounces, "hemicube": hemicube,
-        "irradiance": "direct + interreflected, every light in one column"}}
-    return dataclasses.replace(result, irradiance=total[:, None, :], stats=stats)
+    hemicube = 32 if args.resolution == "auto" else args.resolution + args.resolution % 2
+    gi = global_illumination(
+        scene, resolution=hemicube, bounces=args.bounces, backend=args.backend,
+        result=result if result.mode == "global" else None,
+        direct={"method": args.method, "resolution": args.resolution,
+                "estimator": args.estimator, "tolerance": args.tolerance})
+    print(f"  radiosity: {gi.bounces} bounces, mean irradiance {gi.direct.mean():.4f} -> "
+          f"{gi.total.mean():.4f}, {time.perf_counter() - t:.2f} s")
+    return gi.scene, gi.sample_result()
 
 
 def _write_outputs(args: argparse.Namespace, scene, result) -> None:  # noqa: ANN001
@@ -331,6 +331,17 @@ def _warnings_to_stderr() -> Iterator[None]:
         warnings.simplefilter("always", UserWarning)
         warnings.showwarning = show
         yield
+
+
+def _bounces(text: str) -> int | str:
+    """--bounces: an integer or 'auto'."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") \
+            from None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -311,7 +311,7 @@ def test_argument_errors_fail_before_sampling(scene_file, tmp_path, capsys, monk
     a_file = tmp_path / "file.txt"
     a_file.write_text("")
     cases = [
-        (["--bounces", "100"], "--bounces must lie in [0, 64], got 100"),
+        (["--bounces", "100"], "--bounces must lie in [0, 64] or be 'auto', got 100"),
         (["--bounces", "-1"], "--bounces"),
         (["--exposure", "0"], "--exposure must be a positive number"),
         (["--debug-vertex", "x", tmp_path / "d.png"], "INDEX must be an integer"),
