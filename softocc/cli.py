@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 
-def _resolution(text: str) -> int | str:
+def _int_or_auto(text: str) -> int | str:
+    """--resolution, --bounces: an integer or 'auto'."""
     if text == "auto":
         return text
     try:
@@ -34,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scene", help="a .toml scene, or a model file (.3ds, .obj, .ply, .glb...)")
     r.add_argument("-o", "--output", default=None, help="shaded PNG (perspective mode)")
     r.add_argument("--method", choices=("hq", "lq", "lq5"), default="hq")
-    r.add_argument("--resolution", type=_resolution, default=32,
+    r.add_argument("--resolution", type=_int_or_auto, default=32,
                    help="query viewport side R, or 'auto' (per query, from --tolerance)")
     r.add_argument("--estimator", choices=("ratio", "weighted", "weighted_ratio"),
                    default="ratio", help="how counts become irradiance (see softocc.sample)")
@@ -43,7 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--backend", choices=("soft", "moderngl"), default="soft")
     r.add_argument("--mode", choices=("perspective", "global"), default=None)
     r.add_argument("--exposure", type=float, default=1.0, help="Reinhard exposure")
-    r.add_argument("--bounces", type=_bounces, default=0,
+    r.add_argument("--bounces", type=_int_or_auto, default=0,
                    help="diffuse interreflection bounces (radiosity, hemicubes) to add, or "
                         "'auto': until the total irradiance changes by less than 1e-3")
     r.add_argument("--vertex-data", default=None, help="write the per-vertex results (.npz)")
@@ -82,7 +83,7 @@ def _first_run_note() -> None:
     """Say so when this version's kernels are not cached yet: the first call compiles."""
     from . import kernel_cache as kc
 
-    if kc.INFO.entries == 0:
+    if kc.cached_entries() == 0:
         print(f"softocc: first run of this version: compiling the kernels (about 1 minute on "
               f"2 cores; cached in {kc.INFO.directory} for later runs)", file=sys.stderr)
 
@@ -332,16 +333,6 @@ def _warnings_to_stderr() -> Iterator[None]:
         warnings.showwarning = show
         yield
 
-
-def _bounces(text: str) -> int | str:
-    """--bounces: an integer or 'auto'."""
-    if text == "auto":
-        return text
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") \
-            from None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -139,6 +139,12 @@ def _select() -> CacheInfo:
                   "SOFTOCC_CACHE_DIR to a writable folder")
 
 
+def cached_entries() -> int:
+    """The number of compiled-kernel index files in this version's cache folder now (0: the
+    next kernel call compiles)."""
+    return sum(1 for _ in INFO.directory.rglob("*.nbi"))
+
+
 def purge(root: Path, keep: int = KEEP, current: Path | None = None) -> list[Path]:
     """Delete all but the ``keep`` most recently used kernel versions under ``root`` (never
     ``current``); only folders named ``kernels-*`` holding softocc's stamp file are

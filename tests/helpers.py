@@ -8,6 +8,7 @@ x = +1 the right edge of the last column (likewise y, bottom-up).
 from __future__ import annotations
 
 import operator
+from pathlib import Path
 
 import numpy as np
 
@@ -108,3 +109,17 @@ def unorm8_llvmpipe(c) -> np.ndarray:
     clamp(c, 0, 1) * 255 rounded to nearest, ties to even."""
     c = np.clip(np.asarray(c, dtype=np.float32), np.float32(0), np.float32(1))
     return np.rint(c * np.float32(255.0)).astype(np.uint8)
+
+
+def figure_glb(tmp_path: Path) -> Path:
+    """A y-up glTF figure without lights or camera: a 1 x 2 x 0.5 box standing on y = 0,
+    one node named "figure"."""
+    import trimesh
+
+    m = trimesh.creation.box(extents=[1, 2, 0.5])
+    m.apply_translation([0, 1, 0])
+    sc = trimesh.Scene()
+    sc.add_geometry(m, node_name="figure", geom_name="figure")
+    f = tmp_path / "figure.glb"
+    sc.export(f)
+    return f

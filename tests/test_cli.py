@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from softocc import kernel_cache
 from softocc.cli import main
+from tests.helpers import figure_glb
 
 SCENE = """
 description = "test scene: a floor, a sheet over it, a light"
@@ -62,6 +64,24 @@ def _run(argv, capsys):
     out, err = capsys.readouterr()
     return rc, out, err
 
+
+
+@pytest.fixture(autouse=True)
+def _warm_kernel_cache(monkeypatch):
+    # The first-run note depends on the user's cache, not on the test: keep it out of the
+    # stderr the tests compare (test_first_run_says_it_compiles checks it).
+    monkeypatch.setattr(kernel_cache, "cached_entries", lambda: 1)
+
+
+def test_first_run_says_it_compiles(monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(kernel_cache, "cached_entries", lambda: 0)
+    assert main(["demo", "-o", str(tmp_path / "d.png"), "--size", "16"]) == 0
+    err = capsys.readouterr().err
+    assert "first run of this version: compiling the kernels" in err
+    assert str(kernel_cache.INFO.directory) in err
+    monkeypatch.setattr(kernel_cache, "cached_entries", lambda: 5)
+    assert main(["demo", "-o", str(tmp_path / "d.png"), "--size", "16"]) == 0
+    assert capsys.readouterr().err == ""
 
 def test_render_every_output(scene_file, tmp_path, capsys):
     """An image and bake outputs together: sampled in global mode (a bake covers every
@@ -403,23 +423,11 @@ def test_demo(tmp_path, capsys):
 # Model files without a TOML.
 
 
-def _figure_glb(tmp_path: Path) -> Path:
-    """A y-up glTF figure without lights or camera: a 1 x 2 x 0.5 box on y = 0."""
-    import trimesh
-
-    m = trimesh.creation.box(extents=[1, 2, 0.5])
-    m.apply_translation([0, 1, 0])
-    sc = trimesh.Scene()
-    sc.add_geometry(m, node_name="figure", geom_name="figure")
-    f = tmp_path / "figure.glb"
-    sc.export(f)
-    return f
-
 
 def test_render_bare_model_to_an_image(tmp_path, capsys):
     from skimage.io import imread
 
-    f = _figure_glb(tmp_path)
+    f = figure_glb(tmp_path)
     png = tmp_path / "figure.png"
     rc, out, err = _run(["render", f, "-o", png, "--resolution", 8, "--quiet"], capsys)
     assert rc == 0, err
@@ -434,7 +442,7 @@ def test_render_bare_model_to_an_image(tmp_path, capsys):
 
 
 def test_render_model_floor_shadows_and_global_bake(tmp_path, capsys):
-    f = _figure_glb(tmp_path)
+    f = figure_glb(tmp_path)
     npz = tmp_path / "v.npz"
     rc, out, err = _run(["render", f, "--floor", "--resolution", 16, "--quiet",
                          "--vertex-data", npz], capsys)

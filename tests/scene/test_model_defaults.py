@@ -21,6 +21,7 @@ from softocc.scene.loaders import (
     three_quarter_camera,
 )
 from softocc.scene.model import is_closed
+from tests.helpers import figure_glb
 
 # Bounds of several shapes: a cube, a tall tower, a flat slab, a long bar off the origin.
 BOUNDS = [np.array(b, dtype=np.float64) for b in (
@@ -114,19 +115,9 @@ def test_floor_under_the_model():
     np.testing.assert_array_equal(np.unique(floor.normals, axis=0), [[0, 0, 1]])
 
 
-def _glb(tmp_path):
-    """A y-up glTF figure (a 1 x 2 x 0.5 box standing on y = 0) without lights."""
-    m = trimesh.creation.box(extents=[1, 2, 0.5])
-    m.apply_translation([0, 1, 0])
-    sc = trimesh.Scene()
-    sc.add_geometry(m, node_name="figure", geom_name="figure")
-    f = tmp_path / "figure.glb"
-    sc.export(f)
-    return f
-
 
 def test_bare_model_gets_light_floor_and_camera(tmp_path):
-    f = _glb(tmp_path)
+    f = figure_glb(tmp_path)
     s = load(f, floor=True, default_camera=True, camera_size=(320, 240))
     model = next(o for o in s.objects if o.name == "figure")
     np.testing.assert_allclose(model.bounds, [[-0.5, -0.25, 0], [0.5, 0.25, 2]], atol=1e-6)
