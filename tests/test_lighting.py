@@ -10,9 +10,12 @@ from softocc.lighting import polygon_irradiance, reinhard, to_srgb8
 from softocc.scene.primitives import build
 
 
-def brute_force(p, n, positions, triangles, radiance=1.0, two_sided=False, N=300) -> float:
+def brute_force(p, n, positions, triangles, radiance=1.0, two_sided=False, N=300,
+                axis=None, angle=180.0) -> float:
     """E = L * sum over the light's triangles of the integral of cos_r cos_l / r^2 dA,
-    cos_r clipped at the receiver's horizon, cos_l at the emitting side(s): the midpoint
+    cos_r clipped at the receiver's horizon, cos_l at the emitting side(s), times, for a
+    spot (``angle`` < 180), [the direction from the light point to p lies within
+    ``angle`` / 2 of ``axis``, or of -axis from a two-sided light's back]: the midpoint
     rule on N^2 congruent sub-triangles of each triangle."""
     p, n = np.asarray(p, float), np.asarray(n, float)
     total = 0.0
@@ -31,8 +34,12 @@ def brute_force(p, n, positions, triangles, radiance=1.0, two_sided=False, N=300
         r = np.linalg.norm(d, axis=1)
         cos_r = np.maximum(d @ n / r, 0.0)
         cos_l = -(d @ nl) / r
+        cone = np.ones(len(q))
+        if angle < 180.0:
+            towards = -(d @ np.asarray(axis, float)) / r * np.where(cos_l > 0, 1.0, -1.0)
+            cone = towards >= np.cos(np.radians(angle) / 2)
         cos_l = np.abs(cos_l) if two_sided else np.maximum(cos_l, 0.0)
-        total += (cos_r * cos_l / r ** 2).sum() * area / N ** 2
+        total += (cos_r * cos_l * cone / r ** 2).sum() * area / N ** 2
     return radiance * total
 
 
@@ -81,6 +88,48 @@ def test_polygon_irradiance_matches_a_brute_force_integral(name):
     assert want > 0
     # Measured agreement ~1e-6 relative (the midpoint rule's error at N = 300).
     assert got[0] == pytest.approx(want, rel=1e-4)
+
+
+SPOT = _quad((0.4, 0.4), (0.0, 0.0, 4.0))  # scenes/spot.toml's light: 60 degrees, axis -z
+SPOT_CASES = {
+    # name: (light, point, normal, axis, angle, two_sided); the 60-degree cone's rim
+    # meets the floor 4 tan(30) = 2.31 from the axis, the rims of the light's points
+    # from 2.11 to 2.51: the partial cones lie between.
+    "inside every point's cone": (SPOT, (1.9, 0.2, 0), (0, 0, 1), (0, 0, -1), 60.0, False),
+    "near the cone's edge": (SPOT, (2.3, 0.23, 0), (0, 0, 1), (0, 0, -1), 60.0, False),
+    "edge, tilted receiver": (SPOT, (2.3, 0.23, 0), _unit((-0.8, 0.2, 0.3)), (0, 0, -1),
+                              60.0, False),
+    "the cone's last sliver": (SPOT, (2.45, 0.0, 0), (0, 0, 1), (0, 0, -1), 60.0, False),
+    # A tilted light, its axis its normal: the cone's rim crosses the triangles obliquely.
+    "tilted spot": (_quad((1.0, 0.6), (0.2, 0.1, 1.0), _unit((0.3, 0.2, -1))), (0.6, 0.1, 0),
+                    (0, 0, 1), _unit((0.3, 0.2, -1)), 70.0, False),
+    # A 3 x 3 light 1 above: the 50-degree cone of the point below lies wholly inside it.
+    "whole cone inside": (_quad((3, 3), (0.3, 0, 1), _unit((0.2, 0.1, -1))), (0.1, 0.2, 0),
+                          (0, 0, 1), (0, 0, -1), 50.0, False),
+    "two-sided, from the back": (_quad((3, 3), (0.3, 0, 1), _unit((0.2, 0.1, -1))),
+                                 (0.3, 0, 2), (0, 0, -1), (0, 0, -1), 50.0, True),
+}
+
+
+@pytest.mark.parametrize("name", list(SPOT_CASES))
+def test_spot_irradiance_is_the_part_of_each_point_s_cone(name):
+    """A spot's cone belongs to each point of the light: polygon_irradiance's closed form
+    (the light clipped to the cone as seen from p, its rim integrated exactly) against the
+    numerical integral of cos cos / r^2 [the light point's cone holds p]."""
+    (pos, tri), p, n, axis, angle, two = SPOT_CASES[name]
+    p, n = np.array([p], float), np.array([n], float)
+    got = polygon_irradiance(p, n, pos, tri, 2.0, two, np.array(axis, float), angle)[0]
+    want = brute_force(p[0], n[0], pos, tri, 2.0, two, 1500, axis, angle)
+    full = polygon_irradiance(p, n, pos, tri, 2.0, two)[0]
+    assert 0 < want <= full * (1 + 1e-6)
+    # The midpoint rule's error where the rim cuts the light: ~1e-5 of the light's whole
+    # irradiance at N = 1500 (measured).
+    assert got == pytest.approx(want, rel=1e-5, abs=1e-4 * full), (got, want, full)
+    if "edge" in name:
+        assert want < 0.8 * full  # a real partial cone
+    # Beyond every point's cone: nothing.
+    assert polygon_irradiance(np.array([[2.6, 0, 0]]), np.array([[0, 0, 1.0]]), *SPOT, 1.0,
+                              False, np.array([0, 0, -1.0]), 60.0)[0] == 0.0
 
 
 def test_closed_form_square_and_symmetries():
