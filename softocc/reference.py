@@ -9,7 +9,9 @@ standard error (the reference's own noise):
   (the light's front side, over the vertex's upper hemisphere);
 - ``irradiance``: E = L * integral of V cos(theta_receiver) cos(theta_light) / r^2 dA over
   the light, in the scene's radiance units times steradians (times the light's color);
-  a spot light (angle < 180) emits only within its cone around each sample's normal.
+  a spot light (angle < 180) emits from each sample only into its cone about the spot's
+  axis (the light's normal; about -normal from the back of a two-sided spot), the light
+  model of ``softocc.scene.Light`` and ``softocc.lighting.polygon_irradiance``.
 """
 
 from __future__ import annotations
@@ -100,14 +102,19 @@ def reference(scene, points: np.ndarray, normals: np.ndarray, samples: int = 256
         d /= np.maximum(r, 1e-300)[..., None]
         cos_r = np.einsum("csk,ck->cs", d, normals[v0:v0 + chunk])
         cos_l = -np.einsum("csk,sk->cs", d, ny)
+        if light.angle < 180.0:
+            # A spot emits only into its cone: per light sample, about the axis on the
+            # side the sample shows the vertex.
+            cos_axis = -np.einsum("csk,k->cs", d, np.asarray(light.normal, np.float64))
+            inside_cone = np.where(cos_l > 0, cos_axis, -cos_axis) >= np.cos(
+                np.radians(light.angle) / 2)
         if light.two_sided:
             cos_l = np.abs(cos_l)
         elif light.kind == "omni":
             cos_l = np.maximum(cos_l, 0.0)
         front = (cos_r > 0) & (cos_l > 0)
         if light.angle < 180.0:
-            # A spot emits only into its cone: per light sample, around its normal.
-            front &= cos_l >= np.cos(np.radians(light.angle) / 2)
+            front &= inside_cone
         seen = front.copy()
         if any_occluder and front.any():
             ci, si = np.nonzero(front)

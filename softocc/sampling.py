@@ -277,7 +277,11 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         if lit.any():
             e_un[lit, i] = polygon_irradiance(rec.points[lit], rec.normals[lit],
                                               light.positions, light.triangles,
-                                              light.intensity, two_sided=light.two_sided)
+                                              light.intensity, light.two_sided,
+                                              light.normal, light.angle)
+        if light.kind == "spot":
+            # No point of the spot's light reaches the vertex within its cone: no query.
+            sides[e_un[:, i] == 0, i] = -1
     colors = np.array([np.asarray(lt.color, dtype=np.float64) for lt in lights]).reshape(L, 3)
     ncol = 1 if method == "lq" else L
     out = _Counts(V, ncol, estimator != "ratio")
@@ -297,7 +301,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk,
                      None if bar is None else bar.update, rec, corners,
                      e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator,
-                     origin, 4.0 * scale)
+                     origin, 4.0 * scale, vx.light_cones(lights))
 
     max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))
     if method == "hq":
@@ -402,11 +406,12 @@ class _Runner:
                  occ_bounds: np.ndarray, lights: list, chunk: int, tick,  # noqa: ANN001
                  rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
                  resolution: int | str, tolerance: float | None, estimator: str,
-                 origin: np.ndarray, extent: float) -> None:
+                 origin: np.ndarray, extent: float, cones: np.ndarray) -> None:
         self.create_context, self.backend = create_context, backend
         self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
         self.chunk, self.tick, self.rec, self.e_un = chunk, tick, rec, e_un
         self.corners, self.origin, self.extent = corners, origin, extent
+        self.cones = cones
         self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
         self.contexts: dict[int, tuple] = {}
         self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
@@ -458,7 +463,7 @@ class _Runner:
                             self.tick, self.rec.normals[sub.vertex]
                             if self.estimator != "ratio" else None, planes[sel],
                             self.origin, (horizon, models[sel], straddle[sel]),
-                            None if inside is None else inside[sel])
+                            None if inside is None else inside[sel], self.cones)
             occ[sel], unocc[sel] = r.occluded, r.unoccluded
             if r.w_occluded is not None:
                 w_occ[sel], w_unocc[sel] = r.w_occluded, r.w_unoccluded

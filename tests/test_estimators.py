@@ -57,6 +57,62 @@ def test_weighted_ratio_of_an_unoccluded_vertex_is_the_analytic_irradiance() -> 
     assert (r.weighted[lit] > 0).all() and r.estimator == "weighted_ratio"
 
 
+def spot_edge(occluded: bool = False):  # noqa: ANN201
+    """scenes/spot.toml's light (0.4 x 0.4, 60-degree cone) 2 above a floor row along x
+    through the light's axis, vertices 0.1 apart from 0 to 1.6 off the axis, across the
+    partial cones (the light's points' rims meet the floor from 0.95 to 1.35).  ``occluded``: a
+    slab at height 1 covering y > 0, whose edge plane y = 0 holds every vertex: half of
+    what reaches them is hidden (the scene is symmetric about that plane)."""
+    floor = plane("floor", (1.6, 0.2), center=(0.8, 0, 0), subdivisions=(16, 2))
+    slab = [box("slab", (3, 3, 0.05), center=(0.8, 1.5, 1.0))] if occluded else []
+    return scene([floor, *slab], [quad_light("spot", (0.4, 0.4), center=(0, 0, 2), kind="spot",
+                                             angle=60.0, intensity=40.0)])
+
+
+def cone_integral(p: np.ndarray, light, N: int = 1200) -> float:  # noqa: ANN001
+    """Independent truth for an upward-facing point p below a downward quad spot: L * the
+    midpoint rule on N x N cells of cos_r cos_l / r^2 [the light point's cone holds p]."""
+    lo, hi = light.positions.min(axis=0), light.positions.max(axis=0)
+    c = (np.arange(N) + 0.5) / N
+    x, y = lo[0] + c[:, None] * (hi[0] - lo[0]), lo[1] + c[None] * (hi[1] - lo[1])
+    dx, dy, dz = x - p[0], y - p[1], hi[2] - p[2]
+    r2 = dx * dx + dy * dy + dz * dz
+    inside = dz / np.sqrt(r2) >= np.cos(np.radians(light.angle) / 2)
+    cell = (hi[0] - lo[0]) * (hi[1] - lo[1]) / N ** 2
+    return float(light.intensity * (dz * dz / r2 ** 2 * inside).sum() * cell)
+
+
+def test_a_spot_lights_each_vertex_by_the_part_of_each_point_s_cone() -> None:
+    """Near the cone's edge the irradiance is the light's part whose points' cones hold the
+    vertex (not all or nothing by the light's centre): unshadowed, ratio and
+    weighted_ratio equal the analytic partial cone, weighted converges to it."""
+    scn = spot_edge()
+    light = scn.lights[0]
+    r = sample(scn, resolution=64, estimator="weighted_ratio")
+    w = sample(scn, resolution=128, estimator="weighted")
+    rows = np.flatnonzero(r.positions[:, 1] == 0)
+    truth = np.array([cone_integral(r.positions[i], light) for i in rows])
+    partial = (truth > 0) & (truth < 0.9 * cone_integral(np.zeros(3), light))
+    assert partial.sum() >= 3 and (truth == 0).sum() >= 2
+    np.testing.assert_allclose(r.unshadowed[rows, 0, 0], truth, rtol=2e-4, atol=1e-6)
+    np.testing.assert_allclose(r.irradiance[rows, 0, 0], truth, rtol=2e-4, atol=1e-6)
+    # The light's pixels cut by the cone's rim: O(1/R) of the light's irradiance.
+    np.testing.assert_allclose(w.irradiance[rows, 0, 0], truth, rtol=0.02,
+                               atol=0.02 * truth.max())
+    # Vertices beyond every point's cone run no query.
+    far = r.unshadowed[:, 0, 0] == 0
+    assert far.any() and (r.pair_resolution[far] == 0).all()
+
+
+@pytest.mark.parametrize("estimator", ["ratio", "weighted_ratio"])
+def test_a_half_covered_partial_cone_gives_half(estimator: str) -> None:
+    scn = spot_edge(occluded=True)
+    r = sample(scn, resolution=32, estimator=estimator, receivers=["floor"])
+    lit = (r.unshadowed[:, 0, 0] > 0) & (r.positions[:, 1] == 0)
+    assert (r.pair_resolution[lit] == 32).all() and lit.sum() >= 5
+    np.testing.assert_allclose(r.irradiance[lit], 0.5 * r.unshadowed[lit], rtol=1e-6)
+
+
 def test_auto_resolution_model() -> None:
     k, p = AUTO_MODEL["weighted_ratio"]
     e = np.full(50, 2.0)

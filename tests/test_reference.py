@@ -96,3 +96,21 @@ def test_spot_light_emits_only_into_its_cone():
                                light.intensity)[0]
     assert ref.irradiance[0, 0, 0] == pytest.approx(exact, rel=1e-3)
     assert ref.irradiance[1, 0, 0] == 0.0 and ref.visibility[1, 0] == 0.0
+
+
+def test_a_spot_s_cone_belongs_to_each_light_point():
+    """1.2 off the axis of that spot the cone of the light's centre (rim at 2 tan 30 =
+    1.15) misses the vertex, those of the points nearer it (rims up to 1.25) hold it: the
+    reference sees part of the light, as much as the analytic partial cone."""
+    light = quad_light("spot", size=(0.2, 0.2), center=(0.0, 0.0, 2.0), kind="spot",
+                       angle=60.0)
+    scn = scene([plane("floor", (8, 8))], [light])
+    pts, nrm = np.array([[1.2, 0.0, 0.0]]), N
+    ref = reference(scn, pts, nrm, samples=4096, passes=4)
+    exact = polygon_irradiance(pts, nrm, light.positions, light.triangles, light.intensity,
+                               False, light.normal, light.angle)[0]
+    full = polygon_irradiance(pts, nrm, light.positions, light.triangles, light.intensity)[0]
+    assert 0.1 * full < exact < 0.9 * full
+    assert abs(ref.irradiance[0, 0, 0] - exact) < max(4 * ref.irradiance_stderr[0, 0, 0],
+                                                      2e-3 * exact)
+    assert 0 < ref.visibility[0, 0] == 1.0  # what the cone lets through is unoccluded

@@ -67,7 +67,11 @@ def lit_sides(light, points: np.ndarray, normals: np.ndarray) -> np.ndarray:  # 
     the light's whole bounding box is behind the vertex's plane, the vertex is behind the
     light's plane or outside its angle of influence.  (The seed tests the light's centre,
     which drops a light cutting through the receiver's plane although its upper part still
-    lights it; the query hides the lower part, Lambert's formula clips it.)"""
+    lights it; the query hides the lower part, Lambert's formula clips it.)  A spot's cone
+    belongs to each point of the light, so the test is conservative: the vertex lies in
+    the cone from the apex behind the light (``light_frustum``'s) that holds every point's
+    cone; what part of the light reaches it is for the weights and the analytic
+    irradiance to say."""
     center = np.asarray(light.center, dtype=np.float64)
     side = np.full(len(points), -1)
     corners = box_corners(light.bounds)
@@ -77,12 +81,18 @@ def lit_sides(light, points: np.ndarray, normals: np.ndarray) -> np.ndarray:  # 
         side[front_of_vertex] = 0
         return side
     half = np.radians(min(light.angle, 360.0)) / 2
+    rel = np.asarray(light.positions, dtype=np.float64) - center
     for s, n in enumerate(light_sides(light)):
         d = points - center
-        dist = np.linalg.norm(d, axis=1)
         along = d @ n
         inside = along > 0
         if light.angle < 180.0:
-            inside &= along >= np.cos(half) * dist
+            # The apex: far enough behind the light that its cone holds the cone of every
+            # light point (each point's offset from it lies within the cone).
+            h = rel @ n
+            radius = np.linalg.norm(rel - np.outer(h, n), axis=1).max()
+            back = radius / np.tan(half) + max(-h.min(), 0.0)
+            da = d + back * n
+            inside &= da @ n >= np.cos(half) * np.linalg.norm(da, axis=1)
         side[front_of_vertex & inside & (side < 0)] = s
     return side

@@ -69,23 +69,23 @@ class PassResult:
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int) -> np.ndarray:
-    """Per-pixel weights (J, R, R) float32, rows bottom-up, of the R x R viewports of the
-    symmetric perspective frusta ``mvps`` (J, 4, 4) (``perspective() @ look_at()``): pixel
-    solid angle times the cosine at the receiver of unit normal ``normals`` (J, 3) (world),
-    clamped at 0 below the receiver's plane -- the hemicube's delta form factor times pi
-    for this image plane, so a light of radiance L whose visible pixels sum to S gives
-    irradiance L * S.  In steradians."""
+def _form_factor_weights(mvps: np.ndarray, normals: np.ndarray, cones: np.ndarray,
+                         R: int) -> np.ndarray:
     J = mvps.shape[0]
     out = np.empty((J, R, R), dtype=np.float32)
     for j in nb.prange(J):
         # P @ V with P = diag(1/t, 1/t, ., .), row 3 = -(view z): recover the view basis.
         t = 1.0 / np.sqrt(mvps[j, 1, 0] ** 2 + mvps[j, 1, 1] ** 2 + mvps[j, 1, 2] ** 2)
         nx = ny = nz = 0.0
+        sx = sy = sz = 0.0
         for k in range(3):
             nx += t * mvps[j, 0, k] * normals[j, k]
             ny += t * mvps[j, 1, k] * normals[j, k]
             nz -= mvps[j, 3, k] * normals[j, k]
+            sx += t * mvps[j, 0, k] * cones[j, k]
+            sy += t * mvps[j, 1, k] * cones[j, k]
+            sz -= mvps[j, 3, k] * cones[j, k]
+        cos_c = cones[j, 3]
         da = (2.0 * t / R) ** 2
         for y in range(R):
             v = t * (2.0 * (y + 0.5) / R - 1.0)
@@ -94,6 +94,69 @@ def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int) -> np.nda
                 r2 = 1.0 + u * u + v * v
                 # direction (u, v, -1) in view space: cos * |d| = n . d
                 out[j, y, x] = np.float32(max(0.0, nx * u + ny * v - nz) * da / (r2 * r2))
+        if cos_c > -1.0:
+            # A spot's point seen through a pixel emits towards the eye only when the way
+            # back, -d, lies within its cone about the axis s.
+            for y in range(R):
+                v = t * (2.0 * (y + 0.5) / R - 1.0)
+                for x in range(R):
+                    u = t * (2.0 * (x + 0.5) / R - 1.0)
+                    if -(sx * u + sy * v - sz) < cos_c * np.sqrt(1.0 + u * u + v * v):
+                        out[j, y, x] = 0.0
+    return out
+
+
+def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int,
+                        cones: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel weights (J, R, R) float32, rows bottom-up, of the R x R viewports of the
+    symmetric perspective frusta ``mvps`` (J, 4, 4) (``perspective() @ look_at()``): pixel
+    solid angle times the cosine at the receiver of unit normal ``normals`` (J, 3) (world),
+    clamped at 0 below the receiver's plane -- the hemicube's delta form factor times pi
+    for this image plane, so a light of radiance L whose visible pixels sum to S gives
+    irradiance L * S.  In steradians.  ``cones`` (J, 4): per job a spot's unit world
+    emission axis and the cosine of its half-angle (``light_cones``; a cosine <= -1: no
+    cone): a pixel whose direction, reversed, lies outside the cone weighs 0 (every point
+    of the light emits only into its cone)."""
+    if cones is None:
+        cones = np.zeros((len(mvps), 4))
+        cones[:, 3] = -2.0
+    return _form_factor_weights(np.ascontiguousarray(mvps, dtype=np.float64),
+                                np.ascontiguousarray(normals, dtype=np.float64),
+                                np.ascontiguousarray(cones, dtype=np.float64), R)
+
+
+def light_cones(lights: list) -> np.ndarray:
+    """(L, 2, 4) per light (``softocc.scene.Light``) and side (0: its normal's side, 1: the
+    back of a two-sided light) the spot cone that a weighted query's weights carry: the
+    unit world emission axis (the light's normal, negated for the back) and the cosine of
+    the half-angle; a cosine of -2 for lights without a cone (area, omni)."""
+    out = np.zeros((len(lights), 2, 4))
+    out[:, :, 3] = -2.0
+    for i, light in enumerate(lights):
+        if light.kind == "spot":
+            n = np.asarray(light.normal, dtype=np.float64)
+            out[i, 0, :3], out[i, 1, :3] = n, -n
+            out[i, :, 3] = np.cos(np.radians(light.angle) / 2)
+    return out
+
+
+def job_cones(p: Pass, cones: np.ndarray) -> dict[int, np.ndarray]:
+    """Per query group with a spot, the cone (J, 4) of each job's light (``light_cones``
+    rows; -2 cosine where none): a job's weight image is the spot's when the spot is the
+    only light it counts in that group.  A group mixing a spot with other lights in one
+    job (``lq``) has no one cone per pixel and keeps the plain weights there."""
+    out = {}
+    for g, group in enumerate(p.groups):
+        c = np.zeros((len(p.vertex), 4))
+        c[:, 3] = -2.0
+        count = np.zeros(len(p.vertex), dtype=np.int64)
+        for light, side, on in group:
+            count += on
+            if cones[light, side, 3] > -1.0:
+                c[on] = cones[light, side]
+        c[count > 1, 3] = -2.0
+        if (c[:, 3] > -1.0).any():
+            out[g] = c
     return out
 
 
@@ -101,7 +164,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
              chunk: int = 8192, progress=None,  # noqa: ANN001 - a callable or None
              normals: np.ndarray | None = None, planes: np.ndarray | None = None,
              origin: np.ndarray | None = None, horizon: tuple | None = None,
-             inside: np.ndarray | None = None) -> PassResult:
+             inside: np.ndarray | None = None, cones: np.ndarray | None = None) -> PassResult:
     """Run a pass's jobs in batches of ``chunk`` on ``ctx`` (meshes made on it); returns
     the counts per job and query group.  With receiver ``normals`` (J, 3) the light
     queries are weighted by ``form_factor_weights`` (the R x R viewport is ctx's size).
@@ -114,7 +177,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     the jobs marked, it hides the part of a light below the receiver's plane from both
     counts alike (that part gives no irradiance; without it only the occluded count would
     lose it, behind the receiver's own surface).  ``inside`` (J, K) bool: the occluder cull
-    (``boxes_in_frusta`` with ``planes``) when the caller has it already."""
+    (``boxes_in_frusta`` with ``planes``) when the caller has it already.  ``cones``
+    (L, 2, 4): ``light_cones`` of the lights, which a weighted query's weights carry."""
     J = len(p.vertex)
     G = len(p.groups)
     occluded = np.zeros((J, G), dtype=np.int64)
@@ -122,9 +186,13 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     weighted = normals is not None
     w_occ = np.zeros((J, G)) if weighted else None
     w_unocc = np.zeros((J, G)) if weighted else None
+    group_cones = (job_cones(p, cones) if weighted and cones is not None
+                   and (cones[..., 3] > -1.0).any() else None)
     if weighted:
-        # Weight images are J x R x R floats: keep a chunk's to about 16 MB.
-        chunk = max(16, min(chunk, 2 ** 22 // (ctx.width * ctx.height)))
+        # Weight images are J x R x R floats, one more per group with a spot: keep a
+        # chunk's to about 16 MB.
+        images = 1 + (0 if group_cones is None else len(group_cones))
+        chunk = max(16, min(chunk, 2 ** 22 // (ctx.width * ctx.height * images)))
     drawn = 0
     known = 0
     to_world = np.eye(4)
@@ -134,9 +202,13 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         j1 = min(J, j0 + chunk)
         local = p.mvps[j0:j1] @ to_world
         mvps = local.astype(np.float32)
-        wts = (form_factor_weights(np.ascontiguousarray(p.mvps[j0:j1]),
-                                   np.ascontiguousarray(normals[j0:j1], dtype=np.float64),
-                                   ctx.width) if weighted else None)
+        wts = [None] * G
+        if weighted:
+            wts = [form_factor_weights(p.mvps[j0:j1], normals[j0:j1], ctx.width)] * G
+            for g, c in (group_cones or {}).items():
+                if (c[j0:j1, 3] > -1.0).any():
+                    wts[g] = form_factor_weights(p.mvps[j0:j1], normals[j0:j1], ctx.width,
+                                                 c[j0:j1])
         if inside is not None:
             enabled = inside[j0:j1]
         elif len(occluders):
@@ -159,7 +231,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
             b.draw(mesh, mvp=(local @ models[j0:j1]).astype(np.float32),
                    enabled=np.ascontiguousarray(on[j0:j1]))
         b.depth_mask = False
-        qu = [_count_lights(b, grp, j0, j1, mvps, lights, None, wts) for grp in p.groups]
+        qu = [_count_lights(b, grp, j0, j1, mvps, lights, None, w)
+              for grp, w in zip(p.groups, wts, strict=True)]
         b.cull_face = None
         b.depth_mask = True
         for k, mesh in enumerate(occluders):
@@ -168,8 +241,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
                 b.draw(mesh, mvp=mvps, enabled=np.ascontiguousarray(on))
                 drawn += int(on.sum())
         b.depth_mask = False
-        qo = [_count_lights(b, grp, j0, j1, mvps, lights, occluded_job, wts)
-              for grp in p.groups]
+        qo = [_count_lights(b, grp, j0, j1, mvps, lights, occluded_job, w)
+              for grp, w in zip(p.groups, wts, strict=True)]
         b.run()
         for g in range(G):
             unoccluded[j0:j1, g] = qu[g].result

@@ -112,6 +112,12 @@ def test_lit_sides_plane_and_cone_tests():
     assert light_stage.lit_sides(cut, np.array([[-2.0, 0, 0]]), np.array([[0, 0, 1.0]])) == [0]
     low = quad_light("low", (1.0, 1.0), center=(0, 0, -0.6), normal=(-1, 0, 0))
     assert light_stage.lit_sides(low, np.array([[-2.0, 0, 0]]), np.array([[0, 0, 1.0]])) == [-1]
+    # The cone belongs to each point of the spot: 1.25 off the axis is outside the centre's
+    # cone (its rim at 2 tan 30 = 1.15) but inside the cones of the points at x = 0.2 (up
+    # to 1.35); 1.6 is outside every point's cone.
+    up = np.tile([0, 0, 1.0], (2, 1))
+    np.testing.assert_array_equal(
+        light_stage.lit_sides(spot, np.array([[1.25, 0, 0], [1.6, 0, 0]]), up), [0, -1])
 
 
 def test_a_vertex_behind_the_light_plane_gets_no_query():

@@ -37,6 +37,35 @@ def test_weights_sum_to_the_cosine_weighted_solid_angle_of_the_image(normal) -> 
     assert errors[1] < 2e-3 and errors[1] < errors[0]
 
 
+@pytest.mark.parametrize("axis, angle", [((0, 0, 1), 60.0), ((0.3, -0.2, 1), 70.0),
+                                         ((0, 0, 1), 80.0)])
+def test_spot_weights_sum_to_the_part_of_the_image_in_each_point_s_cone(axis, angle) -> None:  # noqa: ANN001
+    """The square z = -1 as a spot emitting along ``axis`` (towards the eye): the weights
+    with its cone are the plain weights where the pixel's reversed direction lies within
+    ``angle`` / 2 of the axis and 0 elsewhere, and they sum to the analytic partial-cone
+    irradiance (polygon_irradiance with the cone), to the rim's O(1/R)."""
+    n = np.array([0.3, 0.1, -1]) / np.linalg.norm([0.3, 0.1, -1])
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    cos_c = np.cos(np.radians(angle) / 2)
+    exact = polygon_irradiance(np.zeros((1, 3)), n[None], SQUARE, SQUARE_TRIS, 1.0, False,
+                               a, angle)[0]
+    full = polygon_irradiance(np.zeros((1, 3)), n[None], SQUARE, SQUARE_TRIS)[0]
+    assert 0.05 * full < exact < 0.95 * full  # the cone cuts the image
+    cones = np.array([[*a, cos_c]])
+    errors = []
+    for R in (32, 256):
+        plain = vx.form_factor_weights(_frustum((0, 0, -1)), n[None], R)
+        w = vx.form_factor_weights(_frustum((0, 0, -1)), n[None], R, cones)
+        # look_at((0, 0, -1)): view x = world -y, view y = world +x (see the test below).
+        c = (np.arange(R) + 0.5) / R * 2 - 1
+        d = np.stack([c[:, None] + 0 * c[None], -c[None] + 0 * c[:, None],
+                      -np.ones((R, R))], axis=-1)  # world direction of pixel [y, x]
+        inside = -(d @ a) >= cos_c * np.linalg.norm(d, axis=-1)
+        np.testing.assert_array_equal(w[0], np.where(inside, plain[0], 0))
+        errors.append(abs(w.astype(np.float64).sum() - exact) / exact)
+    assert errors[1] < 3e-3 and errors[1] < errors[0], errors
+
+
 def test_weights_layout_rows_are_bottom_up_and_tilted_frusta_rotate() -> None:
     """look_at((0, 0, -1)) has view up = world +x and view right = world -y: a receiver
     tilted towards +x weighs the top rows more, one tilted towards +y the left columns; a
