@@ -10,7 +10,7 @@ from __future__ import annotations
 import base64
 import json
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,10 @@ class BakedPart:
     vertex indices, counter-clockwise from the front; ``srgb8`` (N, 3) uint8 tone-mapped
     sRGB color; ``color`` (N, 3) the same tone-mapped color in linear light, float (what
     glTF's COLOR_0 holds: viewers encode it to sRGB themselves); ``irradiance`` (N, 3) the
-    linear irradiance, summed over the lights (radiance units x steradians)."""
+    linear irradiance, summed over the lights (radiance units x steradians); ``extra``:
+    more named (N, 3) linear quantities in the same units (e.g. ``direct`` and
+    ``indirect`` after global illumination), written as PLY ``<name>_r/g/b`` and glTF
+    ``_<NAME>``."""
 
     name: str
     positions: np.ndarray
@@ -35,6 +38,7 @@ class BakedPart:
     srgb8: np.ndarray
     color: np.ndarray
     irradiance: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def write_mesh(path: str | Path, parts: list[BakedPart]) -> Path:
@@ -52,19 +56,28 @@ def write_mesh(path: str | Path, parts: list[BakedPart]) -> Path:
     return path
 
 
-PLY_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("nx", "<f4"),
-                       ("ny", "<f4"), ("nz", "<f4"), ("red", "u1"), ("green", "u1"),
-                       ("blue", "u1"), ("alpha", "u1"), ("irradiance_r", "<f4"),
-                       ("irradiance_g", "<f4"), ("irradiance_b", "<f4")])
 PLY_FACE = np.dtype([("n", "u1"), ("vertex_indices", "<i4", (3,))])
 _PLY_TYPES = {"<f4": "float", "|u1": "uchar"}
 
 
+def ply_vertex(extra: list[str]) -> np.dtype:
+    """The PLY vertex record: x y z, nx ny nz, red green blue alpha, irradiance_r/g/b and
+    ``<name>_r/g/b`` for each ``extra`` quantity."""
+    floats = [(c, "<f4") for c in ("x", "y", "z", "nx", "ny", "nz")]
+    colors = [(c, "u1") for c in ("red", "green", "blue", "alpha")]
+    linear = [(f"{q}_{c}", "<f4") for q in ("irradiance", *extra) for c in "rgb"]
+    return np.dtype(floats + colors + linear)
+
+
 def ply_bytes(parts: list[BakedPart]) -> bytes:
     """A binary little-endian PLY of the parts concatenated: per vertex x y z, nx ny nz
-    (float), red green blue alpha (uchar, tone-mapped sRGB), irradiance_r/g/b (float,
-    linear); faces as lists of 3 int indices."""
-    v = np.zeros(sum(len(p.positions) for p in parts), PLY_VERTEX)
+    (float), red green blue alpha (uchar, tone-mapped sRGB), irradiance_r/g/b and each
+    extra quantity's _r/g/b (float, linear); faces as lists of 3 int indices."""
+    names = list(parts[0].extra) if parts else []
+    if any(list(p.extra) != names for p in parts):
+        raise ValueError("every baked part must carry the same extra quantities")
+    vertex = ply_vertex(names)
+    v = np.zeros(sum(len(p.positions) for p in parts), vertex)
     f = np.zeros(sum(len(p.faces) for p in parts), PLY_FACE)
     nv = nf = 0
     for p in parts:
@@ -73,12 +86,13 @@ def ply_bytes(parts: list[BakedPart]) -> bytes:
             v[c][sl], v["n" + c][sl] = p.positions[:, i], p.normals[:, i]
         for i, c in enumerate(("red", "green", "blue")):
             v[c][sl] = p.srgb8[:, i]
-            v["irradiance_" + "rgb"[i]][sl] = p.irradiance[:, i]
+            for q, values in (("irradiance", p.irradiance), *p.extra.items()):
+                v[f"{q}_{'rgb'[i]}"][sl] = values[:, i]
         v["alpha"][sl] = 255
         f["vertex_indices"][fl] = p.faces + nv
         nv, nf = nv + len(p.positions), nf + len(p.faces)
     f["n"] = 3
-    props = "".join(f"property {_PLY_TYPES[PLY_VERTEX[k].str]} {k}\n" for k in PLY_VERTEX.names)
+    props = "".join(f"property {_PLY_TYPES[vertex[k].str]} {k}\n" for k in vertex.names)
     header = ("ply\nformat binary_little_endian 1.0\n"
               "comment softocc bake: red/green/blue tone-mapped sRGB, irradiance_r/g/b "
               "linear (summed over the lights)\n"
@@ -116,6 +130,8 @@ def gltf_bytes(parts: list[BakedPart], binary: bool = True) -> bytes:
                  "NORMAL": add(p.normals.astype("<f4"), "VEC3", 34962),
                  "COLOR_0": add(p.color.astype("<f4"), "VEC3", 34962),
                  "_IRRADIANCE": add(p.irradiance.astype("<f4"), "VEC3", 34962)}
+        attrs |= {f"_{q.upper()}": add(a.astype("<f4"), "VEC3", 34962)
+                  for q, a in p.extra.items()}
         index = add(p.faces.astype("<u4").reshape(-1), "SCALAR", 34963)
         meshes.append({"name": p.name, "primitives": [
             {"attributes": attrs, "indices": index, "material": 0, "mode": 4}]})

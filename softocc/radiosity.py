@@ -125,9 +125,11 @@ class GIResult:
 
     def sample_result(self):  # noqa: ANN201 - SampleResult
         """The direct pass's ``SampleResult`` with the total irradiance as its one
-        irradiance column, for the shaded outputs."""
+        irradiance column (for the shaded outputs) and the direct and indirect parts in
+        ``direct`` / ``indirect`` (for the exports)."""
         n = len(self.result.positions)
-        return dataclasses.replace(self.result, irradiance=self.total[:n, None, :])
+        return dataclasses.replace(self.result, irradiance=self.total[:n, None, :],
+                                   direct=self.direct[:n], indirect=self.indirect[:n])
 
 
 def triangle_albedo(obj, samples: int = 6) -> np.ndarray:  # noqa: ANN001 - Object

@@ -55,6 +55,9 @@ class SampleResult:
     bool marks pairs decided without drawing (``resolution="auto"``: no occluder in the
     frustum, visibility 1, counts 0).  ``object_vertices[k]`` maps object k's vertices to rows;
     ``culled_by[k]`` is the stage (1, 2 or 3) that removed object k, 0 if kept.
+    After global illumination (``GIResult.sample_result``) ``irradiance`` is the total as
+    one column and ``direct`` / ``indirect`` (V, 3) keep its two parts (same units; None
+    otherwise).
     """
 
     positions: np.ndarray
@@ -77,6 +80,8 @@ class SampleResult:
     weighted: np.ndarray | None = None
     weighted_unoccluded: np.ndarray | None = None
     known: np.ndarray | None = None
+    direct: np.ndarray | None = None
+    indirect: np.ndarray | None = None
 
     def save_npz(self, path: str | Path, scene=None) -> Path:  # noqa: ANN001 - Scene
         """Write the result to ``path`` (.npz; the name is used as given) and return it.
@@ -133,7 +138,7 @@ class SampleResult:
 # The per-vertex arrays of a SampleResult, one row per unique receiver vertex.
 ROW_ARRAYS = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
               "irradiance", "unshadowed", "pair_resolution", "known", "weighted",
-              "weighted_unoccluded")
+              "weighted_unoccluded", "direct", "indirect")
 
 
 def _jsonable(x: object) -> object:

@@ -354,7 +354,9 @@ def lit_mesh(scene, result, path: str | Path, exposure: float = 1.0) -> Path:  #
     suffix that MeshLab and Blender open; returns the path.  Each vertex carries its
     linear irradiance summed over the lights as floats (PLY ``irradiance_r/g/b``, glTF
     ``_IRRADIANCE``) and its color, diffuse albedo x irradiance / pi tone mapped: 8-bit
-    sRGB in the PLY, linear float ``COLOR_0`` in glTF.  Vertices and faces are each
+    sRGB in the PLY, linear float ``COLOR_0`` in glTF; after global illumination also
+    its direct and indirect parts (PLY ``direct_r/g/b``, ``indirect_r/g/b``; glTF
+    ``_DIRECT``, ``_INDIRECT``).  Vertices and faces are each
     object's own, in order (``softocc.meshio``).  Axes: glTF is y-up by specification,
     so a .glb / .gltf is always written y-up; a PLY in the source model's own axes
     (``scene.up``), so it lies over the model it was baked from."""
@@ -369,7 +371,10 @@ def lit_mesh(scene, result, path: str | Path, exposure: float = 1.0) -> Path:  #
     for k, o in enumerate(scene.objects):
         e = irr[result.object_vertices[k]]
         color = reinhard(np.asarray(o.material.color) * e / np.pi, exposure)
+        rows = result.object_vertices[k]
+        extra = {q: getattr(result, q)[rows] for q in ("direct", "indirect")
+                 if getattr(result, q) is not None}
         parts.append(BakedPart(o.name, np.asarray(o.positions) @ axes,
                                np.asarray(o.normals) @ axes, np.asarray(o.triangles),
-                               to_srgb8(color), color, e))
+                               to_srgb8(color), color, e, extra))
     return write_mesh(path, parts)

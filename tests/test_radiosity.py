@@ -224,3 +224,39 @@ def test_cli_bounces(tmp_path, capsys):
                  "--quiet"]) == 0
     with pytest.raises(SystemExit, match="2"):  # argparse's usage error
         main(["render", str(scene_file), "--bounces", "x", "--quiet"])
+
+
+def test_exports_keep_direct_and_indirect(tmp_path):
+    """A GI bake's PLY, GLB and npz carry the direct and indirect parts beside the total,
+    per vertex of each object in its own order (direct + indirect = total)."""
+    import trimesh
+
+    from softocc.cli import main
+
+    scene_file = ROOT / "scenes" / "cornell.toml"
+    ply, glb, npz = tmp_path / "gi.ply", tmp_path / "gi.glb", tmp_path / "gi.npz"
+    assert main(["render", str(scene_file), "--resolution", "8", "--bounces", "2", "--quiet",
+                 "--mesh-out", str(ply), "--vertex-data", str(npz)]) == 0
+    assert main(["render", str(scene_file), "--resolution", "8", "--bounces", "2", "--quiet",
+                 "--mesh-out", str(glb)]) == 0
+    raw = trimesh.load(ply, process=False).metadata["_ply_raw"]["vertex"]["data"]
+    part = {q: np.stack([raw[f"{q}_{c}"] for c in "rgb"], axis=1)
+            for q in ("irradiance", "direct", "indirect")}
+    assert (part["indirect"] > 0).any() and (part["direct"] > 0).any()
+    np.testing.assert_allclose(part["direct"] + part["indirect"], part["irradiance"],
+                               rtol=1e-6, atol=1e-9)
+    data = np.load(npz)
+    names = [str(n) for n in data["object_names"]]
+    got = np.concatenate([data[f"objects/{n}/indirect"] for n in names])
+    np.testing.assert_array_equal(got.astype(np.float32), part["indirect"])
+    # Every surface takes part: the ceiling, which the camera's stages drop, is lit from
+    # below (but where the light hangs under it and hides the room).
+    lit = (data["objects/ceiling/indirect"] > 0).all(axis=1)
+    assert lit.mean() > 0.8, lit.mean()
+    g = trimesh.load(glb, process=False)
+    for n in names:
+        attrs = g.geometry[n].vertex_attributes
+        np.testing.assert_array_equal(attrs["_INDIRECT"],
+                                      data[f"objects/{n}/indirect"].astype(np.float32))
+        np.testing.assert_array_equal(attrs["_DIRECT"],
+                                      data[f"objects/{n}/direct"].astype(np.float32))
