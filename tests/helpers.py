@@ -123,3 +123,12 @@ def figure_glb(tmp_path: Path) -> Path:
     f = tmp_path / "figure.glb"
     sc.export(f)
     return f
+
+
+def examples(share: float) -> int:
+    """A property test's example count: ``share`` of the loaded hypothesis profile's
+    ``max_examples`` (the "ci" profile's 200 in CI, fewer in "dev" and "fast"), at least 5;
+    expensive tests take a small share, cheap ones more."""
+    from hypothesis import settings
+
+    return max(5, round(settings.default.max_examples * share))

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 import softocc
 from softocc import GLError
+from tests.helpers import examples
 
 W, H = 24, 16
 
@@ -24,7 +25,7 @@ def _scene(ctx, seed: int):  # noqa: ANN001, ANN202
     return ctx.mesh(pos, tris)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(0.2))
 @given(seed=st.integers(0, 10_000), depth=st.booleans())
 def test_weighted_sum_is_the_recorded_fragments_times_the_weights(seed: int,
                                                                   depth: bool) -> None:
@@ -128,7 +129,7 @@ def test_weighted_sum_is_logged() -> None:
     assert ctx.query_log[0]["weighted"] == q.weighted == 0.5 * q.result
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(0.125))
 @given(seed=st.integers(0, 10_000), func=st.sampled_from(["<", "<=", ">", "!=", "always"]),
        write=st.booleans())
 def test_fast_and_general_paths_give_the_same_weighted_bits(seed: int, func: str,

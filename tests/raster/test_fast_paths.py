@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 import softocc
 from softocc.raster.setup import BLOCK_COLS, BLOCK_ROWS, setup_triangle, to_window
 from softocc.raster.simd import LANES
+from tests.helpers import examples
 
 FUNCS = ["<", "<=", ">", ">=", "==", "!=", "always"]
 
@@ -45,7 +46,7 @@ def _run(width: int, height: int, pos: np.ndarray, tris: np.ndarray, func: str,
     return q.result, q.weighted if weights is not None else None, ctx.read_depth().tobytes()
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(0.3))
 @given(seed=st.integers(0, 10_000), func=st.sampled_from(FUNCS), write=st.booleans(),
        width=st.sampled_from([LANES, LANES + 3, 17, 64]), size=st.sampled_from([0.02, 0.1, 1.0]),
        scissor=st.booleans(), weighted=st.booleans())

@@ -18,6 +18,7 @@ from softocc.pipeline.mesh import PARALLEL_TRIS
 from softocc.raster.draw import owner_bits, thread_list
 from softocc.raster.setup import NWIN, STRIPE_SHIFT, owned_run, owns_row
 from softocc.raster.transform import OUT_NAN
+from tests.helpers import examples
 
 
 def _soup(seed: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -68,7 +69,7 @@ def test_parallel_draws_equal_the_serial_draw(setup: str,
         assert _draw(threads, monkeypatch, setup) == serial, threads
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(1.5))
 @given(y0=st.integers(0, 1000), span=st.integers(0, (1 << STRIPE_SHIFT) - 1),
        log_t=st.integers(0, 3), data=st.data())
 def test_owned_run_is_the_owned_rows_of_a_short_range(y0: int, span: int, log_t: int,
@@ -84,7 +85,7 @@ def test_owned_run_is_the_owned_rows_of_a_short_range(y0: int, span: int, log_t:
     assert owns_row(y0, own) == ((y0 >> STRIPE_SHIFT) % threads == t)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(1))
 @given(ys=st.lists(st.integers(-3000, 300_000), min_size=3, max_size=3),
        log_t=st.integers(0, 4), codes=st.sampled_from([(0, 0, 0), (1, 0, 0), (1, 1, 1),
                                                        (0, OUT_NAN, 0)]))
@@ -121,7 +122,7 @@ def test_owner_bits_name_the_threads_whose_stripes_hold_a_row_of_the_triangle(
             assert bits(first, last) & ~int(owners[0]) == 0
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(0.5))
 @given(bits=st.lists(st.integers(0, 15), max_size=300), k=st.integers(0, 3))
 def test_thread_list_lists_the_triangles_of_a_thread_in_order(bits: list[int],
                                                               k: int) -> None:

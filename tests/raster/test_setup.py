@@ -34,6 +34,7 @@ from softocc.raster.setup import (
 )
 from softocc.raster.transform import N_PLANES, OUT_NAN
 from tests import slowref
+from tests.helpers import examples
 
 
 def expected_outcode(v: np.ndarray) -> int:
@@ -47,7 +48,7 @@ def expected_outcode(v: np.ndarray) -> int:
     return OUT_NAN if code == 0 and not v[3] > 0 else code
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(0.15))
 @given(seed=st.integers(0, 2**32 - 1), v0=st.integers(0, 300),
        n=st.integers(1, 600))
 def test_vertex_stage_stores_each_vertex_outcode_and_window_record(seed: int, v0: int,
@@ -105,7 +106,7 @@ def window_records(rng: np.random.Generator, m: int, span: float) -> np.ndarray:
     return np.concatenate([snapped, xy, z], axis=2)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(0.2))
 @given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, SETUP_BATCH),
        k=st.integers(0, CHUNK - SETUP_BATCH),
        cull=st.integers(0, 3), ccw_front=st.booleans(),
@@ -169,7 +170,7 @@ def test_the_cases_above_are_not_vacuous() -> None:
     assert oks == fronts == blocks == {True, False}
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(1.5))
 @given(pts=st.lists(st.integers(-(2**24), 2**24), min_size=4, max_size=4),
        px=st.integers(-(2**16), 2**16), py=st.integers(-(2**16), 2**16))
 def test_edge_coefficients_are_exact_and_its_int32_values_wrap_exactly(
