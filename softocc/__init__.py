@@ -7,6 +7,9 @@ fragment; ``backend="moderngl"`` runs the same API on real GL.
 
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 # First: every kernel decorated after this caches in the per-user directory, not here.
 from . import kernel_cache  # noqa: F401
 from .errors import GLError
@@ -32,18 +35,17 @@ __all__ = [
 ]
 
 
+# The algorithm and the scene loaders import trimesh and friends: load them on use.
+_LAZY = {"sample": (".sampling", "sample"),
+         "global_illumination": (".radiosity", "global_illumination"),
+         "load_scene": (".scene", "load"), "from_trimesh": (".scene", "from_trimesh")}
+
+
 def __getattr__(name: str) -> object:
-    # The algorithm and the scene loaders import trimesh and friends: load them on use.
-    if name == "sample":
-        from .sampling import sample as fn
-    elif name == "global_illumination":
-        from .radiosity import global_illumination as fn
-    elif name == "load_scene":
-        from .scene import load as fn
-    elif name == "from_trimesh":
-        from .scene import from_trimesh as fn
-    else:
+    if name not in _LAZY:
         raise AttributeError(f"module 'softocc' has no attribute {name!r}")
+    module, attr = _LAZY[name]
+    fn = getattr(importlib.import_module(module, __name__), attr)
     globals()[name] = fn  # later lookups find it directly
     return fn
 
@@ -51,7 +53,7 @@ BACKENDS = ("soft", "moderngl")
 
 
 def create_context(width: int, height: int, backend: str = "soft",
-                   log_queries: bool = False, **options: object) -> BaseContext:
+                   log_queries: bool = False, **options: Any) -> BaseContext:
     """Return a GL context with a ``width`` x ``height`` framebuffer (pixels).
 
     ``backend``: ``"soft"`` (the compiled software pipeline, the default) or ``"moderngl"``

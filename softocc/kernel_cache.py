@@ -34,6 +34,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import FunctionType
 
 import numba
 from numba.core import caching, event
@@ -168,7 +169,7 @@ def purge(root: Path, keep: int = KEEP, current: Path | None = None) -> list[Pat
 class _Locator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
     """numba cache locator for softocc's own functions: the versioned user directory."""
 
-    def __init__(self, py_func: object, py_file: str) -> None:
+    def __init__(self, py_func: FunctionType, py_file: str) -> None:
         self._py_file = py_file
         self._lineno = py_func.__code__.co_firstlineno
         sub = Path(py_file).resolve().parent.relative_to(PACKAGE)
@@ -181,7 +182,7 @@ class _Locator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
         return INFO.digest  # the digest covers this file and every kernel it calls
 
     @classmethod
-    def from_function(cls, py_func: object, py_file: str) -> _Locator | None:
+    def from_function(cls, py_func: FunctionType, py_file: str) -> _Locator | None:
         try:
             Path(py_file).resolve().relative_to(PACKAGE)
         except ValueError:
@@ -191,7 +192,8 @@ class _Locator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
 
 def _install() -> CacheInfo:
     info = _select()
-    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+    # numba 0.61 made the class public; older releases call it _CacheImpl.
+    impl = vars(caching).get("CacheImpl") or vars(caching)["_CacheImpl"]
     if _Locator not in impl._locator_classes:
         impl._locator_classes.insert(0, _Locator)
     return info

@@ -92,7 +92,7 @@ def ply_bytes(parts: list[BakedPart]) -> bytes:
         f["vertex_indices"][fl] = p.faces + nv
         nv, nf = nv + len(p.positions), nf + len(p.faces)
     f["n"] = 3
-    props = "".join(f"property {_PLY_TYPES[vertex[k].str]} {k}\n" for k in vertex.names)
+    props = "".join(f"property {_PLY_TYPES[vertex[k].str]} {k}\n" for k in vertex.names or ())
     header = ("ply\nformat binary_little_endian 1.0\n"
               "comment softocc bake: red/green/blue tone-mapped sRGB, irradiance_r/g/b "
               "linear (summed over the lights)\n"

@@ -369,7 +369,7 @@ class BaseContext:
         return m
 
     def _adopt_mesh(self, mesh: Mesh) -> None:
-        mesh._owner = self  # type: ignore[attr-defined]
+        mesh._owner = self
 
     def query(self, target: str = "samples_passed", record: bool = False,
               weights: object = None) -> Query:

@@ -98,7 +98,7 @@ class Mesh:
     (N, 3); a read-only view of the components, which the kernels read row by row) and
     ``triangles`` (M, 3) int32 indices into them.  Immutable once made."""
 
-    _owner = None  # the context that made it (set by ctx.mesh)
+    _owner: object = None  # the context that made it (set by ctx.mesh)
 
     def __init__(self, positions: object, triangles: object, name: str | None = None) -> None:
         pos = np.asarray(positions)
