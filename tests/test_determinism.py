@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 SCENE = r'''
@@ -138,6 +140,7 @@ def _spawn(threads: int) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_bit_identical_across_thread_counts_and_runs():
     procs = [(t, _spawn(t)) for t in (1, 2, 2)]
     outs = []

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from softocc import kernel_cache as kc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,6 +39,7 @@ def _package_cache_files() -> set[Path]:
     return {p for p in kc.PACKAGE.rglob("*") if p.suffix in (".nbi", ".nbc")}
 
 
+@pytest.mark.slow
 def test_kernels_cache_outside_the_package_and_load_on_the_second_run(tmp_path):
     before = _package_cache_files()
     first = _probe(tmp_path)

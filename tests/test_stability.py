@@ -90,6 +90,7 @@ def test_lambert_clipped_equals_rays_for_a_light_cutting_through_the_floor():
 # No NaN or inf, anywhere.
 
 
+@pytest.mark.slow
 def test_no_nan_or_inf_in_any_sweep_or_method():
     configs = st.available_configs([*st.QUICK_CONFIGS, W32, AUTO])
     for sw in st.sweeps(quick=True):

@@ -5,6 +5,7 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("bench", ROOT / "tools" / "bench.py")
@@ -54,6 +55,7 @@ def test_fit_power_recovers_the_exponent():
     assert np.isclose(k, 0.5) and np.isclose(p, 1.3)
 
 
+@pytest.mark.slow
 def test_quick_run_writes_csv_table_and_chart(tmp_path):
     scene = tmp_path / "tiny.toml"
     scene.write_text(TINY)

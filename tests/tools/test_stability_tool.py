@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("stability", ROOT / "tools" / "stability.py")
@@ -23,6 +24,7 @@ def test_ranges_and_config_filter():
     assert all("label" in c and "method" in c for c in st.available_configs(st.CONFIGS))
 
 
+@pytest.mark.slow
 def test_quick_run_writes_csv_report_and_chart(tmp_path, monkeypatch):
     monkeypatch.setattr(st, "ROOT", tmp_path / "repo")  # --docs writes under ROOT/docs
     out = tmp_path / "out"
