@@ -204,40 +204,133 @@ def bench_scene(scene_path: str, configs: list, ref_samples: int, repeat: int,
     return rows, info
 
 
+# The chart's method families (key, legend label, colour) and estimator markers.
+FAMILIES = (("hq", "softocc hq, fixed R", "C0"),
+            ("auto", "softocc hq, resolution=\"auto\"", "C2"),
+            ("lq5", "softocc lq5", "C4"), ("lq", "softocc lq", "C5"),
+            ("embree", "Embree shadow rays", "C1"),
+            ("adapter", "hq R=32 on llvmpipe (adapter)", "C3"))
+MARKERS = (("ratio", "o"), ("weighted", "s"), ("weighted_ratio", "^"), ("", "D"))
+
+
+def _family(method: str) -> str:
+    """The chart family of a bench row's method label."""
+    if method.startswith("embree"):
+        return "embree"
+    if method.startswith("adapter"):
+        return "adapter"
+    if " auto " in method:
+        return "auto"
+    return method.split()[1]  # "softocc hq|lq|lq5 ..."
+
+
+def _estimator(method: str) -> str:
+    """The estimator of a softocc row ('' for rays and the adapter)."""
+    if not method.startswith("softocc"):
+        return ""
+    last = method.split()[-1]
+    return last if last in ("ratio", "weighted", "weighted_ratio") else ""
+
+
+def _short(method: str) -> str:
+    """A Pareto point's label: its setting without the family and estimator."""
+    m = method.replace("softocc ", "").replace("embree rays ", "")
+    est = _estimator(method)
+    if est:
+        m = m[: -len(est)].strip()
+    return m.replace("hq auto tol=", "auto ").replace("hq ", "")
+
+
+def _label_pareto(ax, xs: np.ndarray, ys: np.ndarray, labels: list[str],  # noqa: ANN001 - an Axes
+                  dx: float, gap: float = 0.04) -> None:
+    """Label points of a log-log axis in a column just right of them, each label at least
+    ``gap`` (axes fraction) above the next, with a thin leader line to its point."""
+    x0, x1 = np.log(ax.get_xlim())
+    y0, y1 = np.log(ax.get_ylim())
+    fx = (np.log(xs) - x0) / (x1 - x0)
+    fy = (np.log(ys) - y0) / (y1 - y0)
+    order = np.argsort(-fy)
+    placed = np.empty(len(fy))
+    last = np.inf
+    for i in order:  # from the top down: keep each label ``gap`` below the one above
+        placed[i] = min(fy[i], last - gap)
+        last = placed[i]
+    for i, lab in enumerate(labels):
+        ax.annotate(lab, (xs[i], ys[i]), xytext=(fx[i] + dx, placed[i]),
+                    textcoords="axes fraction", fontsize=7, va="center",
+                    arrowprops={"arrowstyle": "-", "color": "0.6", "lw": 0.5,
+                                "shrinkA": 0, "shrinkB": 2})
+
+
 def chart(rows: list[dict], path: Path, title: str, notes: list[str] = ()) -> None:
-    """Time per vertex against error, log-log, for visibility and irradiance; ``notes``
-    (the targets, met or missed) printed under the plots."""
+    """Time per vertex against error, log-log, for visibility and irradiance: colour by
+    method family, marker by estimator, Pareto fronts of softocc and of the rays drawn and
+    only their points labelled, the irradiance targets (1e-3, 3e-4) as horizontal lines;
+    ``notes`` (the targets, met or missed) printed under the plots."""
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.lines
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 7))
     times = np.array([r["us_per_vertex"] for r in rows])
-    kinds = np.array(["embree" if r["method"].startswith("embree") else
-                      "adapter" if "adapter" in r["method"] else "softocc" for r in rows])
-    colours = {"softocc": "C0", "embree": "C1", "adapter": "C2"}
+    fam = np.array([_family(r["method"]) for r in rows])
+    est = np.array([_estimator(r["method"]) for r in rows])
+    colour = {k: c for k, _, c in FAMILIES}
+    marker = dict(MARKERS)
     for ax, key, sub in ((axes[0], "visibility_error", "area-uniform visibility"),
                          (axes[1], "irradiance_error", "irradiance (relative)")):
         err = np.array([r[key] for r in rows])
-        for r, x, y, k in zip(rows, times, err, kinds, strict=True):
-            ax.scatter(x, y, c=colours[k], s=18)
-            ax.annotate(r["method"].replace("softocc ", "").replace("embree rays ", ""),
-                        (x, y), fontsize=6, xytext=(3, 2), textcoords="offset points")
-        for k, style in (("softocc", "C0--"), ("embree", "C1--")):
-            idx = np.flatnonzero(kinds == k)
-            f = idx[pareto(times[idx], err[idx])]
-            ax.plot(times[f], err[f], style, lw=0.9, label=f"{k} Pareto front")
+        # hq at fixed R: one thin line per estimator through R = 8 ... 128.
+        for e in ("ratio", "weighted", "weighted_ratio"):
+            idx = np.flatnonzero((fam == "hq") & (est == e))
+            idx = idx[np.argsort(times[idx])]
+            ax.plot(times[idx], err[idx], "-", color=colour["hq"], lw=0.6, alpha=0.5)
+        for i in range(len(rows)):
+            ax.scatter(times[i], err[i], s=34, marker=marker[est[i]], color=colour[fam[i]],
+                       edgecolors="white", linewidths=0.5, zorder=3)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.set_xlim(times.min() / 1.6, times.max() * 1.6)
+        ax.set_ylim(err.min() / 1.8, err.max() * 1.8)
+        for kinds, style, dx in (({"hq", "auto", "lq", "lq5"}, "k--", 0.07),
+                                 ({"embree"}, "--", 0.03)):
+            idx = np.flatnonzero(np.isin(fam, list(kinds)))
+            f = idx[pareto(times[idx], err[idx])]
+            ax.plot(times[f], err[f], style, lw=0.9, zorder=2,
+                    **({"color": colour["embree"]} if style == "--" else {}))
+            if style == "--" or key == "irradiance_error":  # softocc's visibility front is
+                _label_pareto(ax, times[f], err[f],      # one column at ~7 µs: unlabelled
+                              [_short(rows[j]["method"]) for j in f], dx)
+        if key == "irradiance_error":
+            for target in (1e-3, 3e-4):
+                ax.axhline(target, color="0.55", ls=":", lw=0.9, zorder=1)
+                ax.annotate(f"target {target:g}", (0.99, target), xycoords=("axes fraction",
+                            "data"), ha="right", va="bottom", fontsize=7, color="0.4")
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("time per vertex (µs, this machine, both cores)")
         ax.set_ylabel("mean error")
         ax.set_title(sub)
-        ax.legend(fontsize=8)
+        ax.grid(True, which="major", color="0.92", lw=0.6)
+    present = set(fam)
+    fam_handles = [matplotlib.lines.Line2D([], [], ls="", marker="o", color=c, label=lab)
+                   for k, lab, c in FAMILIES if k in present]
+    fam_handles += [matplotlib.lines.Line2D([], [], ls="--", color="k", lw=0.9,
+                                            label="softocc Pareto front"),
+                    matplotlib.lines.Line2D([], [], ls="--", color=colour["embree"], lw=0.9,
+                                            label="rays Pareto front")]
+    est_handles = [matplotlib.lines.Line2D([], [], ls="", marker=m, color="0.3",
+                                           label=e or "(no estimator: rays, llvmpipe)")
+                   for e, m in MARKERS if e in set(est)]
+    foot = 0.03 * len(notes)
+    fig.legend(handles=fam_handles, fontsize=8, loc="lower left", ncol=4, title="method",
+               title_fontsize=8, bbox_to_anchor=(0.03, foot + 0.005), frameon=False)
+    fig.legend(handles=est_handles, fontsize=8, loc="lower right", ncol=2, title="estimator",
+               title_fontsize=8, bbox_to_anchor=(0.99, foot + 0.005), frameon=False)
     fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.03 * len(notes), 1, 1))
+    fig.tight_layout(rect=(0, foot + 0.11, 1, 1))
     for i, note in enumerate(notes):
         fig.text(0.01, 0.03 * (len(notes) - i) - 0.02, note, fontsize=7)
     fig.savefig(path, dpi=110)
@@ -366,8 +459,9 @@ def main(argv: list[str] | None = None) -> None:
     (out / "bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     chart([r for r in rows if r["scene"] == args.scene], out / "bench.png",
-          f"{args.scene}: softocc (blue), Embree shadow rays (orange), llvmpipe adapter (green)",
-          [n.lstrip("- ").replace("`", "") for n in notes if "target" in n])
+          f"{args.scene}: time against error, softocc, Embree shadow rays, llvmpipe",
+          [n.lstrip("- ").replace("`", "").replace("MISSED", "missed")
+           for n in notes if "target" in n])
     if args.docs:
         docs = ROOT / "docs"
         docs.mkdir(exist_ok=True)
