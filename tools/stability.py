@@ -869,45 +869,76 @@ def markdown(results: list[tuple[Sweep, list[Run]]], camera: dict[str, float],
     return "\n".join(lines)
 
 
+# The chart's method families (label prefix, legend label, colour) and estimator markers.
+CHART_FAMILIES = (("hq auto", "hq, resolution=\"auto\"", "C2"), ("hq", "hq, fixed R", "C0"),
+                  ("lq5", "lq5", "C4"), ("lq", "lq", "C5"))
+CHART_MARKERS = (("ratio", "o"), ("weighted", "s"), ("weighted_ratio", "^"))
+
+
+def _chart_style(label: str) -> tuple[str, str, str]:
+    """(colour, marker, line style) of a configuration label: colour by method family,
+    marker by estimator, dashed for the lower resolution of a family (R = 8, tol=1e-2)."""
+    colour = next(c for prefix, _, c in CHART_FAMILIES if label.startswith(prefix))
+    words = label.split()
+    est = words[-1] if words[-1] in ("weighted", "weighted_ratio") else "ratio"
+    low = "R=8" in words or "tol=1e-2" in words
+    return colour, dict(CHART_MARKERS)[est], "--" if low else "-"
+
+
 def chart(results: list[tuple[Sweep, list[Run]]], path: Path) -> None:
-    """Error against the sweep parameter, one panel per sweep, failing points crossed."""
+    """Error against the sweep parameter, one panel per sweep: colour by method family,
+    marker by estimator, dashed for the lower resolution; the failure region (error >
+    FAIL) shaded; errors below 1e-7 drawn at 1e-7, 'exact'."""
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.lines
+    import matplotlib.patches
     import matplotlib.pyplot as plt
 
     cols = 4
-    rows = -(-len(results) // cols)
+    rows = -(-(len(results) + 1) // cols)  # one cell kept for the legend
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False)
-    labels = list(dict.fromkeys(r.label for _, runs in results for r in runs))
-    color = {lab: f"C{i % 10}" for i, lab in enumerate(labels)}
     for ax, (sw, runs) in zip(axes.ravel(), results, strict=False):
         xs = np.array([c.x for c in sw.cases])
+        ax.axhspan(FAIL, 10, color="#f4d6d6", lw=0, zorder=0)
+        ax.axhline(FAIL, color="#c44", lw=0.7, zorder=1)
         for r in runs:
+            colour, marker, ls = _chart_style(r.label)
             y = np.maximum(r.error, 1e-7)
-            ax.plot(xs, y, "-", color=color[r.label], lw=1, label=r.label)
-            ok = ~r.fails
-            ax.scatter(xs[ok], y[ok], s=10, color=color[r.label])
-            ax.scatter(xs[~ok], y[~ok], s=28, marker="x", color=color[r.label])
+            ax.plot(xs, y, ls=ls, color=colour, lw=1.1, marker=marker, ms=3.5,
+                    alpha=0.85, zorder=2)
         for x, lab in sw.marks:
-            ax.axvline(x, color="0.5", ls=":", lw=0.8)
-            ax.annotate(lab, (x, 0.98), xycoords=("data", "axes fraction"), fontsize=6,
-                        rotation=90, va="top", ha="right", color="0.35")
-        ax.axhline(FAIL, color="r", lw=0.6, ls="--")
+            ax.axvline(x, color="0.5", ls=":", lw=0.8, zorder=1)
+            ax.annotate(lab, (x, 0.03), xycoords=("data", "axes fraction"), fontsize=6.5,
+                        rotation=90, va="bottom", ha="right", color="0.3")
         ax.set_xscale(sw.xscale)
         ax.set_yscale("log")
         ax.set_ylim(5e-8, 3)
-        ax.set_title(sw.title, fontsize=8)
-        ax.set_xlabel(sw.xlabel, fontsize=7)
-        ax.tick_params(labelsize=6)
+        ax.set_yticks([1e-7, 1e-5, 1e-3, 1e-1, 1])
+        ax.set_yticklabels(["exact", "1e-5", "1e-3", "0.1", "1"])
+        ax.set_title(sw.title, fontsize=9)
+        ax.set_xlabel(sw.xlabel, fontsize=8)
+        ax.tick_params(labelsize=7)
     for ax in axes.ravel()[len(results):]:
         ax.axis("off")
-    axes[0, 0].set_ylabel("error (x unshadowed E)", fontsize=7)
-    handles, labs = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labs, loc="lower right", fontsize=7, ncol=2)
-    fig.suptitle(f"softocc stability sweeps: error against each method's breaking parameter "
-                 f"(x = fails: error > {FAIL:g} or no light fragment; red line = {FAIL:g}; "
-                 f"1e-7 = exact)", fontsize=9)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("error (× unshadowed E)", fontsize=8)
+    labels = list(dict.fromkeys(r.label for _, runs in results for r in runs))
+    fams = [(lab, c) for prefix, lab, c in CHART_FAMILIES
+            if any(x.startswith(prefix) for x in labels)]
+    handles = [matplotlib.lines.Line2D([], [], color=c, lw=2, label=lab) for lab, c in fams]
+    handles += [matplotlib.lines.Line2D([], [], ls="", marker=m, color="0.3", label=e)
+                for e, m in CHART_MARKERS]
+    handles += [matplotlib.lines.Line2D([], [], ls="-", color="0.3", label="R=32 (hq, lq5), "
+                                        "R=256 (lq), tol=1e-3"),
+                matplotlib.lines.Line2D([], [], ls="--", color="0.3", label="R=8, tol=1e-2"),
+                matplotlib.patches.Patch(color="#f4d6d6", label=f"fails: error > {FAIL:g}")]
+    legend_ax = axes.ravel()[len(results)]
+    legend_ax.legend(handles=handles, loc="center", fontsize=8, frameon=False,
+                     title="method (colour), estimator (marker)", title_fontsize=8)
+    fig.suptitle("softocc stability sweeps: error against each method's breaking parameter "
+                 "(lower is better; shaded: fails)", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
