@@ -8,18 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import create_context
-
-
-def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
-    """OpenGL perspective projection (eye looks down -z), float64 4x4."""
-    f = 1.0 / np.tan(np.radians(fov_y_deg) / 2)
-    m = np.zeros((4, 4))
-    m[0, 0] = f / aspect
-    m[1, 1] = f
-    m[2, 2] = (far + near) / (near - far)
-    m[2, 3] = 2 * far * near / (near - far)
-    m[3, 2] = -1.0
-    return m
+from .geometry import perspective
 
 
 def run_demo(out: str | Path = "demo.png", size: int = 256) -> dict:
@@ -29,7 +18,7 @@ def run_demo(out: str | Path = "demo.png", size: int = 256) -> dict:
     from skimage.io import imsave
 
     ctx = create_context(size, size)
-    proj = perspective(60.0, 1.0, 0.1, 20.0)
+    proj = perspective(np.tan(np.radians(60.0) / 2), 0.1, 20.0)
     view = np.eye(4)
     view[2, 3] = -4.0  # camera 4 units in front of the origin
     mvp = (proj @ view).astype(np.float32)

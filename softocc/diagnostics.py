@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-from .scene.model import is_closed
+from .geometry import is_closed
 
 # A light covering fewer pixels of a query than this is counted too coarsely to trust.
 MIN_PIXELS = 4

@@ -28,10 +28,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .geometry import (
+    area_weighted_normals,
+    boxes_in_frusta,
+    cube_axes,
+    form_factor_weights,
+    is_closed,
+    look_at,
+    perspective,
+)
 from .pipeline.items import MAX_ITEM, item_colors
-from .scene.model import area_weighted_normals
-from .stages.frusta import boxes_in_frusta, look_at, perspective
-from .stages.vertex import cube_axes, form_factor_weights
 
 # The eye of a vertex's hemicube moves this fraction of the mean edge length of its
 # triangles into them (along their mean centroid's direction), and this much along its
@@ -247,7 +253,6 @@ def _patches(scene, result, light_albedo: float) -> tuple:  # noqa: ANN001
     """The ``Patches`` of ``scene`` with object vertices as ``result``'s rows and light
     vertices as new rows after them; returns (patches, light rows per light, positions,
     normals of every row)."""
-    from .scene.model import is_closed
 
     n_obj = len(result.positions)
     corners, albedo, tpos, two, closed, mesh = [], [], [], [], [], []

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from . import diagnostics
+from .geometry import box_corners, camera_matrix, fit_frusta
 from .lighting import reinhard, to_srgb8
-from .stages.view import camera_matrix
 
 
 def id_buffer(scene, backend: str = "soft") -> np.ndarray:  # noqa: ANN001 - Scene
@@ -279,7 +279,6 @@ def culling_view(scene, result, backend: str = "soft") -> np.ndarray:  # noqa: A
     yellow; every object's bounding box outlined in a darker shade of its color."""
     from skimage.draw import line
 
-    from .stages.frusta import box_corners
 
     ids = id_buffer(scene, backend)
     out = np.zeros(ids.shape + (3,), dtype=np.uint8)
@@ -315,7 +314,6 @@ def debug_vertex(scene, result, index: int, light: int = 0, resolution: int = 25
     (H, W, 3) uint8, row 0 at the top.  ValueError when the vertex does not see the light."""
     from . import create_context
     from .stages import light as light_stage
-    from .stages.frusta import box_corners, fit_frusta
 
     if not 0 <= index < len(result.positions):
         raise ValueError(f"vertex index {index} is out of range [0, {len(result.positions)})")

@@ -32,7 +32,7 @@ def test_lq_footprint_estimates_the_counted_pixels():
     about 11 pixels wide there, within the quantisation of its edges (-4 % ... +17 %)."""
     r, _ = _sample(scene([FLOOR], [LAMP]), method="lq", resolution=1024)
     rec = r.positions  # lq's eyes sit a hair above them: the same view of the light
-    from softocc.stages.frusta import look_at, perspective
+    from softocc.geometry import look_at, perspective
 
     half_tan = np.tan(np.radians(170.0) / 2)
     mvps = perspective(np.full(len(rec), half_tan), 0.01, 100.0) @ look_at(rec, r.normals)

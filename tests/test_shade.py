@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from softocc import shade
+from softocc.geometry import camera_matrix
 from softocc.lighting import reinhard, to_srgb8
 from softocc.sampling import sample
-from softocc.stages.view import camera_matrix
 from tests.stages import DOWN, box, camera, pixel, plane, quad_light, row, rows_of, scene
 
 ALBEDO = (0.5, 0.6, 0.7)

@@ -681,7 +681,7 @@ def hq_clamped(scene: Scene, points: np.ndarray, normals: np.ndarray,
     clamped to the widest view (180 - C): a corner at or behind the near plane, or wider.
     Diagnostic only: it rebuilds the frusta as sample() does (eye 1e-5 x the scene's
     diagonal along the normal, near plane 1e-4 x the diagonal)."""
-    from softocc.stages.frusta import box_corners, fit_frusta
+    from softocc.geometry import box_corners, fit_frusta
 
     diag = float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
     eyes = points + normals * (1e-5 * diag)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry import is_closed, signed_volume
 from .model import (
     UP_AXES,
     Camera,
@@ -30,8 +31,6 @@ from .model import (
     Object,
     Scene,
     SceneError,
-    is_closed,
-    signed_volume,
     unique_names,
 )
 from .primitives import Geometry, apply_transform, build

@@ -29,6 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry import (
+    area_weighted_normals,
+    is_closed,
+    look_at,
+    perspective,
+    signed_volume,
+    triangle_areas,
+    triangle_cross,
+)
+
 LIGHT_KINDS = ("area", "spot", "omni")
 UP_AXES = ("z", "y")  # model files' up axes; the world is z-up
 
@@ -98,7 +108,7 @@ def _rebuild_error(detail: str, path: Path | None, key: str | None, line: int | 
 
 
 # ---------------------------------------------------------------------------------------
-# Array validation and small geometry helpers shared by the loaders.
+# Array validation shared by the loaders.
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -150,66 +160,6 @@ def as_triangles(value: object, n_vertices: int, what: str = "triangles") -> np.
         raise SceneError(f"{what} index out of range: face {bad} is {a[bad].tolist()}, "
                          f"but there are {n_vertices} vertices")
     return _frozen(a.astype(np.int32))
-
-
-def triangle_cross(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(M, 3) cross products (b - a) x (c - a): the face normal times twice the area."""
-    p = positions[triangles]
-    with np.errstate(over="ignore", invalid="ignore"):
-        return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-
-
-def triangle_areas(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(M,) triangle areas in square world units."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return 0.5 * np.linalg.norm(triangle_cross(positions, triangles), axis=1)
-
-
-def normalize_rows(v: np.ndarray, fallback: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """Rows of ``v`` scaled to unit length; rows of (near) zero or non-finite length become
-    ``fallback``."""
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        n = np.linalg.norm(v, axis=1, keepdims=True)
-        out = v / n
-    bad = ~(np.isfinite(out).all(axis=1) & (n[:, 0] > 1e-300))
-    out[bad] = fallback
-    return out
-
-
-def area_weighted_normals(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(N, 3) unit vertex normals: the sum of the cross products (face normal x 2 area) of
-    the faces using each vertex, normalized.  A vertex no face of positive area uses gets
-    (0, 0, 1)."""
-    acc = np.zeros((len(positions), 3))
-    cross = triangle_cross(positions, triangles)
-    for k in range(3):
-        np.add.at(acc, triangles[:, k], cross)
-    return normalize_rows(acc)
-
-
-def is_closed(positions: np.ndarray, triangles: np.ndarray) -> bool:
-    """Whether the mesh is closed and consistently wound: after welding vertices at equal
-    positions, every directed edge appears exactly once and its reverse exactly once."""
-    _, weld = np.unique(positions, axis=0, return_inverse=True)
-    t = weld.reshape(-1)[triangles]
-    t = t[(t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 2] != t[:, 0])]
-    if len(t) == 0:
-        return False
-    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]).astype(np.int64)
-    n = int(t.max()) + 1
-    fwd = edges[:, 0] * n + edges[:, 1]
-    rev = edges[:, 1] * n + edges[:, 0]
-    u, counts = np.unique(fwd, return_counts=True)
-    if (counts != 1).any():
-        return False
-    return bool(np.isin(rev, u, assume_unique=False).all())
-
-
-def signed_volume(positions: np.ndarray, triangles: np.ndarray) -> float:
-    """Signed enclosed volume (positive when a closed mesh's normals point outwards)."""
-    p = positions[triangles]
-    with np.errstate(over="ignore", invalid="ignore"):
-        return float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)
 
 
 def _bounds(positions: np.ndarray) -> np.ndarray:
@@ -556,25 +506,13 @@ class Camera:
     def view_matrix(self) -> np.ndarray:
         """(4, 4) world -> eye matrix (gluLookAt): eye at the origin looking down -z."""
         f = self.target - self.eye
-        f = f / np.linalg.norm(f)
-        s = np.cross(f, self.up)
-        s /= np.linalg.norm(s)
-        u = np.cross(s, f)
-        m = np.eye(4)
-        m[0, :3], m[1, :3], m[2, :3] = s, u, -f
-        m[:3, 3] = -m[:3, :3] @ self.eye
-        return m
+        return look_at(self.eye, f / np.linalg.norm(f), self.up)
 
     def projection_matrix(self) -> np.ndarray:
         """(4, 4) eye -> clip matrix (gluPerspective with ``fov_y``, ``aspect``, near,
         far); depth maps to NDC [-1, 1]."""
-        t = 1.0 / math.tan(math.radians(self.fov_y) / 2)
-        n, f = self.near, self.far
-        m = np.zeros((4, 4))
-        m[0, 0], m[1, 1] = t / self.aspect, t
-        m[2, 2], m[2, 3] = (f + n) / (n - f), 2 * f * n / (n - f)
-        m[3, 2] = -1.0
-        return m
+        return perspective(np.tan(np.radians(self.fov_y) / 2), self.near, self.far,
+                           self.aspect)
 
 
 @dataclass(frozen=True, eq=False, repr=False)

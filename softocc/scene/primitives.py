@@ -37,7 +37,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .model import SceneError, area_weighted_normals, normalize_rows
+from ..geometry import area_weighted_normals, normalize_rows
+from .model import SceneError
 
 # Guards against a typo building a mesh that exhausts memory.
 MAX_TRIANGLES = 20_000_000
@@ -257,32 +258,6 @@ def frame(normal: np.ndarray, tangent: np.ndarray | None = None) -> np.ndarray:
         raise SceneError("tangent is parallel to the normal", key="tangent")
     t /= np.linalg.norm(t)
     return np.stack([t, np.cross(n, t), n], axis=1)
-
-
-def rotation_xyz(degrees: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation by ``degrees`` (x, y, z) about the world x, then y, then z axes
-    (R = Rz Ry Rx, right-handed, counter-clockwise looking down each axis)."""
-    ax, ay, az = np.radians(degrees)
-    cx, sx, cy, sy, cz, sz = (math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay),
-                              math.cos(az), math.sin(az))
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def compose(translate: np.ndarray | None = None, rotate: np.ndarray | None = None,
-            scale: np.ndarray | float | None = None) -> np.ndarray:
-    """(4, 4) affine matrix applying ``scale`` (a number or per axis), then ``rotate``
-    (degrees about x, y, z in that order), then ``translate``: p' = T R S p."""
-    m = np.eye(4)
-    if scale is not None:
-        m[:3, :3] = np.diag(np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)))
-    if rotate is not None:
-        m[:3, :3] = rotation_xyz(np.asarray(rotate, dtype=np.float64)) @ m[:3, :3]
-    if translate is not None:
-        m[:3, 3] = translate
-    return m
 
 
 def apply_transform(g: Geometry, m: np.ndarray) -> Geometry:

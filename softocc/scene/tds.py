@@ -51,7 +51,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .model import Material, Object, SceneError, normalize_rows, triangle_cross, unique_names
+from ..geometry import normalize_rows, triangle_cross
+from .model import Material, Object, SceneError, unique_names
 
 MAIN, VERSION, EDIT, MESH_VERSION, MASTER_SCALE = 0x4D4D, 0x0002, 0x3D3D, 0x3D3E, 0x0100
 COLOR_F, COLOR_24, LIN_COLOR_24, LIN_COLOR_F = 0x0010, 0x0011, 0x0012, 0x0013

@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry import compose, is_closed, signed_volume
 from .loaders import load_mesh_file, load_texture
 from .model import (
     LIGHT_KINDS,
@@ -60,11 +61,9 @@ from .model import (
     Object,
     Scene,
     SceneError,
-    is_closed,
-    signed_volume,
     unique_names,
 )
-from .primitives import PRIMITIVES, Geometry, apply_transform, build, compose
+from .primitives import PRIMITIVES, Geometry, apply_transform, build
 
 TOP_KEYS = ("camera", "object", "light", "description", "up")
 CAMERA_KEYS = ("eye", "target", "up", "fov_y", "near", "far", "size")

@@ -6,5 +6,5 @@
 4 ``backface`` (perspective): faces whose plane has the camera behind them.
 5-7 ``vertex``: per unique vertex, per light: plane tests, a frustum fitted around the
   light, occluders culled against it, and occlusion queries (hq, lq, lq5).
-``frusta`` holds the geometry they share.
+The geometry they share is in ``softocc.geometry``.
 """

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .frusta import box_corners, boxes_in_frusta, look_at, perspective
+from ..geometry import box_corners, boxes_in_frusta, look_at, perspective
 
 NDC_CORNERS = np.array([[x, y, z, 1.0] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
 

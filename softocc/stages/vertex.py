@@ -18,10 +18,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numba as nb
 import numpy as np
 
-from .frusta import box_corners, boxes_in_frusta, fit_frusta, look_at, perspective, robust_up
+from ..geometry import (
+    box_corners,
+    boxes_in_frusta,
+    cube_axes,
+    fit_frusta,
+    form_factor_weights,
+    look_at,
+    perspective,
+)
 
 CULL_FOR_SIDE = ("back", "front")  # side 0: the vertex sees the light's front faces
 
@@ -69,63 +76,6 @@ class PassResult:
     w_occluded: np.ndarray | None
     w_unoccluded: np.ndarray | None
     stats: dict
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _form_factor_weights(mvps: np.ndarray, normals: np.ndarray, cones: np.ndarray,
-                         R: int) -> np.ndarray:
-    J = mvps.shape[0]
-    out = np.empty((J, R, R), dtype=np.float32)
-    for j in nb.prange(J):
-        # P @ V with P = diag(1/t, 1/t, ., .), row 3 = -(view z): recover the view basis.
-        t = 1.0 / np.sqrt(mvps[j, 1, 0] ** 2 + mvps[j, 1, 1] ** 2 + mvps[j, 1, 2] ** 2)
-        nx = ny = nz = 0.0
-        sx = sy = sz = 0.0
-        for k in range(3):
-            nx += t * mvps[j, 0, k] * normals[j, k]
-            ny += t * mvps[j, 1, k] * normals[j, k]
-            nz -= mvps[j, 3, k] * normals[j, k]
-            sx += t * mvps[j, 0, k] * cones[j, k]
-            sy += t * mvps[j, 1, k] * cones[j, k]
-            sz -= mvps[j, 3, k] * cones[j, k]
-        cos_c = cones[j, 3]
-        da = (2.0 * t / R) ** 2
-        for y in range(R):
-            v = t * (2.0 * (y + 0.5) / R - 1.0)
-            for x in range(R):
-                u = t * (2.0 * (x + 0.5) / R - 1.0)
-                r2 = 1.0 + u * u + v * v
-                # direction (u, v, -1) in view space: cos * |d| = n . d
-                out[j, y, x] = np.float32(max(0.0, nx * u + ny * v - nz) * da / (r2 * r2))
-        if cos_c > -1.0:
-            # A spot's point seen through a pixel emits towards the eye only when the way
-            # back, -d, lies within its cone about the axis s.
-            for y in range(R):
-                v = t * (2.0 * (y + 0.5) / R - 1.0)
-                for x in range(R):
-                    u = t * (2.0 * (x + 0.5) / R - 1.0)
-                    if -(sx * u + sy * v - sz) < cos_c * np.sqrt(1.0 + u * u + v * v):
-                        out[j, y, x] = 0.0
-    return out
-
-
-def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int,
-                        cones: np.ndarray | None = None) -> np.ndarray:
-    """Per-pixel weights (J, R, R) float32, rows bottom-up, of the R x R viewports of the
-    symmetric perspective frusta ``mvps`` (J, 4, 4) (``perspective() @ look_at()``): pixel
-    solid angle times the cosine at the receiver of unit normal ``normals`` (J, 3) (world),
-    clamped at 0 below the receiver's plane -- the hemicube's delta form factor times pi
-    for this image plane, so a light of radiance L whose visible pixels sum to S gives
-    irradiance L * S.  In steradians.  ``cones`` (J, 4): per job a spot's unit world
-    emission axis and the cosine of its half-angle (``light_cones``; a cosine <= -1: no
-    cone): a pixel whose direction, reversed, lies outside the cone weighs 0 (every point
-    of the light emits only into its cone)."""
-    if cones is None:
-        cones = np.zeros((len(mvps), 4))
-        cones[:, 3] = -2.0
-    return _form_factor_weights(np.ascontiguousarray(mvps, dtype=np.float64),
-                                np.ascontiguousarray(normals, dtype=np.float64),
-                                np.ascontiguousarray(cones, dtype=np.float64), R)
 
 
 def light_cones(lights: list) -> np.ndarray:
@@ -381,13 +331,6 @@ def lq_pass(rec: Receivers, sides: np.ndarray, far: np.ndarray, c_deg: float) ->
     group = [(lo, s, np.ascontiguousarray(sides[v, lo] == s))
              for lo in range(sides.shape[1]) for s in (0, 1)]
     return Pass(mvps, v, [group], float(half_tan))
-
-
-def cube_axes(normals: np.ndarray) -> np.ndarray:
-    """(V, 5, 3) axes of the lq5 cameras: the normal, then +-t1, +-t2 of a tangent basis."""
-    t2 = robust_up(normals)
-    t1 = np.cross(t2, normals)
-    return np.stack([normals, t1, -t1, t2, -t2], axis=1)
 
 
 def lq5_assign(rec: Receivers, sides: np.ndarray, light_corners: np.ndarray,

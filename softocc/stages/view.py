@@ -10,21 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .frusta import box_corners, boxes_in_frusta, look_at, perspective
+from ..geometry import box_corners, boxes_in_frusta, camera_matrix
 
 BOX_TRIANGLES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                           [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]],
                          dtype=np.int32)
-
-
-def camera_matrix(camera) -> np.ndarray:  # noqa: ANN001 - softocc.scene.Camera
-    """The camera's view-projection (4, 4) float64 (GL conventions, aspect from size)."""
-    eye = np.asarray(camera.eye, dtype=np.float64)
-    forward = np.asarray(camera.target, dtype=np.float64) - eye
-    view = look_at(eye, forward / np.linalg.norm(forward), np.asarray(camera.up, np.float64))
-    w, h = camera.size
-    proj = perspective(np.tan(np.radians(camera.fov_y) / 2), camera.near, camera.far, w / h)
-    return proj @ view
 
 
 def points_in_frustum(mvp: np.ndarray, corners: np.ndarray) -> bool:

@@ -10,9 +10,9 @@ import pytest
 import skimage.io
 import trimesh
 
+from softocc.geometry import signed_volume
 from softocc.scene import SceneError, load, load_mesh_file, load_model_scene
 from softocc.scene.loaders import as_texture, model_up
-from softocc.scene.model import signed_volume
 
 OBJ = """\
 mtllib room.mtl

@@ -8,8 +8,9 @@ import pickle
 import numpy as np
 import pytest
 
+from softocc.geometry import area_weighted_normals, is_closed
 from softocc.scene import Camera, Light, Material, Object, Scene, SceneError
-from softocc.scene.model import area_weighted_normals, is_closed, unique_names
+from softocc.scene.model import unique_names
 from softocc.scene.primitives import build
 
 QUAD = np.array([[0.0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]])

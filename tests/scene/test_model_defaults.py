@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 import softocc
+from softocc.geometry import is_closed
 from softocc.lighting import polygon_irradiance
 from softocc.scene import SceneError, from_trimesh, load
 from softocc.scene.loaders import (
@@ -20,7 +21,6 @@ from softocc.scene.loaders import (
     overhead_light,
     three_quarter_camera,
 )
-from softocc.scene.model import is_closed
 from tests.helpers import figure_glb
 
 # Bounds of several shapes: a cube, a tall tower, a flat slab, a long bar off the origin.

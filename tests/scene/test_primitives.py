@@ -7,15 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from softocc.geometry import compose, is_closed, rotation_xyz, signed_volume, triangle_cross
 from softocc.scene import SceneError
-from softocc.scene.model import is_closed, signed_volume, triangle_cross
 from softocc.scene.primitives import (
     PRIMITIVES,
     Geometry,
     apply_transform,
     build,
-    compose,
-    rotation_xyz,
 )
 
 

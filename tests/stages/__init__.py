@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from softocc.geometry import camera_matrix
 from softocc.scene.model import Camera, Light, Material, Object, Scene
 from softocc.scene.primitives import build
-from softocc.stages.view import camera_matrix
 
 DOWN = (0.0, 0.0, -1.0)
 UP = (0.0, 0.0, 1.0)

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from softocc import create_context
+from softocc.geometry import box_corners, form_factor_weights, look_at, perspective
 from softocc.sampling import sample
 from softocc.stages import light as light_stage
 from softocc.stages import vertex as vx
-from softocc.stages.frusta import box_corners, look_at, perspective
 from tests.stages import plate_on_block, sphere_beside_light
 
 SCENES = {"plate": (plate_on_block, ["plate"]), "sphere": (sphere_beside_light, None)}
@@ -169,6 +169,6 @@ def test_horizon_quad_hides_exactly_the_pixels_below_the_plane():
     np.testing.assert_array_equal(passed[clear], (nd > 0)[clear])
     # Left out only where the whole view (to its corners) is above the plane.
     assert not ((nd < 0).any(axis=(1, 2)) & ~on).any()
-    w = vx.form_factor_weights(mvps, normals, R)
+    w = form_factor_weights(mvps, normals, R)
     np.testing.assert_array_equal(passed[clear], (w > 0)[clear])
     assert 0.2 < passed.mean() < 0.8 and (~on).sum() > 10

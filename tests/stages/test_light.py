@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from softocc.geometry import box_corners
 from softocc.sampling import sample
 from softocc.stages import light as light_stage
-from softocc.stages.frusta import box_corners
 from softocc.stages.light import frustum_corners, light_frustum
 from tests.stages import DOWN, box, omni_light, plane, quad_light, row, rows_of, scene
 

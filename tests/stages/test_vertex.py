@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from softocc import geometry
 from softocc.sampling import sample
 from softocc.stages import light as light_stage
 from softocc.stages import vertex as vx
@@ -223,7 +224,7 @@ def test_lq5_selection_each_light_counted_by_exactly_one_camera():
     far = np.full(len(rec.points), 10.0)
     cam, mvps = vx.lq5_assign(rec, sides, corners, centers, far)
     # Cameras: 0 = the normal (+z), then +-t1, +-t2 with t2 = robust_up(+z) = +x: 3 = +x.
-    axes = vx.cube_axes(rec.normals)
+    axes = geometry.cube_axes(rec.normals)
     np.testing.assert_allclose(axes[:, 3], [[1, 0, 0]] * 4, atol=1e-15)
     np.testing.assert_array_equal(cam, [[0, -1, 3]] * 4)
     p, jc = vx.lq5_pass(rec, sides, cam, mvps)

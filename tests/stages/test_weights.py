@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import softocc
+from softocc.geometry import form_factor_weights, look_at, perspective
 from softocc.lighting import polygon_irradiance
 from softocc.stages import vertex as vx
-from softocc.stages.frusta import look_at, perspective
 
 SQUARE = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1]], float)
 SQUARE_TRIS = np.array([[0, 1, 2], [0, 2, 3]])  # facing +z, towards the origin
@@ -30,7 +30,7 @@ def test_weights_sum_to_the_cosine_weighted_solid_angle_of_the_image(normal) -> 
     exact = polygon_irradiance(np.zeros((1, 3)), n[None], SQUARE, SQUARE_TRIS)[0]
     errors = []
     for R in (32, 128):
-        w = vx.form_factor_weights(_frustum((0, 0, -1)), n[None], R)
+        w = form_factor_weights(_frustum((0, 0, -1)), n[None], R)
         assert w.shape == (1, R, R) and w.dtype == np.float32 and (w >= 0).all()
         errors.append(abs(w.astype(np.float64).sum() - exact) / exact)
     # The clamped cosine has a kink where the receiver's plane cuts the image: O(1/R) there.
@@ -54,8 +54,8 @@ def test_spot_weights_sum_to_the_part_of_the_image_in_each_point_s_cone(axis, an
     cones = np.array([[*a, cos_c]])
     errors = []
     for R in (32, 256):
-        plain = vx.form_factor_weights(_frustum((0, 0, -1)), n[None], R)
-        w = vx.form_factor_weights(_frustum((0, 0, -1)), n[None], R, cones)
+        plain = form_factor_weights(_frustum((0, 0, -1)), n[None], R)
+        w = form_factor_weights(_frustum((0, 0, -1)), n[None], R, cones)
         # look_at((0, 0, -1)): view x = world -y, view y = world +x (see the test below).
         c = (np.arange(R) + 0.5) / R * 2 - 1
         d = np.stack([c[:, None] + 0 * c[None], -c[None] + 0 * c[:, None],
@@ -72,12 +72,12 @@ def test_weights_layout_rows_are_bottom_up_and_tilted_frusta_rotate() -> None:
     frustum looking along the normal gives the radially symmetric hemicube weights."""
     R = 16
     f = _frustum((0, 0, -1))
-    w = vx.form_factor_weights(f, np.array([[0.5, 0, -1]]) / np.sqrt(1.25), R)[0]
+    w = form_factor_weights(f, np.array([[0.5, 0, -1]]) / np.sqrt(1.25), R)[0]
     assert w[R - 1].sum() > 1.5 * w[0].sum()
     np.testing.assert_allclose(w, w[:, ::-1], rtol=1e-6)
-    w = vx.form_factor_weights(f, np.array([[0, 0.5, -1]]) / np.sqrt(1.25), R)[0]
+    w = form_factor_weights(f, np.array([[0, 0.5, -1]]) / np.sqrt(1.25), R)[0]
     assert w[:, 0].sum() > 1.5 * w[:, R - 1].sum()
-    sym = vx.form_factor_weights(_frustum((0.2, 0.3, -1)),
+    sym = form_factor_weights(_frustum((0.2, 0.3, -1)),
                                  np.array([[0.2, 0.3, -1]]) / np.sqrt(1.13), R)[0]
     np.testing.assert_allclose(sym, sym[::-1], rtol=1e-6)
     np.testing.assert_allclose(sym, sym.T, rtol=1e-6)
