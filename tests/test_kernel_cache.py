@@ -73,12 +73,12 @@ def test_digest_follows_kernel_sources_only(tmp_path):
     assert kc.source_digest(a) == kc.source_digest(b) == kc.INFO.digest
     (b / "cli.py").write_text((b / "cli.py").read_text() + "\n# not a kernel\n")
     assert kc.source_digest(b) == kc.INFO.digest
-    # A constant of the state layout is compiled into the kernels: it counts, though the
+    # A constant of the kernels' ABI is compiled into the kernels: it counts, though the
     # file holds no kernel itself.
-    (b / "pipeline" / "state.py").write_text((b / "pipeline" / "state.py").read_text() + "\n")
+    (b / "raster" / "abi.py").write_text((b / "raster" / "abi.py").read_text() + "\n")
     assert kc.source_digest(b) != kc.INFO.digest
     names = {p.relative_to(a.resolve()).as_posix() for p in kc.kernel_sources(a)}
-    assert {"raster/clip.py", "raster/draw.py", "pipeline/state.py"} <= names
+    assert {"raster/clip.py", "raster/draw.py", "raster/abi.py"} <= names
     assert "cli.py" not in names and "sampling.py" not in names
 
 

@@ -7,7 +7,33 @@ from math import isfinite
 import numba
 import numpy as np
 
+from ..raster import abi
 from ..raster import draw as _rd
+from ..raster.abi import (
+    FB_H,
+    FB_HAS_MVP,
+    FB_INTERP,
+    FB_REC_ON,
+    FB_RECORD,
+    FB_RGBA,
+    FB_VCOL,
+    FB_VCOL_N,
+    FB_W,
+    FB_W_ON,
+    FB_WEIGHTS,
+    FB_WS_N,
+    NFB,
+    S_COLOR_MASK,
+    S_DEPTH_MASK,
+    S_DEPTH_TEST,
+    S_FRONT,
+    S_SCISSOR_ON,
+    S_STENCIL_TEST,
+    ST_WMASK,
+    WHICH_COLOR,
+    WHICH_DEPTH,
+    WHICH_STENCIL,
+)
 from ..raster.draw import (
     clear_buffers,
     clear_depth_bound,
@@ -18,15 +44,6 @@ from ..raster.draw import (
 from .context import _CLEAR_DEPTH, BaseContext, Query, to_unorm8
 from .items import from_lists
 from .mesh import _LAST_FINITE, HIGH_BYTES, TOP_BYTES, Mesh, as_rgba
-from .state import (
-    S_COLOR_MASK,
-    S_DEPTH_MASK,
-    S_DEPTH_TEST,
-    S_FRONT,
-    S_SCISSOR_ON,
-    S_STENCIL_TEST,
-    ST_WMASK,
-)
 
 _NO_MVP = np.eye(4, dtype=np.float32)
 _NO_COLORS = np.zeros((1, 4), dtype=np.float32)
@@ -112,14 +129,14 @@ class SoftContext(BaseContext):
         without binding again."""
         keep = (self._depth, self._stencil, self._color, *self._ws, _NO_COLORS, _WHITE_U8,
                 _NO_RECORD, _NO_WEIGHTS)
-        fb = np.zeros(_rd.NFB, dtype=np.int64)
-        fb[:_rd.FB_H] = [a.ctypes.data for a in keep[:_rd.FB_H]]
-        fb[_rd.FB_H], fb[_rd.FB_W], fb[_rd.FB_WS_N] = self.height, self.width, self._ws_n
-        fb[_rd.FB_HAS_MVP] = 1
-        fb[_rd.FB_VCOL], fb[_rd.FB_VCOL_N] = _NO_COLORS.ctypes.data, 1
-        fb[_rd.FB_RGBA] = _WHITE_U8.ctypes.data
-        fb[_rd.FB_RECORD] = _NO_RECORD.ctypes.data
-        fb[_rd.FB_WEIGHTS] = _NO_WEIGHTS.ctypes.data
+        fb = np.zeros(NFB, dtype=np.int64)
+        fb[:FB_H] = [a.ctypes.data for a in keep[:FB_H]]
+        fb[FB_H], fb[FB_W], fb[FB_WS_N] = self.height, self.width, self._ws_n
+        fb[FB_HAS_MVP] = 1
+        fb[FB_VCOL], fb[FB_VCOL_N] = _NO_COLORS.ctypes.data, 1
+        fb[FB_RGBA] = _WHITE_U8.ctypes.data
+        fb[FB_RECORD] = _NO_RECORD.ctypes.data
+        fb[FB_WEIGHTS] = _NO_WEIGHTS.ctypes.data
         self._fb = fb
         self._fb_keep = keep
 
@@ -190,12 +207,12 @@ class SoftContext(BaseContext):
         # draw_bound's arguments beyond the common draw's, in a copy of the bound vector
         # (the arrays named stay alive in this frame for the call).
         fb = self._fb.copy()
-        fb[_rd.FB_HAS_MVP] = mvp is not None
+        fb[FB_HAS_MVP] = mvp is not None
         rgba8 = np.ascontiguousarray(rgba8, dtype=np.uint8)
-        fb[_rd.FB_RGBA] = rgba8.ctypes.data
+        fb[FB_RGBA] = rgba8.ctypes.data
         if vcol is not None:
             vcol = np.ascontiguousarray(vcol, dtype=np.float32)
-            fb[_rd.FB_INTERP], fb[_rd.FB_VCOL], fb[_rd.FB_VCOL_N] = 1, vcol.ctypes.data, len(vcol)
+            fb[FB_INTERP], fb[FB_VCOL], fb[FB_VCOL_N] = 1, vcol.ctypes.data, len(vcol)
         mvp = _NO_MVP if mvp is None else mvp
         weighted = q is not None and q.weights is not None
         threads = _parallel_threads() if mesh._big and not weighted else 1
@@ -209,10 +226,10 @@ class SoftContext(BaseContext):
         record = weights = None
         if rec:
             record = q._fragments
-            fb[_rd.FB_REC_ON], fb[_rd.FB_RECORD] = 1, record.ctypes.data
+            fb[FB_REC_ON], fb[FB_RECORD] = 1, record.ctypes.data
         if weighted:
             weights = np.ascontiguousarray(q.weights, dtype=np.float32)
-            fb[_rd.FB_W_ON], fb[_rd.FB_WEIGHTS] = 1, weights.ctypes.data
+            fb[FB_W_ON], fb[FB_WEIGHTS] = 1, weights.ctypes.data
         if threads > 1:
             passed = _draw_parallel(pos, mesh.triangles, mvp, packed, fb, threads)
             wsum = 0.0
@@ -254,8 +271,9 @@ class SoftContext(BaseContext):
         if cond is not None and cond._count == 0:
             return
         state = self._state
-        which = (rgba is not None) | ((depth is not None and state.depth_mask) << 1)
-        which |= (stencil is not None) << 2
+        which = ((WHICH_COLOR if rgba is not None else 0)
+                 | (WHICH_DEPTH if depth is not None and state.depth_mask else 0)
+                 | (WHICH_STENCIL if stencil is not None else 0))
         if which:
             z = _F32.get(depth)
             if z is None:
@@ -347,7 +365,7 @@ class SoftContext(BaseContext):
 
         for cmd in batch.commands:
             kind = cmd[0]
-            row = [0] * ex.CMD_WIDTH
+            row = [0] * abi.CMD_WIDTH
             if kind == "draw":
                 _, mesh, mvp, rgba, vcol, packed, enabled = cmd
                 if mesh.id not in meshes:
@@ -357,55 +375,65 @@ class SoftContext(BaseContext):
                     tris.append(mesh.triangles)
                     nv += mesh.n_vertices
                     nt += mesh.n_triangles
-                row[0] = ex.OP_DRAW
-                row[1] = meshes[mesh.id]
-                row[2] = state_index(packed)
+                row[abi.CMD_OP] = abi.OP_DRAW
+                row[abi.DRAW_MESH] = meshes[mesh.id]
+                row[abi.DRAW_STATE] = state_index(packed)
                 if mvp is not None:
                     m = mvp if mvp.ndim == 3 else mvp[None]
-                    row[3], row[4], row[5] = nm, int(mvp.ndim == 3), 1
+                    row[abi.DRAW_MVP], row[abi.DRAW_MVP_STRIDE] = nm, int(mvp.ndim == 3)
+                    row[abi.DRAW_HAS_MVP] = 1
                     mvps.append(m)
                     nm += m.shape[0]
-                row[6] = len(rgbas)
+                row[abi.DRAW_RGBA] = len(rgbas)
                 rgbas.append(to_unorm8(rgba))
-                row[7] = -1
+                row[abi.DRAW_COLORS] = -1
                 if vcol is not None:
-                    row[7] = len(colspans)
+                    row[abi.DRAW_COLORS] = len(colspans)
                     colspans.append((nc, nc + vcol.shape[0]))
                     cols.append(vcol)
                     nc += vcol.shape[0]
-                row[8] = -1
+                row[abi.DRAW_ENABLE] = -1
                 if enabled is not None:
-                    row[8] = ne
+                    row[abi.DRAW_ENABLE] = ne
                     enables.append(enabled.astype(np.uint8))
                     ne += J
             elif kind == "clear":
                 _, packed, rgba, depth, stencil = cmd
-                which = (rgba is not None) | ((depth is not None and packed[S_DEPTH_MASK]) << 1)
-                which |= (stencil is not None) << 2
-                row[0], row[1], row[2] = ex.OP_CLEAR, state_index(packed), which
-                row[3] = len(rgbas)
+                row[abi.CMD_OP] = abi.OP_CLEAR
+                row[abi.CLEAR_STATE] = state_index(packed)
+                row[abi.CLEAR_WHICH] = (
+                    (WHICH_COLOR if rgba is not None else 0)
+                    | (WHICH_DEPTH if depth is not None and packed[S_DEPTH_MASK] else 0)
+                    | (WHICH_STENCIL if stencil is not None else 0))
+                row[abi.CLEAR_RGBA] = len(rgbas)
                 rgbas.append(_NO_RGBA if rgba is None else to_unorm8(rgba))
-                row[4] = len(zvals)
+                row[abi.CLEAR_DEPTH_VALUE] = len(zvals)
                 zvals.append(np.float32(depth or 0.0))
-                row[5] = stencil or 0
+                row[abi.CLEAR_STENCIL_VALUE] = stencil or 0
             elif kind in ("begin", "end"):
                 _, q, slot = cmd
-                row[0] = ex.OP_BEGIN if kind == "begin" else ex.OP_END
-                row[1] = slot
-                row[2] = row[3] = -1
-                if kind == "begin" and q.record:
-                    row[2] = rec_slots.setdefault(slot, len(rec_slots))
-                if kind == "begin" and q.weights is not None:
-                    row[3], row[4] = add_weights(q.weights)
+                if kind == "begin":
+                    row[abi.CMD_OP], row[abi.BEGIN_SLOT] = abi.OP_BEGIN, slot
+                    row[abi.BEGIN_RECORD] = row[abi.BEGIN_WEIGHTS] = -1
+                    if q.record:
+                        row[abi.BEGIN_RECORD] = rec_slots.setdefault(slot, len(rec_slots))
+                    if q.weights is not None:
+                        row[abi.BEGIN_WEIGHTS], row[abi.BEGIN_WEIGHT_STRIDE] = add_weights(
+                            q.weights)
+                else:
+                    row[abi.CMD_OP], row[abi.END_SLOT] = abi.OP_END, slot
             elif kind == "items":
                 _, h, k = cmd
-                row[0], row[1], row[2], row[3] = ex.OP_ITEMS, k, -1, 0
+                row[abi.CMD_OP], row[abi.ITEMS_SLOT] = abi.OP_ITEMS, k
+                row[abi.ITEMS_WEIGHTS], row[abi.ITEMS_WEIGHT_STRIDE] = -1, 0
                 if h.weights is not None:
-                    row[2], row[3] = add_weights(h.weights)
+                    row[abi.ITEMS_WEIGHTS], row[abi.ITEMS_WEIGHT_STRIDE] = add_weights(h.weights)
             else:
                 _, q, slot = cmd
-                row[0] = ex.OP_COND_END if q is None else ex.OP_COND_BEGIN
-                row[1] = -1 if q is None else slot
+                if q is None:
+                    row[abi.CMD_OP] = abi.OP_COND_END
+                else:
+                    row[abi.CMD_OP], row[abi.COND_SLOT] = abi.OP_COND_BEGIN, slot
             cmds.append(row)
 
         def cat(parts: list, shape: tuple, dtype: type) -> np.ndarray:
@@ -423,8 +451,8 @@ class SoftContext(BaseContext):
         item_n = np.zeros((J, max(K, 1)), dtype=np.int64)
         workers = max(1, min(J, numba.get_num_threads()))
         ex.run_jobs(
-            J, workers, np.array(cmds, dtype=np.int64).reshape(-1, ex.CMD_WIDTH),
-            np.array(mesh_rows, dtype=np.int64).reshape(-1, 4),
+            J, workers, np.array(cmds, dtype=np.int64).reshape(-1, abi.CMD_WIDTH),
+            np.array(mesh_rows, dtype=np.int64).reshape(-1, abi.MESH_WIDTH),
             cat(pos, (0,), np.float32), cat(tris, (0, 3), np.int32),
             np.array(colspans, dtype=np.int64).reshape(-1, 2), cat(cols, (1, 4), np.float32),
             np.ascontiguousarray(np.concatenate(mvps)), np.array(state_rows, np.int32).reshape(

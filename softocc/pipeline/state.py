@@ -1,8 +1,9 @@
 """The one description of GL fragment state that both backends share.
 
 State is kept as a small Python object with validated setters; ``pack()`` turns it into
-the int32 vector the compiled kernels read (layout below), so a draw carries a snapshot of
-exactly the state it ran under.  Names are GL's, spelled as plain strings (moderngl style).
+the int32 vector the compiled kernels read (its layout is the kernels' ABI,
+``softocc.raster.abi``), so a draw carries a snapshot of exactly the state it ran under.
+Names are GL's, spelled as plain strings (moderngl style).
 """
 
 from __future__ import annotations
@@ -11,17 +12,35 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# Comparison functions, shared by depth and stencil (GL's glDepthFunc / glStencilFunc).
-FUNCS: dict[str, int] = {
-    "never": 0,
-    "<": 1,
-    "==": 2,
-    "<=": 3,
-    ">": 4,
-    "!=": 5,
-    ">=": 6,
-    "always": 7,
-}
+# The kernels' ABI: the codes packed here, and the packed layout, which the adapters read
+# through these names (they do not import the kernels' package).
+from ..raster.abi import (  # noqa: F401
+    CULL_MODES,
+    FRONT_FACES,
+    FUNCS,
+    NSTATE,
+    S_BACK,
+    S_COLOR_MASK,
+    S_CULL,
+    S_DEPTH_FUNC,
+    S_DEPTH_MASK,
+    S_DEPTH_TEST,
+    S_FRONT,
+    S_FRONT_FACE,
+    S_SC,
+    S_SCISSOR_ON,
+    S_STENCIL_TEST,
+    S_VP,
+    ST_DPFAIL,
+    ST_DPPASS,
+    ST_FUNC,
+    ST_MASK,
+    ST_REF,
+    ST_SFAIL,
+    ST_WMASK,
+    STENCIL_OPS,
+)
+
 FUNC_ALIASES: dict[str, str] = {
     "less": "<",
     "equal": "==",
@@ -30,18 +49,6 @@ FUNC_ALIASES: dict[str, str] = {
     "notequal": "!=",
     "gequal": ">=",
 }
-STENCIL_OPS: dict[str, int] = {
-    "keep": 0,
-    "zero": 1,
-    "replace": 2,
-    "incr": 3,
-    "incr_wrap": 4,
-    "decr": 5,
-    "decr_wrap": 6,
-    "invert": 7,
-}
-CULL_MODES: dict[str | None, int] = {None: 0, "back": 1, "front": 2, "front_and_back": 3}
-FRONT_FACES: dict[str, int] = {"ccw": 0, "cw": 1}
 FACES = ("front", "back", "front_and_back")
 
 # Largest framebuffer side: GL_MAX_VIEWPORT_DIMS / GL_MAX_RENDERBUFFER_SIZE on llvmpipe.
@@ -54,23 +61,6 @@ VIEWPORT_MIN, VIEWPORT_MAX = -32768, 32767
 _PACKED: dict[tuple, np.ndarray] = {}
 _CACHED_IDS: set[int] = set()
 _TRANSITIONS: dict[tuple, np.ndarray] = {}
-
-# Packed state layout (int32 indices).
-S_VP = 0  # viewport x, y, w, h: 0..3
-S_SCISSOR_ON = 4
-S_SC = 5  # scissor x, y, w, h: 5..8
-S_COLOR_MASK = 9  # bit 0 = r, 1 = g, 2 = b, 3 = a
-S_DEPTH_TEST = 10
-S_DEPTH_FUNC = 11
-S_DEPTH_MASK = 12
-S_STENCIL_TEST = 13
-S_FRONT = 14  # func, ref, value mask, write mask, sfail, dpfail, dppass: 14..20
-S_BACK = 21  # same for back faces: 21..27
-S_CULL = 28
-S_FRONT_FACE = 29
-NSTATE = 30
-# Offsets inside a face's stencil block.
-ST_FUNC, ST_REF, ST_MASK, ST_WMASK, ST_SFAIL, ST_DPFAIL, ST_DPPASS = range(7)
 
 
 def func_code(name: str, what: str) -> int:

@@ -11,7 +11,23 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..pipeline.state import (
+from .abi import (
+    FB_COLOR,
+    FB_DEPTH,
+    FB_H,
+    FB_HAS_MVP,
+    FB_INTERP,
+    FB_REC_ON,
+    FB_RECORD,
+    FB_RGBA,
+    FB_STENCIL,
+    FB_VCOL,
+    FB_VCOL_N,
+    FB_W,
+    FB_W_ON,
+    FB_WEIGHTS,
+    FB_WS,
+    FB_WS_N,
     S_COLOR_MASK,
     S_CULL,
     S_FRONT,
@@ -20,19 +36,30 @@ from ..pipeline.state import (
     S_SCISSOR_ON,
     S_VP,
     ST_WMASK,
+    WHICH_COLOR,
+    WHICH_DEPTH,
+    WHICH_STENCIL,
+    WS_CODES,
+    WS_COLORS,
+    WS_FSETUP,
+    WS_ISETUP,
+    WS_POLY,
+    WS_SPANS,
+    WS_STAGE,
+    WS_TMP,
+    WS_WIN,
 )
 from .borrow import NO_ALLOC, address_ptr, borrow
 from .clip import MAX_POLY, NATTR, ORIGINAL, clip_polygon
 from .fragment import CHUNK, F_CP, F_QP, FIELD, NFSETUP
+from .rasterize import STRIPE_SHIFT, raster_chunk
 from .setup import (
     NISETUP,
     NSTAGE,
     NWIN,
     SETUP_BATCH,
-    STRIPE_SHIFT,
     attr_plane,
     culled,
-    raster_chunk,
     setup_batch,
     setup_triangle,
     stage_triangle,
@@ -52,9 +79,9 @@ WIN_EXTRA = PAR_SLOTS * MAX_POLY
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def workspace(n_vertices: int, rows: int) -> tuple:
     """Scratch arrays for ``draw_mesh`` on meshes of up to ``n_vertices`` vertices and
-    framebuffers up to ``rows`` high: outcodes, window records (columns; WIN_EXTRA
-    more), then ``primitive_scratch``'s first five arrays, vertex colors (rows;
-    WIN_EXTRA more), and its last one.  Draws allocate nothing: their callers keep a
+    framebuffers up to ``rows`` high, in the slots ``abi.WS_*``: outcodes, window records
+    (columns; WIN_EXTRA more), then ``primitive_scratch``'s first five arrays, vertex
+    colors (rows; WIN_EXTRA more), and its last one.  Draws allocate nothing: their callers keep a
     workspace big enough."""
     ps = primitive_scratch(rows)
     return (np.empty(n_vertices, dtype=np.int8),
@@ -144,8 +171,9 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     pos, tris, mvp, vcol, rgba = borrow(pos), borrow(tris), borrow(mvp), borrow(vcol), borrow(rgba)
     st, depth, stencil, color = borrow(st), borrow(depth), borrow(stencil), borrow(color)
     record, weights = borrow(record), borrow(weights)
-    ws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-          borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
+    ws = (borrow(ws[WS_CODES]), borrow(ws[WS_WIN]), borrow(ws[WS_POLY]), borrow(ws[WS_TMP]),
+          borrow(ws[WS_ISETUP]), borrow(ws[WS_FSETUP]), borrow(ws[WS_SPANS]),
+          borrow(ws[WS_COLORS]), borrow(ws[WS_STAGE]))
     fbh, fbw = depth.shape
     rect = drawable_rect(st, fbw, fbh)
     if draws_nothing(st, tris, rect):
@@ -154,12 +182,13 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
 
     # Vertex stage: clip coordinates, outcodes, window records of the vertices inside.
     n = pos.shape[1]
-    codes, win = ws[0], ws[1]
+    codes, win = ws[WS_CODES], ws[WS_WIN]
     vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], codes, win, 0, n)
-    pcol = vertex_colors(vcol, interp, n, ws[7])
+    pcol = vertex_colors(vcol, interp, n, ws[WS_COLORS])
     return draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp, rgba,
                            st, depth, stencil, color, record, rec_on, weights, w_on, view,
-                           rect, n, ws[2], ws[3], ws[4], ws[5], ws[6], ws[8], (0, 0), tris[0])
+                           rect, n, ws[WS_POLY], ws[WS_TMP], ws[WS_ISETUP], ws[WS_FSETUP],
+                           ws[WS_SPANS], ws[WS_STAGE], (0, 0), tris[0])
 
 
 @nb.njit(**NO_ALLOC)
@@ -344,17 +373,6 @@ def window_record(win: np.ndarray, v: np.uint64) -> tuple:
     return window_vertex(win[0, v], win[1, v], win[2, v], win[3, v])
 
 
-# The int64 vector ``fb`` of a context's bound arrays that ``draw_bound`` reads: the
-# addresses of depth, stencil, color and the workspace's 9 arrays, then the sizes, then a
-# draw's arguments beyond its mesh, matrix and state (addresses and flags).
-FB_DEPTH, FB_STENCIL, FB_COLOR = 0, 1, 2
-FB_WS = 3  # 3..11
-FB_H, FB_W, FB_WS_N = 12, 13, 14
-FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 15, 16, 17, 18, 19
-FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 20, 21, 22, 23
-NFB = 24
-
-
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def draw_bound(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.ndarray,
                fb: np.ndarray) -> tuple:
@@ -393,15 +411,15 @@ def bound_workspace(fb: np.ndarray) -> tuple:
     """Views of the workspace (see ``workspace``) whose addresses ``fb`` holds."""
     n = fb[FB_WS_N]
     f32, i8, i32, i64, f64 = np.float32, np.int8, np.int32, np.int64, np.float64
-    return (nb.carray(address_ptr(fb[FB_WS]), (n,), i8),
-            nb.carray(address_ptr(fb[FB_WS + 1]), (NWIN, n + WIN_EXTRA), f32),
-            nb.carray(address_ptr(fb[FB_WS + 2]), (MAX_POLY, NATTR), f32),
-            nb.carray(address_ptr(fb[FB_WS + 3]), (MAX_POLY, NATTR), f32),
-            nb.carray(address_ptr(fb[FB_WS + 4]), (NISETUP * FIELD,), i32),
-            nb.carray(address_ptr(fb[FB_WS + 5]), (NFSETUP * FIELD,), f64),
-            nb.carray(address_ptr(fb[FB_WS + 6]), (max(fb[FB_H], 1), 2), i64),
-            nb.carray(address_ptr(fb[FB_WS + 7]), (n + WIN_EXTRA, 4), f32),
-            nb.carray(address_ptr(fb[FB_WS + 8]), (NSTAGE * SETUP_BATCH,), f32))
+    return (nb.carray(address_ptr(fb[FB_WS + WS_CODES]), (n,), i8),
+            nb.carray(address_ptr(fb[FB_WS + WS_WIN]), (NWIN, n + WIN_EXTRA), f32),
+            nb.carray(address_ptr(fb[FB_WS + WS_POLY]), (MAX_POLY, NATTR), f32),
+            nb.carray(address_ptr(fb[FB_WS + WS_TMP]), (MAX_POLY, NATTR), f32),
+            nb.carray(address_ptr(fb[FB_WS + WS_ISETUP]), (NISETUP * FIELD,), i32),
+            nb.carray(address_ptr(fb[FB_WS + WS_FSETUP]), (NFSETUP * FIELD,), f64),
+            nb.carray(address_ptr(fb[FB_WS + WS_SPANS]), (max(fb[FB_H], 1), 2), i64),
+            nb.carray(address_ptr(fb[FB_WS + WS_COLORS]), (n + WIN_EXTRA, 4), f32),
+            nb.carray(address_ptr(fb[FB_WS + WS_STAGE]), (NSTAGE * SETUP_BATCH,), f32))
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -431,11 +449,11 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     nt = np.int64(n_threads)
     # each thread's vertices made by clipping go to its own MAX_POLY columns of win
     bws = bound_workspace(fb)
-    codes, win = bws[0], bws[1]
+    codes, win = bws[WS_CODES], bws[WS_WIN]
     for t in nb.prange(nt):
         vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], codes, win,
                      t * n // nt, (t + 1) * n // nt)
-    pcol = vertex_colors(vcol, interp, n, bws[7])
+    pcol = vertex_colors(vcol, interp, n, bws[WS_COLORS])
     m = tris.shape[0]
     owners = np.empty(m, dtype=np.int32)
     for t in nb.prange(nt):
@@ -522,8 +540,8 @@ def set_color_planes(fsetup: np.ndarray, k: int, win: np.ndarray, pcol: np.ndarr
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32, sval: int,
                   depth: np.ndarray, stencil: np.ndarray, color: np.ndarray) -> None:
-    """glClear: ``which`` bit 0 color, 1 depth, 2 stencil; honours the scissor box, the
-    color mask, the depth mask (st's) and the front stencil write mask."""
+    """glClear: ``which`` an OR of WHICH_COLOR, WHICH_DEPTH, WHICH_STENCIL; honours the
+    scissor box, the color mask, the depth mask (st's) and the front stencil write mask."""
     fbh, fbw = depth.shape
     x0, y0, x1, y1 = 0, 0, fbw, fbh
     if st[S_SCISSOR_ON] != 0:
@@ -540,26 +558,27 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
     # neither 0 nor 0xFF.
     partial = st[S_SCISSOR_ON] != 0 and (x0 > 0 or y0 > 0 or x1 < fbw or y1 < fbh)
     wm8 = wmask & 0xFF
-    if (which & 2) and (partial or ((which & 4) and wm8 != 0 and wm8 != 0xFF)):
+    if (which & WHICH_DEPTH) and (partial or ((which & WHICH_STENCIL) and wm8 != 0
+                                              and wm8 != 0xFF)):
         zn = np.float32(np.float32(np.float32(2.0) * zval) - np.float32(1.0))
         zval = np.float32(zn * np.float32(0.5) + np.float32(0.5))
     # One loop per buffer, so that each is a plain vectorised fill (unsigned indices into
     # the rows: no negative-index wrap-around to test per element).
     if x1 <= x0:
         which = 0
-    if which & 2:
+    if which & WHICH_DEPTH:
         for y in range(y0, y1):
             row = depth[y]
             for x in range(np.uint64(x0), np.uint64(x1)):
                 row[x] = zval
-    if which & 4:
+    if which & WHICH_STENCIL:
         keep = np.uint8(~wmask & 0xFF)
         put = np.uint8(sv & wmask)
         for y in range(y0, y1):
             srow = stencil[y]
             for x in range(np.uint64(x0), np.uint64(x1)):
                 srow[x] = (srow[x] & keep) | put
-    if which & 1:
+    if which & WHICH_COLOR:
         for y in range(y0, y1):
             for x in range(x0, x1):
                 for k in range(4):

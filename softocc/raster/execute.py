@@ -12,21 +12,52 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .abi import (
+    BEGIN_RECORD,
+    BEGIN_SLOT,
+    BEGIN_WEIGHT_STRIDE,
+    BEGIN_WEIGHTS,
+    CLEAR_DEPTH_VALUE,
+    CLEAR_RGBA,
+    CLEAR_STATE,
+    CLEAR_STENCIL_VALUE,
+    CLEAR_WHICH,
+    CMD_OP,
+    COND_SLOT,
+    DRAW_COLORS,
+    DRAW_ENABLE,
+    DRAW_HAS_MVP,
+    DRAW_MESH,
+    DRAW_MVP,
+    DRAW_MVP_STRIDE,
+    DRAW_RGBA,
+    DRAW_STATE,
+    ITEMS_SLOT,
+    ITEMS_WEIGHT_STRIDE,
+    ITEMS_WEIGHTS,
+    MESH_T0,
+    MESH_T1,
+    MESH_V0,
+    MESH_V1,
+    OP_BEGIN,
+    OP_CLEAR,
+    OP_COND_BEGIN,
+    OP_COND_END,
+    OP_DRAW,
+    OP_END,
+    WS_CODES,
+    WS_COLORS,
+    WS_FSETUP,
+    WS_ISETUP,
+    WS_POLY,
+    WS_SPANS,
+    WS_STAGE,
+    WS_TMP,
+    WS_WIN,
+)
 from .borrow import NO_ALLOC, borrow
 from .draw import clear_buffers, draw_mesh, workspace
 
-# Command opcodes and their int64 fields.
-OP_DRAW = 0  # mesh, state, mvp base, mvp stride (0 shared / 1 per job), has mvp, rgba,
-#              colors (-1 none), enable base (-1 always)
-OP_CLEAR = 1  # state, which, rgba, depth value index, stencil value
-OP_BEGIN = 2  # query slot, record slot (-1 none), weight image base (-1 none), weight
-#               stride (0 shared / 1 per job)
-OP_END = 3  # query slot
-OP_COND_BEGIN = 4  # query slot
-OP_COND_END = 5
-OP_ITEMS = 6  # item slot, weight image base (-1: weight 1), weight stride (0 shared /
-#               1 per job)
-CMD_WIDTH = 9
 # Multiplicative hashing (Knuth) of item ids into a job's open-addressing table.
 ITEM_HASH = 2654435761
 
@@ -94,22 +125,24 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
     dummy_col = cols[:1]
     h, w = depth.shape
     for c in range(cmds.shape[0]):
-        op = cmds[c, 0]
+        op = cmds[c, CMD_OP]
         if op == OP_DRAW:
             if skip:
                 continue
-            if cmds[c, 8] >= 0 and enables[cmds[c, 8] + j] == 0:
+            if cmds[c, DRAW_ENABLE] >= 0 and enables[cmds[c, DRAW_ENABLE] + j] == 0:
                 continue
-            mi = cmds[c, 1]
-            v0, v1, t0, t1 = meshes[mi, 0], meshes[mi, 1], meshes[mi, 2], meshes[mi, 3]
-            ci = cmds[c, 7]
+            mi = cmds[c, DRAW_MESH]
+            v0, v1 = meshes[mi, MESH_V0], meshes[mi, MESH_V1]
+            t0, t1 = meshes[mi, MESH_T0], meshes[mi, MESH_T1]
+            ci = cmds[c, DRAW_COLORS]
             interp = ci >= 0
             vcol = cols[colspans[ci, 0]:colspans[ci, 1]] if interp else dummy_col
-            m = mvps[cmds[c, 3] + cmds[c, 4] * j]
+            m = mvps[cmds[c, DRAW_MVP] + cmds[c, DRAW_MVP_STRIDE] * j]
             # A mesh's components lie row by row (4, n) in its span of the flat ``pos``.
             mpos = pos[4 * v0:4 * v1].reshape((4, v1 - v0))
-            passed, wpassed = draw_mesh(mpos, tris[t0:t1], m, cmds[c, 5] != 0, vcol,
-                                        interp, rgbas[cmds[c, 6]], states[cmds[c, 2]], depth,
+            passed, wpassed = draw_mesh(mpos, tris[t0:t1], m, cmds[c, DRAW_HAS_MVP] != 0, vcol,
+                                        interp, rgbas[cmds[c, DRAW_RGBA]],
+                                        states[cmds[c, DRAW_STATE]], depth,
                                         stencil, color, record, rec >= 0,
                                         wimgs[max(wimg, 0)], wimg >= 0, ws)
             if active >= 0:
@@ -118,12 +151,14 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
         elif op == OP_CLEAR:
             if skip:
                 continue
-            clear_buffers(states[cmds[c, 1]], cmds[c, 2], rgbas[cmds[c, 3]],
-                          zvals[cmds[c, 4]], cmds[c, 5], depth, stencil, color)
+            clear_buffers(states[cmds[c, CLEAR_STATE]], cmds[c, CLEAR_WHICH],
+                          rgbas[cmds[c, CLEAR_RGBA]], zvals[cmds[c, CLEAR_DEPTH_VALUE]],
+                          cmds[c, CLEAR_STENCIL_VALUE], depth, stencil, color)
         elif op == OP_BEGIN:
-            active = cmds[c, 1]
-            rec = cmds[c, 2]
-            wimg = -1 if cmds[c, 3] < 0 else cmds[c, 3] + cmds[c, 4] * j
+            active = cmds[c, BEGIN_SLOT]
+            rec = cmds[c, BEGIN_RECORD]
+            wimg = (-1 if cmds[c, BEGIN_WEIGHTS] < 0
+                    else cmds[c, BEGIN_WEIGHTS] + cmds[c, BEGIN_WEIGHT_STRIDE] * j)
             wsum = 0.0
             counts[active] = 0
             if rec >= 0:
@@ -141,14 +176,15 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             rec = -1
             wimg = -1
         elif op == OP_COND_BEGIN:
-            skip = counts[cmds[c, 1]] == 0
+            skip = counts[cmds[c, COND_SLOT]] == 0
         elif op == OP_COND_END:
             skip = False
-        else:
-            k = cmds[c, 1]
-            wi = cmds[c, 2]
-            item_n[j, k] = reduce_items(color, wimgs[max(wi + cmds[c, 3] * j, 0)], wi >= 0,
-                                        table, where, item_ids[j, k], item_sums[j, k])
+        else:  # OP_ITEMS
+            k = cmds[c, ITEMS_SLOT]
+            wi = cmds[c, ITEMS_WEIGHTS]
+            wk = max(wi + cmds[c, ITEMS_WEIGHT_STRIDE] * j, 0)
+            item_n[j, k] = reduce_items(color, wimgs[wk], wi >= 0, table, where,
+                                        item_ids[j, k], item_sums[j, k])
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -224,8 +260,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         btable, bwhere = borrow(table), borrow(where)
         bitems = (borrow(item_ids), borrow(item_sums), borrow(item_n))
         bcf, bc0 = borrow(cf), borrow(c0)
-        bws = (borrow(ws[0]), borrow(ws[1]), borrow(ws[2]), borrow(ws[3]), borrow(ws[4]),
-               borrow(ws[5]), borrow(ws[6]), borrow(ws[7]), borrow(ws[8]))
+        bws = (borrow(ws[WS_CODES]), borrow(ws[WS_WIN]), borrow(ws[WS_POLY]),
+               borrow(ws[WS_TMP]), borrow(ws[WS_ISETUP]), borrow(ws[WS_FSETUP]),
+               borrow(ws[WS_SPANS]), borrow(ws[WS_COLORS]), borrow(ws[WS_STAGE]))
         for j in range(wk * n_jobs // n_workers, (wk + 1) * n_jobs // n_workers):
             if copy_depth:
                 for i in range(bd0.shape[0]):
@@ -244,7 +281,8 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                  + l_enables.size + d0.size + s0.size + c0.size + depth.size + stencil.size
                  + color.size + df.size + sf.size + cf.size + counts.size + record.size
                  + table.size + where.size
-                 + ws[0].size + ws[1].size + ws[2].size + ws[3].size + ws[4].size
-                 + ws[5].size + ws[6].size + ws[7].size + ws[8].size)
+                 + ws[WS_CODES].size + ws[WS_WIN].size + ws[WS_POLY].size + ws[WS_TMP].size
+                 + ws[WS_ISETUP].size + ws[WS_FSETUP].size + ws[WS_SPANS].size
+                 + ws[WS_COLORS].size + ws[WS_STAGE].size)
         if alive < 0:
             counts[0] = alive  # never: only keeps the owners alive past the loop

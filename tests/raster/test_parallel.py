@@ -16,7 +16,8 @@ import softocc
 from softocc.pipeline import soft
 from softocc.pipeline.mesh import PARALLEL_TRIS
 from softocc.raster.draw import owner_bits, thread_list
-from softocc.raster.setup import NWIN, STRIPE_SHIFT, owned_run, owns_row
+from softocc.raster.rasterize import STRIPE_SHIFT, owned_run, owns_row
+from softocc.raster.setup import NWIN
 from softocc.raster.transform import OUT_NAN
 
 
