@@ -1,4 +1,4 @@
-"""The stability sweeps (tools/stability.py): every method against an independent truth
+"""The stability sweeps (softocc.validation): every method against an independent truth
 where it breaks.  Bounds are the measured errors (docs/stability.md) with a margin; where
 a method is not valid the tests assert what it documentedly does there.  Two bugs these
 sweeps found are fixed and guarded here: the double clip of a light straddling the
@@ -6,19 +6,14 @@ receiver's plane, and the loss of lights in a scene far from the world origin.""
 
 from __future__ import annotations
 
-import importlib.util
 import os
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("stability", ROOT / "tools" / "stability.py")
-st = sys.modules.setdefault("stability", importlib.util.module_from_spec(spec))
-if not hasattr(st, "run_sweep"):  # dataclasses need the module registered first
-    spec.loader.exec_module(st)
+from softocc.sampling import sample
+from softocc.scene import Scene
+from softocc.validation import runs, scenes, sweeps
 
 try:
     import embreex  # noqa: F401
@@ -37,13 +32,13 @@ LQ5 = {"label": "lq5 R=32", "method": "lq5", "resolution": 32}
 W32 = {"label": "hq R=32 weighted", "method": "hq", "resolution": 32, "estimator": "weighted"}
 AUTO = {"label": "hq auto", "method": "hq", "resolution": "auto", "tolerance": 1e-2}
 RATIO = [HQ8, HQ32, LQ, LQ5]
-ALL = st.available_configs([*RATIO, W32, AUTO])
+ALL = runs.available_configs([*RATIO, W32, AUTO])
 assert W32 in ALL and AUTO in ALL  # every configuration is one sample() accepts
 HAVE_AUTO = AUTO in ALL
 
 
 def run(sweep: object, config: dict) -> object:
-    r = st.run_sweep(sweep, config)
+    r = runs.run_sweep(sweep, config)
     assert r.nonfinite.sum() == 0 and np.isfinite(r.E).all(), config["label"]
     return r
 
@@ -55,33 +50,33 @@ def run(sweep: object, config: dict) -> object:
 def test_parallel_truth_is_lambert_without_occluders_and_zero_when_covered():
     p = np.array([[0.1, -0.2, 0.0], [0.3, 0.0, 0.0]])
     n = np.tile([0.0, 0.0, 1.0], (2, 1))
-    light = st.quad_light((1, 1), (0, 0, 2))
-    exact = st.lambert(p, n, light)
+    light = scenes.quad_light((1, 1), (0, 0, 2))
+    exact = scenes.lambert(p, n, light)
     rect = (-0.5, 0.5, -0.5, 0.5, 2.0)
-    assert np.allclose(st.parallel_truth(p, n, rect, []), exact, rtol=1e-12)
-    assert np.array_equal(st.parallel_truth(p, n, rect, [(-9, 9, -9, 9, 1.0)]), [0.0, 0.0])
+    assert np.allclose(scenes.parallel_truth(p, n, rect, []), exact, rtol=1e-12)
+    assert np.array_equal(scenes.parallel_truth(p, n, rect, [(-9, 9, -9, 9, 1.0)]), [0.0, 0.0])
     # Two overlapping occluders: inclusion-exclusion equals the union's shadow.
-    both = st.parallel_truth(p, n, rect, [(-2, 0.0, -2, 2, 1.0), (-1, 0.05, -2, 2, 1.0)])
-    union = st.parallel_truth(p, n, rect, [(-2, 0.05, -2, 2, 1.0)])
+    both = scenes.parallel_truth(p, n, rect, [(-2, 0.0, -2, 2, 1.0), (-1, 0.05, -2, 2, 1.0)])
+    union = scenes.parallel_truth(p, n, rect, [(-2, 0.05, -2, 2, 1.0)])
     assert np.allclose(both, union, rtol=1e-12) and (union < exact).all()
 
 
 @needs_embree
 def test_parallel_truth_agrees_with_the_ray_traced_reference():
-    scn, fn = st._half_plane_scene(0.5, 0.25, 2)
+    scn, fn = sweeps._half_plane_scene(0.5, 0.25, 2)
     probe = scn.objects[0]
     exact, _ = fn(scn, np.asarray(probe.positions), np.asarray(probe.normals))
-    ref, err = st.embree_truth(scn, np.asarray(probe.positions), np.asarray(probe.normals),
+    ref, err = scenes.embree_truth(scn, np.asarray(probe.positions), np.asarray(probe.normals),
                                samples=4096)
-    assert 0.2 < (exact / st.lambert(probe.positions, probe.normals, scn.lights[0])).min()
+    assert 0.2 < (exact / scenes.lambert(probe.positions, probe.normals, scn.lights[0])).min()
     assert (np.abs(ref - exact) < 5 * err + 2e-3 * exact).all(), (ref, exact, err)
 
 
 @needs_embree
 def test_lambert_clipped_equals_rays_for_a_light_cutting_through_the_floor():
     # The floor hides exactly the part of the light below the receivers' plane.
-    case = st.cut_sweep([0.2], 1).cases[0]
-    ref, err = st.embree_truth(case.scenes[0], case.points,
+    case = sweeps.cut_sweep([0.2], 1).cases[0]
+    ref, err = scenes.embree_truth(case.scenes[0], case.points,
                                np.asarray(case.scenes[0].objects[case.probe].normals), 4096)
     assert (np.abs(ref - case.truth[0]) < 5 * err + 2e-3 * case.truth[0]).all()
 
@@ -91,8 +86,8 @@ def test_lambert_clipped_equals_rays_for_a_light_cutting_through_the_floor():
 
 
 def test_no_nan_or_inf_in_any_sweep_or_method():
-    configs = st.available_configs([*st.QUICK_CONFIGS, W32, AUTO])
-    for sw in st.sweeps(quick=True):
+    configs = runs.available_configs([*runs.QUICK_CONFIGS, W32, AUTO])
+    for sw in sweeps.sweeps(quick=True):
         if sw.key == "contact" and not HAVE_EMBREE:
             continue
         for c in configs:
@@ -107,7 +102,7 @@ def test_no_nan_or_inf_in_any_sweep_or_method():
 
 @pytest.fixture(scope="module")
 def cone():
-    return st.cone_sweep([30.0, 45.0, 70.0, 84.0], 1)
+    return sweeps.cone_sweep([30.0, 45.0, 70.0, 84.0], 1)
 
 
 def test_cone_ratio_estimator_is_exact_inside_and_lq_gives_zero_outside(cone):
@@ -143,7 +138,7 @@ def test_cone_weighted_estimator_error_bounded_at_r32(cone):
 
 
 def test_cone_light_straddling_the_horizon_ratio_estimator():
-    r = run(st.cone_sweep([88.0], 1), HQ32)
+    r = run(sweeps.cone_sweep([88.0], 1), HQ32)
     assert r.error.max() < 1e-9  # 0.06 before the horizon quad (0.15 with 25 probes)
 
 
@@ -152,7 +147,7 @@ def test_cone_light_straddling_the_horizon_ratio_estimator():
 
 
 def test_grazing_light_is_exact_until_culled_or_a_sub_pixel_sliver():
-    sw = st.grazing_sweep([1.0, 0.1, 0.03], 1)
+    sw = sweeps.grazing_sweep([1.0, 0.1, 0.03], 1)
     r8, r32 = run(sw, HQ8), run(sw, HQ32)
     assert r8.error[0] < 1e-9 and r32.error[:2].max() < 1e-9
     # At 0.1 below the light's plane the edge-on light is thinner than one of R = 8's
@@ -166,7 +161,7 @@ def test_grazing_light_is_exact_until_culled_or_a_sub_pixel_sliver():
 
 
 def test_light_cutting_through_the_receiver():
-    sw = st.cut_sweep([0.6, 0.2, -0.1, -1.0], 1)
+    sw = sweeps.cut_sweep([0.6, 0.2, -0.1, -1.0], 1)
     assert (sw.cases[2].truth > 0).all() and (sw.cases[3].truth == 0).all()
     for c in RATIO:
         r = run(sw, c)
@@ -179,7 +174,7 @@ def test_light_cutting_through_the_receiver():
 
 
 def test_light_lowered_onto_the_receiver():
-    sw = st.touch_sweep([0.3, 0.01, 1e-5], 1)
+    sw = sweeps.touch_sweep([0.3, 0.01, 1e-5], 1)
     r = run(sw, HQ32)
     # The ratio estimator weighs the shadowed strip by area, not by cos^2 / r^2: at
     # h = 0.3 it overstates the shadow (measured 0.056 with 25 probes).
@@ -199,7 +194,7 @@ def test_light_lowered_onto_the_receiver():
 
 
 def test_occluder_inside_the_near_plane_epsilon_casts_no_shadow():
-    sw = st.plate_gap_sweep([1e-6, 1e-4, 1e-3], 1)
+    sw = sweeps.plate_gap_sweep([1e-6, 1e-4, 1e-3], 1)
     assert (np.array([c.truth for c in sw.cases]) == 0).all()  # full shadow, exactly
     for c in RATIO:
         r = run(sw, c)
@@ -213,20 +208,20 @@ def test_occluder_inside_the_near_plane_epsilon_casts_no_shadow():
 
 def test_coplanar_occluder_casts_no_shadow():
     # A plate in the receivers' own plane (a depth tie): below the offset eye, not drawn.
-    base = st.plate_gap_sweep([1e-3], 1).cases[0].scenes[0]
+    base = sweeps.plate_gap_sweep([1e-3], 1).cases[0].scenes[0]
     probe, light = base.objects[0], base.lights[0]
-    scn = st.Scene((probe, st.plate("plate", (1, 1), (0, 0, 0))), (light,))
+    scn = Scene((probe, scenes.plate("plate", (1, 1), (0, 0, 0))), (light,))
     for c in RATIO:
-        r = st.sample(scn, mode="global", **st.kwargs(c))
+        r = sample(scn, mode="global", **runs.kwargs(c))
         rows = r.object_vertices[0]
         assert (r.counts[rows] == r.unoccluded[rows]).all() and (r.unoccluded[rows] > 0).all()
         assert np.allclose(r.irradiance[rows, :, 0].sum(axis=1),
-                           st.lambert(probe.positions, probe.normals, light), rtol=1e-12)
+                           scenes.lambert(probe.positions, probe.normals, light), rtol=1e-12)
 
 
 @needs_embree
 def test_contact_shadow_at_the_foot_of_a_box():
-    sw = st.contact_sweep([0.03, 1e-3, 1e-4], 1, samples=1024)
+    sw = sweeps.contact_sweep([0.03, 1e-3, 1e-4], 1, samples=1024)
     r = run(sw, HQ32)
     assert r.error.max() < 0.03 and r.missed.max() == 0  # measured 0.008
     assert run(sw, HQ8).error.max() < 0.06  # measured 0.033
@@ -237,7 +232,7 @@ def test_contact_shadow_at_the_foot_of_a_box():
 
 
 def test_sub_pixel_light_counts_are_zero_or_one_for_lq_and_full_for_hq():
-    sw = st.subpixel_sweep([0.03, 0.01, 0.003], 2)
+    sw = sweeps.subpixel_sweep([0.03, 0.01, 0.003], 2)
     lq = run(sw, LQ)
     assert lq.unoccluded.max() <= 1 and (lq.counts <= lq.unoccluded).all()
     un = np.array([c.unshadowed for c in sw.cases])
@@ -251,7 +246,7 @@ def test_sub_pixel_light_counts_are_zero_or_one_for_lq_and_full_for_hq():
 
 
 def test_scene_scale_changes_nothing():
-    sw = st.scale_sweep([1e-3, 1.0, 1e4], 1)
+    sw = sweeps.scale_sweep([1e-3, 1.0, 1e4], 1)
     for c in [HQ8, W32]:
         r = run(sw, c)
         rel = r.E[:, 0] / np.array([case.truth[0] for case in sw.cases])
@@ -260,7 +255,7 @@ def test_scene_scale_changes_nothing():
 
 
 def test_scene_far_from_the_origin_is_fine_up_to_100_times_its_size():
-    sw = st.offset_sweep([0.0, 10.0, 100.0], 2)
+    sw = sweeps.offset_sweep([0.0, 10.0, 100.0], 2)
     r = run(sw, HQ8)
     assert (r.unoccluded == 64).all()
     assert np.allclose(r.E[1:], r.E[:1], rtol=1e-6)
@@ -269,13 +264,13 @@ def test_scene_far_from_the_origin_is_fine_up_to_100_times_its_size():
 def test_scene_1e4_from_the_origin_keeps_the_light():
     # Meshes relative to the scene's centre and a far plane at twice the light's depth:
     # 0 of 64 fragments at some probes before.
-    r = run(st.offset_sweep([1e4, 1e5], 2), HQ8)
+    r = run(sweeps.offset_sweep([1e4, 1e5], 2), HQ8)
     assert (r.unoccluded == 64).all()
-    assert np.allclose(r.E, run(st.offset_sweep([0.0], 2), HQ8).E[0], rtol=1e-6)
+    assert np.allclose(r.E, run(sweeps.offset_sweep([0.0], 2), HQ8).E[0], rtol=1e-6)
 
 
 def test_thin_occluder_error_is_bounded_by_pixel_quantisation():
-    sw = st.thin_sweep([0.05, 0.003], 2)
+    sw = sweeps.thin_sweep([0.05, 0.003], 2)
     r8, r32 = run(sw, HQ8), run(sw, HQ32)
     assert r8.error.max() < 0.1 and r32.error.max() < 0.03  # measured 0.05, 0.01
     assert (r8.missed == 0).all() and (r32.missed == 0).all()
@@ -289,7 +284,7 @@ def test_thin_occluder_error_is_bounded_by_pixel_quantisation():
 
 
 def test_tiny_light_moves_change_counts_in_whole_pixels():
-    sw = st.flicker_sweep([1e-3], 4, 2)
+    sw = sweeps.flicker_sweep([1e-3], 4, 2)
     case = sw.cases[0]
     r = run(sw, HQ32)
     assert r.error[0] < 0.01  # mean |dE - dE_true| / E_unshadowed; measured 0.002
@@ -301,10 +296,10 @@ def test_tiny_light_moves_change_counts_in_whole_pixels():
 
 
 def test_camera_moves_do_not_change_vertex_lighting():
-    worst = st.camera_flicker(ALL, steps=2)
+    worst = runs.camera_flicker(ALL, steps=2)
     assert worst == {c["label"]: 0.0 for c in ALL}
 
 
 def test_available_configs_keeps_only_what_sample_accepts():
     bogus = {"label": "x", "method": "hq", "no_such_keyword": 1}
-    assert st.available_configs([HQ8, bogus]) == [HQ8]
+    assert runs.available_configs([HQ8, bogus]) == [HQ8]
