@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from softocc.scene import load, parse_3ds
-from tests.scene import SCENES, exporter
+from softocc.scene.tds_write import scene_to_3ds
+from tests.scene import SCENES
 
 FILES = sorted(p for p in SCENES.iterdir() if p.suffix in (".toml", ".3ds"))
 
@@ -94,7 +95,7 @@ def test_model3ds_is_the_export_of_its_source(tmp_path):
     # The committed file is what the exporter writes today (up to float rounding).
     copy = tmp_path / "scenes"
     shutil.copytree(SCENES, copy)
-    fresh = exporter().scene_to_3ds(load(copy / "model3ds.toml"), copy / "fresh.3ds")
+    fresh = scene_to_3ds(load(copy / "model3ds.toml"), copy / "fresh.3ds")
     a, b = parse_3ds(fresh.read_bytes()), parse_3ds((SCENES / "model3ds.3ds").read_bytes())
     assert a.materials == b.materials
     assert [m.name for m in a.meshes] == [m.name for m in b.meshes]
