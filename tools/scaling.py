@@ -34,15 +34,14 @@ import numpy as np
 
 import softocc
 from softocc.sampling import sample
-from softocc.scene.model import Light, Material, Object, Scene
+from softocc.scene.model import Light, Object, Scene
 from softocc.scene.primitives import build
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _object(name: str, kind: str, **params: object) -> Object:
-    g = build(kind, **params)
-    return Object(name, g.positions, g.triangles, g.normals, g.uvs, material=Material())
+    return build(kind, **params).to_object(name)
 
 
 def _light(name: str, size: float, center: tuple) -> Light:

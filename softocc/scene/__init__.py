@@ -1,6 +1,6 @@
 """``softocc.scene``: scenes to sample — objects, lights and an optional camera.
 
-``load(path, **options)`` reads a scene: a ``.toml`` scene file (``load_scene``; the format
+``load(path, **options)`` reads a scene: a ``.toml`` scene file (``load_toml``; the format
 is in ``softocc.scene.toml``) or a single model file — ``.3ds`` or anything trimesh
 loads — whose emissive or name-matched objects are its lights, with a default light when
 it has none (``load_model_scene``); ``from_trimesh`` makes one of a trimesh mesh or
@@ -17,7 +17,7 @@ from .loaders import from_trimesh, load_mesh_file, load_model_scene
 from .model import LIGHT_KINDS, Camera, Light, Material, Object, Scene, SceneError
 from .primitives import PRIMITIVES
 from .tds import parse_3ds, read_3ds
-from .toml import load_scene
+from .toml import load_toml
 
 __all__ = [
     "LIGHT_KINDS",
@@ -32,14 +32,14 @@ __all__ = [
     "load",
     "load_mesh_file",
     "load_model_scene",
-    "load_scene",
+    "load_toml",
     "parse_3ds",
     "read_3ds",
 ]
 
 
 def load(path: str | Path, **options: object) -> Scene:
-    """The scene in ``path``: ``.toml`` -> ``load_scene(path)``; any other suffix ->
+    """The scene in ``path``: ``.toml`` -> ``load_toml(path)``; any other suffix ->
     ``load_model_scene(path, **options)`` (``up``, and ``model_scene``'s keywords:
     ``light_pattern``, ``light_kind``, ``light_angle``, ``light_intensity``,
     ``two_sided_lights``, ``default_light``, ``floor``, ``use_camera``,
@@ -51,5 +51,5 @@ def load(path: str | Path, **options: object) -> Scene:
         if given:
             raise SceneError(f"options {given} apply to model files, not TOML scenes (set "
                              "them in the scene file)", path=path)
-        return load_scene(path)
+        return load_toml(path)
     return load_model_scene(path, **options)  # type: ignore[arg-type]

@@ -517,8 +517,7 @@ def model_up(path: str | Path | None, up: str | None = None) -> str:
 def _y_up_object(o: Object) -> Object:
     """A y-up object rotated into the world, its own normals (smoothing groups) kept."""
     g = apply_transform(Geometry(o.positions, o.triangles, o.normals, o.uvs), Y_UP)
-    return Object(o.name, g.positions, g.triangles, g.normals, g.uvs, o.material,
-                  o.two_sided)
+    return g.to_object(o.name, o.material, o.two_sided)
 
 
 # ---------------------------------------------------------------------------------------
@@ -667,7 +666,7 @@ def ground_plane(bounds: np.ndarray, name: str = "floor") -> Object:
     c = bounds.mean(axis=0)
     g = build("plane", size=[FLOOR_SCALE * s] * 2, subdivisions=FLOOR_CELLS,
               center=[c[0], c[1], bounds[0, 2]])
-    return Object(name, g.positions, g.triangles, g.normals, g.uvs, Material(name=name))
+    return g.to_object(name, Material(name=name))
 
 
 def three_quarter_camera(bounds: np.ndarray, size: tuple[int, int] = (640, 480),

@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..geometry import area_weighted_normals, normalize_rows
-from .model import SceneError
+from .model import Material, Object, SceneError
 
 # Guards against a typo building a mesh that exhausts memory.
 MAX_TRIANGLES = 20_000_000
@@ -52,6 +52,13 @@ class Geometry(NamedTuple):
     triangles: np.ndarray
     normals: np.ndarray
     uvs: np.ndarray | None
+
+    def to_object(self, name: str, material: Material | None = None,
+                  two_sided: bool = False) -> Object:
+        """The scene ``Object`` ``name`` of these arrays (validated), with ``material``
+        (default: the default grey)."""
+        return Object(name, self.positions, self.triangles, self.normals, self.uvs,
+                      Material() if material is None else material, two_sided)
 
 
 # ---------------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""TOML scene files: ``load_scene(path) -> Scene``.
+"""TOML scene files: ``load_toml(path) -> Scene``.
 
 A scene file has an optional ``[camera]`` table, ``[[object]]`` tables (at least one) and
 ``[[light]]`` tables (at least one), an optional top-level ``description`` string and an
@@ -377,15 +377,14 @@ def _objects(doc: _Doc, i: int, t: object, up: str | None) -> tuple[list[Object]
             _no_up(t)
             g = _place(_primitive(t, OBJECT_KEYS, value), m, t)
             mat = _material(doc, t, prefix, name, None, g.uvs is not None)
-            return [Object(name, g.positions, g.triangles, g.normals, g.uvs, mat, two)], explicit
+            return [g.to_object(name, mat, two)], explicit
         out = []
         parts = _mesh(doc, t, up)
         for part in parts:
             g = _place(Geometry(part.positions, part.triangles, part.normals, part.uvs), m, t)
             mat = _material(doc, t, prefix, name, part.material, g.uvs is not None)
             pname = name if len(parts) == 1 else f"{name}:{part.name}"
-            out.append(Object(pname, g.positions, g.triangles, g.normals, g.uvs, mat,
-                              two or part.two_sided))
+            out.append(g.to_object(pname, mat, two or part.two_sided))
         return out, explicit
     except SceneError as e:
         raise doc.relocate(e, prefix, src) from None
@@ -449,7 +448,7 @@ def _tables(doc: _Doc, data: dict, key: str) -> list:
     return v
 
 
-def load_scene(path: str | Path) -> Scene:
+def load_toml(path: str | Path) -> Scene:
     """Read the TOML scene file ``path`` (the format is in this module's docstring) and
     return its validated ``Scene``; SceneError names the file, key and line of anything
     wrong."""

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import skimage.io
 
-from softocc.scene import SceneError, load, load_scene
+from softocc.scene import SceneError, load, load_toml
 from softocc.scene.primitives import build
 from softocc.scene.toml import key_lines
 
@@ -125,7 +125,7 @@ def _write(d: Path, text: str, name: str = "s.toml") -> Path:
 
 
 def test_every_key_round_trips(scene_dir):
-    s = load_scene(_write(scene_dir, FULL))
+    s = load_toml(_write(scene_dir, FULL))
     c = s.camera
     assert c.eye.tolist() == [0, -6, 2] and c.target.tolist() == [0, 0, 1]
     assert c.up.tolist() == [0, 0, 1]
@@ -169,7 +169,7 @@ def test_plane_subdivisions_for_receivers(scene_dir):
     text = ('[[object]]\nprimitive = "plane"\nsize = [10, 10]\nsubdivisions = 64\n'
             '[[light]]\nprimitive = "quad"\nsize = [2, 2]\ncenter = [0, 0, 6]\n'
             'normal = [0, 0, -1]\n')
-    s = load_scene(_write(scene_dir, text))
+    s = load_toml(_write(scene_dir, text))
     assert len(s.objects[0].positions) == 65 * 65 and len(s.objects[0].triangles) == 8192
     assert s.mode == "global" and s.camera is None
 
@@ -179,7 +179,7 @@ def test_rotate_order_in_file(scene_dir):
     # ends up along z.
     text = ('[[object]]\nprimitive = "box"\nextents = [0.1, 4, 0.1]\nrotate = [90, 0, 90]\n'
             '[[light]]\nprimitive = "quad"\ncenter = [0, 0, 6]\nnormal = [0, 0, -1]\n')
-    b = load_scene(_write(scene_dir, text)).objects[0].bounds
+    b = load_toml(_write(scene_dir, text)).objects[0].bounds
     np.testing.assert_allclose(b[1] - b[0], [0.1, 0.1, 4], atol=1e-12)
 
 
@@ -305,7 +305,7 @@ def test_bad_input_names_file_key_and_line(scene_dir, case, text, key, detail):
     f = _write(scene_dir, text)
     want_line = next(i for i, ln in enumerate(text.splitlines(), 1) if "# HERE" in ln)
     with pytest.raises(SceneError) as e:
-        load_scene(f)
+        load_toml(f)
     msg = str(e.value)
     assert msg.startswith(f"{f}: line {want_line}, {key}: "), msg
     assert re.search(detail, msg), msg
@@ -317,18 +317,18 @@ def test_up_per_object_and_scene_wide(scene_dir):
     # rotated +y -> +z: it stands in the plane y = 0 facing -y; placement applies after.
     mesh = '[[object]]\nmesh = "table.obj"\n'
     lamp = '[[light]]\nmesh = "table.obj"\nname = "lamp"\n'
-    s = load_scene(_write(scene_dir, mesh + "translate = [0, 0, 1]\n" + lamp))
+    s = load_toml(_write(scene_dir, mesh + "translate = [0, 0, 1]\n" + lamp))
     (table,), (light,) = s.objects, s.lights
     np.testing.assert_allclose(table.bounds, [[0, 0, 1], [1, 0, 2]], atol=1e-12)
     np.testing.assert_allclose(table.normals, [[0, -1, 0]] * 4, atol=1e-12)
     np.testing.assert_allclose(light.normal, [0, -1, 0], atol=1e-12)
     assert s.up == "z"  # the scene's own world
     # Per object.
-    s = load_scene(_write(scene_dir, mesh + 'up = "z"\n' + lamp + 'up = "z"\n'))
+    s = load_toml(_write(scene_dir, mesh + 'up = "z"\n' + lamp + 'up = "z"\n'))
     np.testing.assert_array_equal(s.objects[0].bounds, [[0, 0, 0], [1, 1, 0]])
     np.testing.assert_array_equal(s.lights[0].normal, [0, 0, 1])
     # Scene-wide, and an object's own key over it.
-    s = load_scene(_write(scene_dir, 'up = "z"\n' + mesh + 'up = "y"\n' + lamp))
+    s = load_toml(_write(scene_dir, 'up = "z"\n' + mesh + 'up = "y"\n' + lamp))
     np.testing.assert_allclose(s.objects[0].bounds, [[0, 0, 0], [1, 0, 1]], atol=1e-12)
     np.testing.assert_array_equal(s.lights[0].normal, [0, 0, 1])
 
@@ -336,24 +336,24 @@ def test_up_per_object_and_scene_wide(scene_dir):
 def test_malformed_toml_reports_its_line(tmp_path):
     f = _write(tmp_path, BASE_OBJECT + "color = [0.1, 0.2,, 0.3]\n" + BASE_LIGHT)
     with pytest.raises(SceneError, match="malformed TOML") as e:
-        load_scene(f)
+        load_toml(f)
     assert e.value.line == 5 and str(e.value).startswith(f"{f}: line 5: ")
     f = _write(tmp_path, "[[object]]\nname = 'a'\nname = 'b'\n")
     with pytest.raises(SceneError, match="malformed TOML") as e:
-        load_scene(f)
+        load_toml(f)
     assert e.value.line == 3
 
 
 def test_whole_file_errors(tmp_path):
     for text, detail in ((BASE_OBJECT, "no \\[\\[light\\]\\]"), (BASE_LIGHT, "no \\[\\[object")):
         with pytest.raises(SceneError, match=detail) as e:
-            load_scene(_write(tmp_path, text))
+            load_toml(_write(tmp_path, text))
         assert e.value.path == tmp_path / "s.toml"
     with pytest.raises(SceneError, match="cannot read"):
-        load_scene(tmp_path / "missing.toml")
+        load_toml(tmp_path / "missing.toml")
     (tmp_path / "bin.toml").write_bytes(b"\xff\xfe[[object]]")
     with pytest.raises(SceneError, match="UTF-8"):
-        load_scene(tmp_path / "bin.toml")
+        load_toml(tmp_path / "bin.toml")
     with pytest.raises(SceneError, match="apply to model files"):
         load(_write(tmp_path, BASE_OBJECT + BASE_LIGHT), light_pattern="lamp")
     assert load(_write(tmp_path, BASE_OBJECT + BASE_LIGHT), light_pattern=None).mode == "global"
@@ -362,7 +362,7 @@ def test_whole_file_errors(tmp_path):
 def test_generated_names_are_unique(tmp_path):
     text = ('[[object]]\nprimitive = "box"\n[[object]]\nprimitive = "box"\n'
             '[[object]]\nname = "box#2"\nprimitive = "box"\n' + BASE_LIGHT)
-    s = load_scene(_write(tmp_path, text))
+    s = load_toml(_write(tmp_path, text))
     assert [o.name for o in s.objects] == ["box", "box#3", "box#2"]
 
 
@@ -370,7 +370,7 @@ def test_primitives_in_files_match_the_builders(tmp_path):
     text = ('[[object]]\nprimitive = "cylinder"\nradius = 0.5\nheight = 2\nsegments = 10\n'
             '[[object]]\nprimitive = "terrain"\nsize = [4, 4]\nsubdivisions = 8\nseed = 3\n'
             + BASE_LIGHT)
-    cyl, ter = load_scene(_write(tmp_path, text)).objects
+    cyl, ter = load_toml(_write(tmp_path, text)).objects
     g = build("cylinder", radius=0.5, height=2, segments=10)
     np.testing.assert_array_equal(cyl.positions, g.positions)
     np.testing.assert_array_equal(cyl.normals, g.normals)

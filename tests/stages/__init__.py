@@ -18,16 +18,14 @@ def plane(name: str, size=(2.0, 2.0), center=(0.0, 0.0, 0.0), normal=UP, subdivi
     """A flat grid object (``subdivisions`` an int or [nx, ny])."""
     g = build("plane", size=list(size), center=list(center), normal=list(normal),
               subdivisions=subdivisions, tangent=None if tangent is None else list(tangent))
-    return Object(name, g.positions, g.triangles, g.normals, g.uvs,
-                  material=Material(color=color))
+    return g.to_object(name, Material(color=color))
 
 
 def box(name: str, extents=(1.0, 1.0, 1.0), center=(0.0, 0.0, 0.0),
         color=(0.8, 0.8, 0.8)) -> Object:
     """An axis-aligned box object: 24 vertices (4 per face), 12 triangles."""
     g = build("box", extents=list(extents), center=list(center))
-    return Object(name, g.positions, g.triangles, g.normals, g.uvs,
-                  material=Material(color=color))
+    return g.to_object(name, Material(color=color))
 
 
 def quad_light(name: str, size=(1.0, 1.0), center=(0.0, 0.0, 4.0), normal=DOWN,
@@ -47,7 +45,7 @@ def omni_light(name: str, extents=(0.2, 0.2, 0.2), center=(0.0, 0.0, 4.0),
 def sphere(name: str, radius=1.0, center=(0.0, 0.0, 0.0), subdivisions=2) -> Object:
     """An icosphere object (radial normals)."""
     g = build("sphere", radius=radius, subdivisions=subdivisions, center=list(center))
-    return Object(name, g.positions, g.triangles, g.normals, g.uvs, material=Material())
+    return g.to_object(name)
 
 
 def plate_on_block(s: float = 1.0) -> Scene:
