@@ -13,8 +13,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .loaders import from_trimesh, load_mesh_file, load_model_scene
+from .loaders import load_mesh_file
 from .model import LIGHT_KINDS, Camera, Light, Material, Object, Scene, SceneError
+from .model_scene import from_trimesh, load_model_scene
 from .primitives import PRIMITIVES
 from .tds import parse_3ds, read_3ds
 from .toml import load_toml

@@ -13,7 +13,7 @@ import softocc
 from softocc.geometry import is_closed
 from softocc.lighting import polygon_irradiance
 from softocc.scene import SceneError, from_trimesh, load
-from softocc.scene.loaders import (
+from softocc.scene.model_scene import (
     FLOOR_CELLS,
     FLOOR_SCALE,
     FRAME_FILL,

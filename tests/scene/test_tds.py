@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from softocc.scene import Scene, SceneError, load, load_model_scene, parse_3ds, read_3ds
 from softocc.scene import tds_write as ex
-from softocc.scene.loaders import model_scene
+from softocc.scene.model_scene import model_scene
 from softocc.scene.tds import mesh_objects, smoothing_normals
 
 
