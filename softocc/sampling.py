@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from . import diagnostics, kernel_cache
+from .geometry import boxes_in_frusta, clusters
 from .lighting import polygon_irradiance
 from .stages import light as light_stage
 from .stages import vertex as vx
 from .stages import view
-from .stages.frusta import boxes_in_frusta, clusters
 
 METHODS = ("hq", "lq", "lq5")
 ESTIMATORS = ("ratio", "weighted", "weighted_ratio")
