@@ -52,7 +52,8 @@ def look_at(eye: np.ndarray, forward: np.ndarray, up: np.ndarray | None = None) 
     view[..., 3, 3] = 1.0
     return view
 
-def perspective(half_tan: np.ndarray, near: np.ndarray, far: np.ndarray,
+def perspective(half_tan: np.ndarray | float, near: np.ndarray | float,
+                far: np.ndarray | float,
                 aspect: float = 1.0) -> np.ndarray:
     """Symmetric GL projections (..., 4, 4): ``half_tan`` = tan(fov_y / 2), x scaled by
     ``aspect`` = width / height; ``near`` < ``far`` distances along the view axis."""

@@ -39,12 +39,14 @@ QUERY_TARGETS = ("samples_passed", "any_samples_passed", "any_samples_passed_con
 
 def check_size(width: object, height: object) -> tuple[int, int]:
     """Validate a framebuffer size: integers in [1, MAX_SIZE]."""
+    sizes = []
     for name, v in (("width", width), ("height", height)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise ValueError(f"framebuffer {name} must be an integer, got {v!r}")
         if not 1 <= int(v) <= MAX_SIZE:
             raise ValueError(f"framebuffer {name} must lie in [1, {MAX_SIZE}], got {v}")
-    return int(width), int(height)
+        sizes.append(int(v))
+    return sizes[0], sizes[1]
 
 
 def to_unorm8(rgba: np.ndarray) -> np.ndarray:
@@ -273,7 +275,7 @@ class BaseContext:
         return self._state.depth_test
 
     # Setter: self._state.depth_test = bool(value).
-    depth_test = depth_test.setter(flag_setter("depth_test"))
+    depth_test = depth_test.setter(flag_setter("depth_test"))  # type: ignore[attr-defined]  # fast setter
 
     @property
     def depth_func(self) -> str:
@@ -291,7 +293,7 @@ class BaseContext:
         return self._state.depth_mask
 
     # Setter: self._state.depth_mask = bool(value).
-    depth_mask = depth_mask.setter(flag_setter("depth_mask"))
+    depth_mask = depth_mask.setter(flag_setter("depth_mask"))  # type: ignore[attr-defined]  # fast setter
 
     @property
     def stencil_test(self) -> bool:
@@ -299,7 +301,7 @@ class BaseContext:
         return self._state.stencil_test
 
     # Setter: self._state.stencil_test = bool(value).
-    stencil_test = stencil_test.setter(flag_setter("stencil_test"))
+    stencil_test = stencil_test.setter(flag_setter("stencil_test"))  # type: ignore[attr-defined]  # fast setter
 
     def stencil_func(self, func: str, ref: int, mask: int = 0xFF,
                      face: str = "front_and_back") -> None:
@@ -553,6 +555,11 @@ class BaseContext:
         raise NotImplementedError
 
     def _exec_condition(self, q: Query | None) -> None:
+        raise NotImplementedError
+
+    def _run_batch(self, batch: Any) -> tuple:
+        """Run a recorded ``Batch``: (counts, recorded fragments, weighted sums, item
+        histograms); see ``Batch.run``."""
         raise NotImplementedError
 
     def _query_count(self, q: Query) -> Any:

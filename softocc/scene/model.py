@@ -233,11 +233,11 @@ class Material:
     """
 
     name: str = "default"
-    color: np.ndarray = field(default=(0.8, 0.8, 0.8))  # type: ignore[assignment]
-    specular: np.ndarray = field(default=(0.0, 0.0, 0.0))  # type: ignore[assignment]
+    color: np.ndarray = field(default=(0.8, 0.8, 0.8))  # type: ignore[arg-type]  # a tuple, made an array on init
+    specular: np.ndarray = field(default=(0.0, 0.0, 0.0))  # type: ignore[arg-type]  # a tuple, made an array on init
     shininess: float = 0.0
     texture: np.ndarray | None = None
-    emission: np.ndarray = field(default=(0.0, 0.0, 0.0))  # type: ignore[assignment]
+    emission: np.ndarray = field(default=(0.0, 0.0, 0.0))  # type: ignore[arg-type]  # a tuple, made an array on init
     texture_file: Path | None = None
 
     def __post_init__(self) -> None:
@@ -370,7 +370,7 @@ class Light:
     two_sided: bool = False
     angle: float = 180.0
     intensity: float = 1.0
-    color: np.ndarray = field(default=(1.0, 1.0, 1.0))  # type: ignore[assignment]
+    color: np.ndarray = field(default=(1.0, 1.0, 1.0))  # type: ignore[arg-type]  # a tuple, made an array on init
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -461,7 +461,7 @@ class Camera:
 
     eye: np.ndarray
     target: np.ndarray
-    up: np.ndarray = field(default=(0.0, 0.0, 1.0))  # type: ignore[assignment]
+    up: np.ndarray = field(default=(0.0, 0.0, 1.0))  # type: ignore[arg-type]  # a tuple, made an array on init
     fov_y: float = 45.0
     near: float = 0.05
     far: float = 100.0
@@ -537,8 +537,8 @@ class Scene:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        objects = tuple(self.objects)
-        lights = tuple(self.lights)
+        objects: tuple[Object, ...] = tuple(self.objects)
+        lights: tuple[Light, ...] = tuple(self.lights)
         if not all(isinstance(o, Object) for o in objects):
             raise SceneError("scene objects must be Object instances")
         if not all(isinstance(lt, Light) for lt in lights):
@@ -550,7 +550,8 @@ class Scene:
         if not lights:
             raise SceneError("the scene has no lights")
         seen: set[str] = set()
-        for x in (*objects, *lights):
+        named: tuple[Object | Light, ...] = (*objects, *lights)
+        for x in named:
             if x.name in seen:
                 raise SceneError(f"the name {x.name!r} is used twice (names of objects and "
                                  "lights must be unique)")
@@ -584,7 +585,8 @@ class Scene:
     @cached_property
     def bounds(self) -> np.ndarray:
         """(2, 3) axis-aligned bounds of every object and light, world units."""
-        b = np.array([x.bounds for x in (*self.objects, *self.lights)])
+        items: tuple[Object | Light, ...] = (*self.objects, *self.lights)
+        b = np.array([x.bounds for x in items])
         return _frozen(np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)]))
 
     @property
