@@ -47,6 +47,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--bounces", type=_int_or_auto, default=0,
                    help="diffuse interreflection bounces (radiosity, hemicubes) to add, or "
                         "'auto': until the total irradiance changes by less than 1e-3")
+    r.add_argument("--refine", type=float, default=None, metavar="TOL",
+                   help="split receiver triangles (3 levels, crack-free) where neighbouring "
+                        "vertices' direct or total irradiance differ by more than TOL x the "
+                        "mean, e.g. 0.05; --mesh-out writes the refined mesh")
     r.add_argument("--vertex-data", default=None, help="write the per-vertex results (.npz)")
     r.add_argument("--mesh-out", default=None, help="write the lit mesh (.ply or .glb)")
     r.add_argument("--debug-vertex", nargs=2, metavar=("INDEX", "PNG"), default=None,
@@ -181,6 +185,8 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise ValueError(f"--tolerance must lie in (0, 1), got {args.tolerance}")
     if args.bounces != "auto" and not 0 <= args.bounces <= 64:
         raise ValueError(f"--bounces must lie in [0, 64] or be 'auto', got {args.bounces}")
+    if args.refine is not None and not 0 < args.refine < float("inf"):
+        raise ValueError(f"--refine must be a positive number, got {args.refine}")
     if not 0 < args.exposure < float("inf"):
         raise ValueError(f"--exposure must be a positive number, got {args.exposure}")
     if args.debug_vertex:
@@ -274,7 +280,7 @@ def _bounce(args: argparse.Namespace, scene, result) -> tuple:  # noqa: ANN001
     """(scene, result) with --bounces of diffuse interreflection added: the total
     irradiance as one combined column, over the GI's scene (its receivers, refined where
     asked).  The light transport needs every vertex: its direct pass runs in global mode."""
-    if not args.bounces:
+    if not args.bounces and args.refine is None:
         return scene, result
     from .radiosity import global_illumination
 
@@ -282,11 +288,13 @@ def _bounce(args: argparse.Namespace, scene, result) -> tuple:  # noqa: ANN001
     hemicube = 32 if args.resolution == "auto" else args.resolution + args.resolution % 2
     gi = global_illumination(
         scene, resolution=hemicube, bounces=args.bounces, backend=args.backend,
-        result=result if result.mode == "global" else None,
+        result=result if result.mode == "global" else None, refine=args.refine,
         direct={"method": args.method, "resolution": args.resolution,
                 "estimator": args.estimator, "tolerance": args.tolerance})
+    refined = gi.stats.get("refine vertices")
     print(f"  radiosity: {gi.bounces} bounces, mean irradiance {gi.direct.mean():.4f} -> "
-          f"{gi.total.mean():.4f}, {time.perf_counter() - t:.2f} s")
+          f"{gi.total.mean():.4f}, {time.perf_counter() - t:.2f} s"
+          + (f"; refined {' -> '.join(map(str, refined))} vertices" if refined else ""))
     return gi.scene, gi.sample_result()
 
 

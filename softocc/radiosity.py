@@ -155,32 +155,74 @@ def triangle_albedo(obj, samples: int = 6) -> np.ndarray:  # noqa: ANN001 - Obje
     return linear.mean(axis=1)
 
 
-def refine(obj, max_edge: float):  # noqa: ANN001, ANN201 - Object
+def subdivide(obj, max_edge: float):  # noqa: ANN001, ANN201 - Object
     """``obj`` with every triangle split into 4 at its edges' midpoints (crack-free: the
     midpoint of an edge is shared by both of its triangles; normals and uvs interpolated)
     as many times as its longest edge needs to be at most ``max_edge`` (world units)."""
-    from .scene.model import Object
+    pos, tri = np.asarray(obj.positions), np.asarray(obj.triangles)
+    longest = np.linalg.norm(pos[tri] - pos[np.roll(tri, 1, axis=1)], axis=2).max()
+    levels = max(0, int(np.ceil(np.log2(longest / max_edge)))) if longest > max_edge else 0
+    for _ in range(levels):
+        obj, _ = split_edges(obj, np.ones(tri.shape, dtype=bool))
+        tri = np.asarray(obj.triangles)
+    return obj
 
+
+def split_edges(obj, marked: np.ndarray) -> tuple:  # noqa: ANN001 - Object
+    """``obj`` with the edges ``marked`` split at their midpoints, crack-free.
+
+    ``marked`` (M, 3) bool: edge i of triangle t runs from its corner i to corner i + 1.
+    Edges are matched by their end positions, so an edge marked in one triangle is split
+    in its neighbour too, also where the two hold separate vertices (a box's faces, split
+    normals).  A triangle with two split edges gets its third split too (repeated until
+    none is left: only 1-to-2 and 1-to-4 splits, no slivers of a 1-to-3 split); one split
+    edge halves the triangle through its opposite corner, three split it into four.  Each
+    midpoint is a new vertex per end-vertex pair (position shared, normal and uv
+    interpolated from that pair), so no edge ends in the middle of another: no
+    T-junctions.  Returns (the object: its first N vertices are ``obj``'s, in order, the
+    new ones after them; (N_new, 2) the two vertices each new one lies between)."""
     pos, tri = np.asarray(obj.positions), np.asarray(obj.triangles)
     nrm = np.asarray(obj.normals)
     uv = None if obj.uvs is None else np.asarray(obj.uvs)
-    longest = np.linalg.norm(pos[tri] - pos[np.roll(tri, 1, axis=1)], axis=2).max()
-    levels = max(0, int(np.ceil(np.log2(longest / max_edge)))) if longest > max_edge else 0
-    if levels == 0:
-        return obj
-    for _ in range(levels):
-        edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
-        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
-        ab, bc, ca = (len(pos) + inv.reshape(3, -1)).astype(np.int32)
-        pos = np.concatenate([pos, pos[uniq].mean(axis=1)])
-        n = nrm[uniq].sum(axis=1)
-        nrm = np.concatenate([nrm, n / np.linalg.norm(n, axis=1, keepdims=True)])
-        if uv is not None:
-            uv = np.concatenate([uv, uv[uniq].mean(axis=1)])
-        a, b, c = tri.T
-        tri = np.concatenate([np.stack(t, axis=1) for t in
-                              ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
-    return Object(obj.name, pos, tri, nrm, uv, obj.material, obj.two_sided)
+    a, b = tri, np.roll(tri, -1, axis=1)  # edge i: corner i -> corner i + 1
+    # Edges by their ends' positions (not indices): one id per geometric edge.
+    _, where = np.unique(pos, axis=0, return_inverse=True)
+    where = where.reshape(-1)
+    ends = np.sort(np.stack([where[a], where[b]], axis=-1).reshape(-1, 2), axis=1)
+    _, edge = np.unique(ends, axis=0, return_inverse=True)
+    edge = edge.reshape(tri.shape)
+    split = np.zeros(edge.max() + 1, dtype=bool)
+    split[edge[np.asarray(marked, dtype=bool)]] = True
+    while True:
+        two = split[edge].sum(axis=1) == 2
+        if not two.any():
+            break
+        split[edge[two]] = True
+    m = split[edge]  # (M, 3)
+    # The midpoints: one vertex per (sorted) pair of end vertices.
+    pairs = np.sort(np.stack([a[m], b[m]], axis=1), axis=1)
+    uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
+    mid = np.full(tri.shape, -1, dtype=np.int64)
+    mid[m] = len(pos) + inv.reshape(-1)
+    n = nrm[uniq].sum(axis=1)
+    new_pos = np.concatenate([pos, pos[uniq].mean(axis=1)])
+    new_nrm = np.concatenate([nrm, n / np.linalg.norm(n, axis=1, keepdims=True)])
+    new_uv = None if uv is None else np.concatenate([uv, uv[uniq].mean(axis=1)])
+    count = m.sum(axis=1)
+    out = [tri[count == 0]]
+    one = np.flatnonzero(count == 1)
+    i = np.argmax(m[one], axis=1)  # the split edge: corners i, i + 1; i + 2 opposite
+    c0, c1, c2 = (tri[one, (i + s) % 3] for s in range(3))
+    h = mid[one, i]
+    out += [np.stack([c0, h, c2], axis=1), np.stack([h, c1, c2], axis=1)]
+    full = count == 3
+    t0, t1, t2 = tri[full].T
+    ab, bc, ca = mid[full].T
+    out += [np.stack(t, axis=1) for t in
+            ((t0, ab, ca), (ab, t1, bc), (ca, bc, t2), (ab, bc, ca))]
+    triangles = np.concatenate(out).astype(np.int32)
+    return (dataclasses.replace(obj, positions=new_pos, triangles=triangles,
+                                normals=new_nrm, uvs=new_uv), uniq)
 
 
 def _split(centroids: np.ndarray, idx: np.ndarray, size: int) -> list[np.ndarray]:
@@ -382,7 +424,8 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
                         tolerance: float = 1e-3, max_bounces: int = 64,
                         result=None, backend: str = "soft",  # noqa: ANN001 - SampleResult
                         light_albedo: float = 0.8, chunk: int = 1024,
-                        direct: dict | None = None, max_edge: float | None = None) -> GIResult:
+                        direct: dict | None = None, max_edge: float | None = None,
+                        refine: float | tuple[float, int] | None = None) -> GIResult:
     """Direct light plus diffuse interreflection at every vertex of ``scene``.
 
     ``result``: the direct pass (a ``SampleResult`` of every vertex: global mode), else
@@ -390,17 +433,25 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
     sample's method, resolution, estimator ...; default hq, R = 32, weighted_ratio).
     ``resolution``: the hemicubes' side R (even; five faces of R x R, the four side
     faces' upper halves: 3 R^2 pixels a vertex).  ``bounces``: how many times light
-    reflects (0: direct only), or "auto": until the relative change of the total
-    irradiance (summed over every vertex and channel) falls below ``tolerance``, at most
-    ``max_bounces``.  ``light_albedo``: the diffuse reflectance of the lights' surfaces
-    (a light has no material; 0.8 is the default material color).  Light vertices
-    receive no direct light (exact for one planar light, which does not light its own
-    plane).  ``chunk``: hemicubes per batch.  ``max_edge``: first split every object's
-    triangles (``refine``) until no edge is longer (world units): patches are triangles,
-    lit by the mean of their vertices, so a coarse mesh (a box of 12 triangles) reflects
-    the mean of its corners and misses its gradients; the refined scene is
-    ``GIResult.scene`` (its rows are the result's).  Returns a ``GIResult`` (units
-    there)."""
+    reflects (0: direct only, no hemicubes), or "auto": until the relative change of the
+    total irradiance (summed over every vertex and channel) falls below ``tolerance``, at
+    most ``max_bounces``.  ``light_albedo``: the diffuse reflectance of the lights'
+    surfaces (a light has no material; 0.8 is the default material color).  Light
+    vertices receive no direct light (exact for one planar light, which does not light
+    its own plane).  ``chunk``: hemicubes per batch.
+
+    ``max_edge``: first split every object's triangles (``subdivide``) until no edge is
+    longer (world units): patches are triangles, lit by the mean of their vertices, so a
+    coarse mesh (a box of 12 triangles) reflects the mean of its corners and misses its
+    gradients.  ``refine=(tol, depth)`` (or ``tol``: depth 3) then refines where the light
+    changes: up to ``depth`` times, every edge whose two vertices'
+    direct or total irradiance (summed over the channels) differ by more than ``tol``
+    times the mean total irradiance of the object vertices is split (``split_edges``:
+    crack-free), and the new vertices are sampled (with ``direct``'s settings: with a
+    ``result``, give those it was made with).  The refined scene is
+    ``GIResult.scene`` (its rows are the result's: export it with its vertex colours);
+    ``stats["refine vertices"]`` the object vertices after each level.  Returns a
+    ``GIResult`` (units there)."""
     from .sampling import sample
 
     if bounces != "auto" and (isinstance(bounces, bool) or not isinstance(
@@ -411,28 +462,114 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
         raise ValueError(f"tolerance must lie in (0, 1), got {tolerance!r}")
     if not 0 <= light_albedo <= 1:
         raise ValueError(f"light_albedo must lie in [0, 1], got {light_albedo!r}")
-    stats = {}
+    if refine is not None:
+        tol, depth = refine if isinstance(refine, tuple) else (refine, 3)
+        if not (isinstance(tol, (int, float, np.floating)) and tol > 0) or isinstance(
+                depth, bool) or not isinstance(depth, (int, np.integer)) or depth < 0:
+            raise ValueError(f"refine must be a tolerance > 0 or (tolerance, depth >= 0), "
+                             f"got {refine!r}")
+    if result is not None and max_edge is not None:
+        raise ValueError("max_edge changes the scene first: its direct pass cannot be given")
     if max_edge is not None:
-        if result is not None:
-            raise ValueError("max_edge refines the scene: its direct pass cannot be given")
         from .scene.model import Scene
 
-        scene = Scene(tuple(refine(o, max_edge) for o in scene.objects), scene.lights,
+        scene = Scene(tuple(subdivide(o, max_edge) for o in scene.objects), scene.lights,
                       scene.camera, scene.source)
+    options = {"estimator": "weighted_ratio", **(direct or {})}
+
+    def direct_pass(scn):  # noqa: ANN001, ANN202 - Scene -> SampleResult
+        return sample(scn, mode="global", backend=backend, **options)
+
+    def solve(scn, res) -> GIResult:  # noqa: ANN001
+        return _solve(scn, res, resolution, bounces, tolerance, max_bounces, backend,
+                      light_albedo, chunk)
+
     t = time.perf_counter()
+    seconds = None
     if result is None:
-        options = {"estimator": "weighted_ratio", **(direct or {})}
-        result = sample(scene, mode="global", backend=backend, **options)
-        stats["direct"] = time.perf_counter() - t
+        result = direct_pass(scene)
+        seconds = time.perf_counter() - t
     elif result.mode != "global" or not all(
             result.sampled[rows].all() for rows, by in zip(result.object_vertices,
                                                            result.culled_by, strict=True)
             if by != 3):  # stage 3 drops only what no light reaches: its direct light is 0
         raise ValueError("global illumination needs the direct light of every vertex: a "
                          "SampleResult of mode='global' sampling every object")
+    gi = solve(scene, result)
+    if seconds is not None:
+        gi.stats = {"direct": seconds, **gi.stats}
+    if refine is None:
+        return gi
+    return _refine_levels(gi, tol, depth, direct_pass, solve)
+
+
+def _refine_levels(gi: GIResult, tol: float, depth: int, direct_pass, solve) -> GIResult:  # noqa: ANN001
+    """``gi`` refined where the light changes (see ``global_illumination``'s ``refine``):
+    ``direct_pass(scene)`` samples a refined scene's direct light, ``solve(scene,
+    result)`` gathers its interreflection once, on the last level's mesh.
+
+    Between levels only the direct light is sampled: the total at a new vertex is its
+    sampled direct light plus the mean of the indirect light at the two vertices it lies
+    between (interreflected light varies slowly; the gather runs once, at the end).  The
+    direct pass samples every vertex of each level, the old ones too: ``sample`` draws the
+    refined meshes as occluders (their split edges rasterize at other, rounded
+    midpoints), so an old vertex's counts are not bit for bit those it had, and the pass
+    is a few per cent of the gather.  The hemicubes too run for every vertex: each sees
+    the patches that were split."""
+    from .scene.model import Scene
+
     t = time.perf_counter()
-    F, patches, light_rows, positions, normals = form_factors(
-        scene, result, resolution, backend, light_albedo, chunk)
+    scene, result = gi.scene, gi.result
+    rows = result.object_vertices
+    scale = tol * max(gi.total[:len(result.positions)].sum(axis=1).mean(), 1e-300)
+    indirect = [gi.indirect[r] for r in rows]  # per object vertex, (N_k, 3)
+    direct = [gi.direct[r].sum(axis=1) for r in rows]
+    counts = [len(result.positions)]
+    for _ in range(depth):
+        objects, split = [], False
+        for k, o in enumerate(scene.objects):
+            tri = np.asarray(o.triangles)
+            e = direct[k] + indirect[k].sum(axis=1)
+            a, b = tri, np.roll(tri, -1, axis=1)
+            marked = np.maximum(np.abs(direct[k][a] - direct[k][b]),
+                                np.abs(e[a] - e[b])) > scale
+            if marked.any():
+                o, parents = split_edges(o, marked)
+                indirect[k] = np.concatenate([indirect[k], indirect[k][parents].mean(axis=1)])
+                split = True
+            objects.append(o)
+        if not split:
+            break
+        scene = Scene(tuple(objects), scene.lights, scene.camera, scene.source)
+        result = direct_pass(scene)
+        e_d = np.asarray(result.irradiance).sum(axis=(1, 2))
+        direct = [e_d[r] for r in result.object_vertices]
+        counts.append(len(result.positions))
+    if len(counts) == 1:
+        gi.stats["refine vertices"] = counts
+        return gi
+    seconds = time.perf_counter() - t
+    out = solve(scene, result)
+    out.stats = {"coarse": sum(gi.stats.values()), "refine direct": seconds, **out.stats,
+                 "refine vertices": counts}
+    return out
+
+
+def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,  # noqa: ANN001
+           max_bounces: int, backend: str, light_albedo: float, chunk: int) -> GIResult:
+    """The form factors and the bounces of ``global_illumination`` on ``result``'s
+    direct light (arguments there)."""
+    import scipy.sparse as sp
+
+    stats = {}
+    t = time.perf_counter()
+    n = max_bounces if bounces == "auto" else int(bounces)
+    if n:
+        F, patches, light_rows, positions, normals = form_factors(
+            scene, result, resolution, backend, light_albedo, chunk)
+    else:  # direct light only: nothing to gather
+        patches, light_rows, positions, normals = _patches(scene, result, light_albedo)
+        F = sp.csr_matrix((len(positions), len(patches.corners)))
     stats["form factors"] = time.perf_counter() - t
     t = time.perf_counter()
     V = len(positions)
@@ -440,7 +577,6 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
     E_d[:len(result.positions)] = np.asarray(result.irradiance).sum(axis=1)
     E = E_d
     changes: list[float] = []
-    n = max_bounces if bounces == "auto" else int(bounces)
     # Each reflection: B = rho E_t / pi per patch, gathered as pi F B.
     gain = patches.albedo / 3.0
     for _ in range(n):
@@ -454,4 +590,3 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
     stats["bounces"] = time.perf_counter() - t
     return GIResult(positions, normals, E_d, E - E_d, E, result, scene, light_rows, F,
                     patches, len(changes), changes, stats)
-

@@ -12,13 +12,14 @@ from softocc.radiosity import (
     global_illumination,
     hemicube_frusta,
     hemicube_weights,
-    refine,
+    split_edges,
+    subdivide,
     triangle_albedo,
 )
 from softocc.sampling import sample
 from softocc.scene.model import Material
 
-from .stages import plane, quad_light, scene
+from .stages import box, plane, quad_light, scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -195,7 +196,7 @@ def test_albedo_is_the_mean_of_the_texture_over_each_triangle():
 
 def test_refine_splits_long_edges_without_cracks():
     g = plane("p", (2, 2), subdivisions=1)
-    r = refine(g, 0.6)  # edges 2 and 2.8: two levels -> 0.5 and 0.71 ... three: 0.35
+    r = subdivide(g, 0.6)  # edges 2 and 2.8: two levels -> 0.5 and 0.71 ... three: 0.35
     edges = np.linalg.norm(r.positions[r.triangles] - r.positions[np.roll(r.triangles, 1, 1)],
                            axis=2)
     assert edges.max() <= 0.6 and len(r.triangles) == len(g.triangles) * 4 ** 3
@@ -205,7 +206,7 @@ def test_refine_splits_long_edges_without_cracks():
                                 r.triangles[:, [2, 0]]]), axis=1)
     _, count = np.unique(e, axis=0, return_counts=True)
     assert set(count) == {1, 2} and (count == 1).sum() == 4 * 2 ** 3
-    assert refine(g, 5.0) is g
+    assert subdivide(g, 5.0) is g
 
 
 def test_cli_bounces(tmp_path, capsys):
@@ -260,3 +261,131 @@ def test_exports_keep_direct_and_indirect(tmp_path):
                                       data[f"objects/{n}/indirect"].astype(np.float32))
         np.testing.assert_array_equal(attrs["_DIRECT"],
                                       data[f"objects/{n}/direct"].astype(np.float32))
+
+
+def edge_counts(positions, triangles):
+    """Each geometric edge (by its ends' positions) and how many triangles hold it."""
+    _, where = np.unique(positions, axis=0, return_inverse=True)
+    t = where.reshape(-1)[triangles]
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0, return_counts=True)
+
+
+def test_split_edges_is_crack_free():
+    rng = np.random.default_rng(3)
+    g = plane("p", (2, 2), subdivisions=2)
+    o = g
+    for _ in range(4):  # random edges, four levels: 1-to-2 and 1-to-4 splits mixed
+        o, parents = split_edges(o, rng.random(o.triangles.shape) < 0.15)
+        assert parents.shape[1] == 2
+    assert len(o.triangles) > 4 * len(g.triangles)
+    edges, count = edge_counts(o.positions, o.triangles)
+    # crack-free: every interior edge is shared by exactly two triangles, and the edges
+    # held once are the square's boundary (a T-junction would add an interior one)
+    assert set(count) == {1, 2}
+    p = np.unique(o.positions, axis=0)
+    ends = p[edges[count == 1]]
+    assert np.isclose(np.linalg.norm(ends[:, 0] - ends[:, 1], axis=1).sum(), 8.0)
+    np.testing.assert_allclose(o.area, g.area)
+    cross = np.cross(o.positions[o.triangles[:, 1]] - o.positions[o.triangles[:, 0]],
+                     o.positions[o.triangles[:, 2]] - o.positions[o.triangles[:, 0]])
+    assert (cross[:, 2] > 0).all()  # orientation kept
+    # A box holds separate vertices per face (split normals): an edge split on one face
+    # is split on the face beside it too, so the box stays closed.
+    b = box("b")
+    marked = np.zeros(b.triangles.shape, dtype=bool)
+    marked[0, 0] = True
+    s, _ = split_edges(b, marked)
+    assert len(s.triangles) > len(b.triangles)
+    assert set(edge_counts(s.positions, s.triangles)[1]) == {2}
+
+
+def shadowed_floor(subdivisions=8):
+    """A 4 x 4 floor, a 1 x 1 plate 1 above it, a 2 x 2 light 8 above: a penumbra ring
+    0.3 wide around the plate's shadow, a floor otherwise lit almost evenly."""
+    return scene([plane("floor", (4, 4), subdivisions=subdivisions),
+                  box("plate", (1, 1, 0.05), center=(0, 0, 1))],
+                 [quad_light("light", size=(2, 2), center=(0, 0, 8))])
+
+
+def test_refinement_goes_where_the_light_changes():
+    scn = shadowed_floor()
+    gi = global_illumination(scn, resolution=8, bounces=1, refine=(0.2, 3),
+                             direct={"resolution": 16})
+    counts = gi.stats["refine vertices"]
+    assert len(counts) == 4 and counts[0] < counts[1] < counts[2] < counts[3]
+    assert len(gi.result.positions) == counts[-1] and len(gi.scene.objects[0].triangles) > 128
+    floor = gi.result.object_vertices[0]
+    new = floor[len(scn.objects[0].positions):]
+    vis = gi.result.visibility[:, 0]
+    penumbra = gi.positions[floor[(vis[floor] > 0.01) & (vis[floor] < 0.99)], :2]
+    near = np.linalg.norm(gi.positions[new, None, :2] - penumbra[None], axis=2).min(axis=1)
+    # every new floor vertex within one coarse edge (0.5) of the penumbra ...
+    assert near.max() < 0.5, near.max()
+    # ... and none in the outer floor, lit almost evenly
+    assert (np.abs(gi.positions[new, :2]).max(axis=1) < 1.6).all()
+    # the exports' mesh is the refined one, its rows the result's
+    assert gi.scene.objects[0].positions.shape[0] == len(gi.scene.objects[0].normals)
+    shown = gi.sample_result()
+    assert shown.irradiance.shape[0] == len(gi.result.positions)
+    for bad in (0.0, (0.2, -1), (0.2, 1.5)):
+        with pytest.raises(ValueError, match="refine"):
+            global_illumination(scn, bounces=0, refine=bad)
+
+
+def floor_field(gi, points):
+    """The floor's total irradiance (summed over the channels) interpolated linearly
+    across its triangles at ``points`` (N, 2)."""
+    import matplotlib.tri as mtri
+
+    o = gi.scene.objects[0]
+    values = gi.total[gi.result.object_vertices[0]].sum(axis=1)
+    t = mtri.Triangulation(o.positions[:, 0], o.positions[:, 1], o.triangles)
+    return np.asarray(mtri.LinearTriInterpolator(t, values)(points[:, 0], points[:, 1]))
+
+
+def test_refinement_reaches_the_uniform_error_with_far_fewer_vertices():
+    # Direct light (the sharp part): the floor's interpolated field against that of a
+    # uniformly dense floor (0.04 edges), refined vs uniform subdivision of the floor.
+    scn = shadowed_floor()
+
+    def floor_split(max_edge):
+        return scene([subdivide(scn.objects[0], max_edge), scn.objects[1]], list(scn.lights))
+
+    kw = {"bounces": 0, "direct": {"resolution": 32}}
+    dense = global_illumination(floor_split(0.04), **kw)
+    pts = dense.positions[dense.result.object_vertices[0], :2]
+    truth = dense.total[dense.result.object_vertices[0]].sum(axis=1)
+
+    def run(**options):
+        gi = global_illumination(**options, **kw)
+        return (len(gi.scene.objects[0].positions),
+                np.abs(floor_field(gi, pts) - truth).mean() / truth.mean())
+
+    # Measured: uniform 1,089 vertices 3.9e-3, 4,225 (3 levels) 1.3e-3; refined 3 levels
+    # (the same finest edges) at tolerance 0.1: 603 vertices 2.9e-3, at 0.02: 1,619, 1.4e-3.
+    n_u1, e_u1 = run(scene=floor_split(0.18))
+    n_u, e_u = run(scene=floor_split(0.09))
+    n_c, e_c = run(scene=scn, refine=(0.1, 3))
+    n_r, e_r = run(scene=scn, refine=(0.02, 3))
+    assert n_c < 0.6 * n_u1 and e_c < 0.8 * e_u1, (n_c, e_c, n_u1, e_u1)
+    assert n_r < 0.4 * n_u and e_r < 1.15 * e_u, (n_r, e_r, n_u, e_u)
+
+
+def test_cli_refine_writes_the_refined_mesh(tmp_path, capsys):
+    import trimesh
+
+    from softocc.cli import main
+
+    toml = tmp_path / "shadow.toml"
+    toml.write_text('[[object]]\nname = "floor"\nprimitive = "plane"\nsize = [4, 4]\n'
+                    'subdivisions = 8\n\n[[object]]\nname = "plate"\nprimitive = "box"\n'
+                    'extents = [1, 1, 0.05]\ntranslate = [0, 0, 1]\n\n[[light]]\n'
+                    'name = "light"\nprimitive = "quad"\nsize = [2, 2]\ncenter = [0, 0, 8]\n'
+                    'normal = [0, 0, -1]\nkind = "area"\n')
+    ply = tmp_path / "refined.ply"
+    assert main(["render", str(toml), "--resolution", "8", "--bounces", "1", "--refine",
+                 "0.2", "--quiet", "--mesh-out", str(ply)]) == 0
+    assert "refined 105 -> " in capsys.readouterr().out
+    assert len(trimesh.load(ply, process=False).vertices) > 81 + 24  # floor and plate
+    assert main(["render", str(toml), "--refine", "-1", "--quiet"]) == 2

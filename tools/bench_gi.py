@@ -27,6 +27,56 @@ from softocc.radiosity import global_illumination  # noqa: E402
 from softocc.sampling import sample  # noqa: E402
 
 
+def irradiance_image(gi) -> np.ndarray:  # noqa: ANN001 - GIResult
+    """(H, W, 3) the camera's view of ``gi.total`` interpolated across each triangle from
+    its vertices (what the shaded image shows before albedo and tone mapping); NaN where
+    no object is."""
+    from softocc.shade import id_buffer, object_pixels, pixel_rays
+
+    scn = gi.scene
+    ids = id_buffer(scn)
+    eye, dirs = pixel_rays(scn.camera)
+    out = np.full(ids.shape + (3,), np.nan)
+    rows = gi.result.object_vertices
+    for k, _, mask, corners, bary in object_pixels(scn, ids, eye, dirs):
+        out[mask] = np.einsum("pk,pkc->pc", bary, gi.total[rows[k][corners]])
+    return out
+
+
+def image_error(image: np.ndarray, reference: np.ndarray) -> float:
+    """nMAE of ``image`` against ``reference`` over the pixels where both show an object
+    (a silhouette pixel may fall to another triangle on a refined mesh)."""
+    both = ~(np.isnan(image).any(axis=-1) | np.isnan(reference).any(axis=-1))
+    return float(np.abs(image[both] - reference[both]).mean() / np.abs(reference[both]).mean())
+
+
+REFINE_R = 16  # R does not limit the error (2.4e-2 at R = 16 ... 64): the cheapest
+REFERENCE_EDGE = 0.05
+
+
+def refinement(scn, cache: Path | None) -> list[tuple[str, int, float, float]]:  # noqa: ANN001
+    """(mesh, object vertices, seconds, image error) for uniform subdivision and for
+    refinement where the light changes, 3 bounces at hemicube R = ``REFINE_R``, against
+    the image of a uniformly dense mesh (``max_edge`` = ``REFERENCE_EDGE``; stored in
+    ``cache`` when given, it takes minutes)."""
+    if cache is not None and cache.exists():
+        ref = np.load(cache)
+    else:
+        ref = irradiance_image(global_illumination(scn, REFINE_R, 3, max_edge=REFERENCE_EDGE))
+        if cache is not None:
+            np.save(cache, ref)
+    out = []
+    runs = [(f"uniform max_edge {e}", {"max_edge": e}) for e in (None, 0.3, 0.15, 0.1)]
+    runs += [(f"refine {tol}, 3 levels", {"refine": (tol, 3)}) for tol in (0.5, 0.3, 0.2)]
+    for name, kw in runs:
+        t = time.perf_counter()
+        gi = global_illumination(scn, REFINE_R, 3, **kw)
+        dt = time.perf_counter() - t
+        out.append((name, len(gi.result.positions), dt,
+                    image_error(irradiance_image(gi), ref)))
+    return out
+
+
 def reference_error(gi, path: Path) -> float | None:  # noqa: ANN001 - GIResult
     """nMAE of ``gi.total`` against the stored reference (rows matched by position and
     normal), or None when it is missing or was made with other bounces."""
