@@ -47,6 +47,18 @@ def test_cornell_box_against_mitsuba():
         assert nmae(gi.total[rows[r]], total[r]) < 0.08, o.name
 
 
+def test_room_against_mitsuba():
+    # The second scene: a room lit through a window, most of its light bounced
+    # (docs/gi_reference_room.npz, 8,192 paths a vertex, its noise 4.9e-3).
+    ref = np.load(ROOT / "docs" / "gi_reference_room.npz")
+    scn = load_scene(ROOT / "scenes" / "room.toml")
+    gi = global_illumination(scn, resolution=32, bounces=int(ref["bounces"]))
+    rows = matched_rows(gi, ref)
+    total = ref["direct"] + ref["indirect"]
+    assert nmae(gi.direct[rows], ref["direct"]) < 3e-3  # measured 1.3e-3
+    assert nmae(gi.total[rows], total) < 0.05  # measured 3.9e-2: coarse patches (docs/gi.md)
+
+
 @pytest.mark.slow
 def test_cornell_box_refined_meets_the_target():
     # Patches are triangles lit by the mean of their vertices: the boxes' faces (two
