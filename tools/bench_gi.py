@@ -1,12 +1,14 @@
 """Global illumination figures: time and error of ``softocc.global_illumination``.
 
-Prints, on this machine: the Cornell box's direct pass, form factors and bounces at
-hemicube R = 8 ... 64 and its total-irradiance error against the stored Mitsuba reference
-(``docs/gi_reference_cornell.npz``, made by ``tools/gi_reference.py``); Jacobi against
-progressive refinement (Southwell shooting) per second of solving; and
-``scenes/large.toml`` with 3 bounces (``--large``).
+Prints, on this machine: the direct pass, form factors and bounces of the Cornell box and
+of ``scenes/room.toml`` at hemicube R = 8 ... 64 and their total-irradiance error against
+the stored Mitsuba references (``docs/gi_reference_{cornell,room}.npz``, made by
+``tools/gi_reference.py``); Jacobi against progressive refinement (Southwell shooting) per
+second of solving; with ``--refine CACHE`` the image error of refined against uniformly
+subdivided meshes and the chart docs/gi.png; ``scenes/large.toml`` with 3 bounces
+(``--large``).
 
-    python tools/bench_gi.py [--large]
+    python tools/bench_gi.py [--refine /tmp/gi_dense.npy] [--large]
 """
 
 from __future__ import annotations
@@ -67,7 +69,9 @@ def refinement(scn, cache: Path | None) -> list[tuple[str, int, float, float]]: 
             np.save(cache, ref)
     out = []
     runs = [(f"uniform max_edge {e}", {"max_edge": e}) for e in (None, 0.3, 0.15, 0.1)]
-    runs += [(f"refine {tol}, 3 levels", {"refine": (tol, 3)}) for tol in (0.5, 0.3, 0.2)]
+    runs += [(f"refine {tol}, 3 levels", {"refine": (tol, 3)}) for tol in (0.6, 0.4, 0.25)]
+    runs += [(f"max_edge 0.3 + refine {tol}, 2 levels", {"max_edge": 0.3, "refine": (tol, 2)})
+             for tol in (0.4, 0.25, 0.15)]
     for name, kw in runs:
         t = time.perf_counter()
         gi = global_illumination(scn, REFINE_R, 3, **kw)
@@ -75,6 +79,46 @@ def refinement(scn, cache: Path | None) -> list[tuple[str, int, float, float]]: 
         out.append((name, len(gi.result.positions), dt,
                     image_error(irradiance_image(gi), ref)))
     return out
+
+
+def chart(rows: dict, refined: list | None, path: Path) -> None:
+    """docs/gi.png: nMAE against the path tracer vs seconds beyond the direct pass, per
+    scene (``rows[scene]``: (R, bounces, seconds, nMAE)), and the refinement's image
+    error vs vertices (``refined``: ``refinement``'s rows) when given."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2 if refined else 1, figsize=(11 if refined else 6, 4.2),
+                             squeeze=False)
+    ax = axes[0, 0]
+    for (name, pts), color in zip(rows.items(), ("tab:blue", "tab:orange"), strict=False):
+        R, _, sec, err = (np.array(c) for c in zip(*pts, strict=True))
+        ax.plot(sec, err, "o-", color=color, label=f"{name}, 3 bounces")
+        for r, x, y in zip(R, sec, err, strict=True):
+            ax.annotate(f"R={r}", (x, y), textcoords="offset points", xytext=(4, 4),
+                        fontsize=8)
+    ax.axhline(1e-2, color="k", ls="--", lw=1, label="target 1e-2")
+    ax.set(xscale="log", yscale="log", xlabel="seconds beyond the direct pass (2 cores)",
+           ylabel="nMAE of total irradiance per vertex\nvs Mitsuba path tracer",
+           title="GI error vs time, hemicube R = 8 ... 64")
+    ax.legend(fontsize=8)
+    if refined:
+        ax = axes[0, 1]
+        for key, style, label in (("uniform", "s-", "uniform (max_edge)"),
+                                  ("refine", "o-", "refine where light changes"),
+                                  ("max_edge 0.3 +", "^-", "max_edge 0.3 + refine")):
+            pts = [(n, e) for name, n, _, e in refined if name.startswith(key)]
+            if pts:
+                n, e = zip(*sorted(pts), strict=True)
+                ax.plot(n, e, style, label=label)
+        ax.set(xscale="log", yscale="log", xlabel="object vertices",
+               ylabel="image nMAE vs uniformly dense mesh",
+               title="Cornell box: refined vs uniform (R = 16, 3 bounces)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
 
 
 def reference_error(gi, path: Path) -> float | None:  # noqa: ANN001 - GIResult
@@ -172,32 +216,39 @@ def solvers(gi) -> list[tuple[str, float, float]]:  # noqa: ANN001 - GIResult
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--large", action="store_true", help="also scenes/large.toml, 3 bounces")
+    ap.add_argument("--refine", type=Path, metavar="CACHE", default=None,
+                    help="also the refinement study (its dense reference image cached in "
+                         "CACHE, .npy: minutes to make) and docs/gi.png")
     args = ap.parse_args()
     scn = softocc.load_scene(ROOT / "scenes" / "cornell.toml")
     global_illumination(scn, 8, 1)  # compile / load the kernels
-    t = time.perf_counter()
-    direct = sample(scn, mode="global", estimator="weighted_ratio")
-    t_direct = time.perf_counter() - t
-    print(f"Cornell box: {len(direct.positions)} object vertices; direct pass (global, hq "
-          f"R=32 weighted_ratio) {t_direct:.3f} s")
-    print("| R | bounces | form factors s | bounces s | total beyond direct s | nMAE |")
-    print("|---:|---:|---:|---:|---:|---:|")
-    ref = ROOT / "docs" / "gi_reference_cornell.npz"
-    keep = None
-    for R in (8, 16, 32, 64):
-        for b in (1, 3, 8):
-            gi = global_illumination(scn, R, b, result=direct)
-            err = reference_error(gi, ref)
-            s = gi.stats
-            print(f"| {R} | {b} | {s['form factors']:.3f} | {s['bounces']:.4f} | "
-                  f"{s['form factors'] + s['bounces']:.3f} | "
-                  f"{'-' if err is None else f'{err:.2e}'} |")
-            if R == 32 and b == 3:
-                keep = gi
+    rows, keep = {}, None
+    for name, stem in (("Cornell box", "cornell"), ("room", "room")):
+        s_scn = softocc.load_scene(ROOT / "scenes" / f"{stem}.toml")
+        t = time.perf_counter()
+        direct = sample(s_scn, mode="global", estimator="weighted_ratio")
+        print(f"{name}: {len(direct.positions)} object vertices; direct pass (global, hq "
+              f"R=32 weighted_ratio) {time.perf_counter() - t:.3f} s")
+        print("| R | bounces | form factors s | bounces s | total beyond direct s | nMAE |")
+        print("|---:|---:|---:|---:|---:|---:|")
+        ref = ROOT / "docs" / f"gi_reference_{stem}.npz"
+        rows[name] = []
+        for R in (8, 16, 32, 64):
+            for b in (1, 3, 8):
+                gi = global_illumination(s_scn, R, b, result=direct)
+                err = reference_error(gi, ref)
+                s = gi.stats
+                sec = s["form factors"] + s["bounces"]
+                print(f"| {R} | {b} | {s['form factors']:.3f} | {s['bounces']:.4f} | "
+                      f"{sec:.3f} | {'-' if err is None else f'{err:.2e}'} |")
+                if err is not None:
+                    rows[name].append((R, b, sec, err))
+                if stem == "cornell" and R == 32 and b == 3:
+                    keep = gi
     for edge in (0.3, 0.1):
         t = time.perf_counter()
         gi = global_illumination(scn, 32, 3, max_edge=edge)
-        err = reference_error(gi, ref)
+        err = reference_error(gi, ROOT / "docs" / "gi_reference_cornell.npz")
         print(f"refined to max_edge {edge}: {len(gi.positions)} vertices, "
               f"{time.perf_counter() - t:.2f} s with its direct pass, nMAE "
               f"{'-' if err is None else f'{err:.2e}'} (at the original vertices)")
@@ -207,6 +258,13 @@ def main() -> int:
     print("|---|---:|---:|")
     for name, dt, err in solvers(keep):
         print(f"| {name} | {dt:.4f} | {err:.2e} |")
+    if args.refine:
+        print("| mesh | object vertices | s | image nMAE |")
+        print("|---|---:|---:|---:|")
+        refined = refinement(scn, args.refine)
+        for name, n, dt, err in refined:
+            print(f"| {name} | {n} | {dt:.2f} | {err:.2e} |")
+        chart(rows, refined, ROOT / "docs" / "gi.png")
     if args.large:
         big = softocc.load_scene(ROOT / "scenes" / "large.toml")
         t = time.perf_counter()
