@@ -8,10 +8,14 @@ Each warning (``UserWarning``) names the cause and, where one exists, the remedy
 from __future__ import annotations
 
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .geometry import is_closed
+
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from .scene import Scene
 
 # A light covering fewer pixels of a query than this is counted too coarsely to trust.
 MIN_PIXELS = 4
@@ -162,7 +166,7 @@ def winding_number(point: np.ndarray, positions: np.ndarray, triangles: np.ndarr
     return float(2.0 * np.arctan2(det, den).sum() / (4.0 * np.pi))
 
 
-def check_camera(scene) -> None:  # noqa: ANN001 - softocc.scene.Scene
+def check_camera(scene: Scene) -> None:
     """Warn when the camera's eye lies inside a closed object (winding number about 1):
     the view then sees that object's inside and little else."""
     if scene.camera is None:

@@ -12,9 +12,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from .scene import Camera
 
 # ---------------------------------------------------------------------------------------
 # Views and projections.
@@ -74,7 +78,7 @@ def fov_from_width(width: np.ndarray, distance: np.ndarray) -> np.ndarray:
     (The seed writes tan(Fw / 2) * 2 * D, which is not an angle.)"""
     return 2.0 * np.arctan(np.asarray(width) / (2.0 * np.asarray(distance)))
 
-def camera_matrix(camera) -> np.ndarray:  # noqa: ANN001 - softocc.scene.Camera
+def camera_matrix(camera: Camera) -> np.ndarray:
     """The camera's view-projection (4, 4) float64 (GL conventions, aspect from size):
     ``camera.projection_matrix() @ camera.view_matrix()``."""
     return camera.projection_matrix() @ camera.view_matrix()

@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +39,10 @@ from .geometry import (
     perspective,
 )
 from .pipeline.items import MAX_ITEM, item_colors
+
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from .sampling import SampleResult
+    from .scene import Object, Scene
 
 # The eye of a vertex's hemicube moves this fraction of the mean edge length of its
 # triangles into them (along their mean centroid's direction), and this much along its
@@ -129,7 +134,7 @@ class GIResult:
     changes: list[float] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
 
-    def sample_result(self):  # noqa: ANN201 - SampleResult
+    def sample_result(self) -> SampleResult:
         """The direct pass's ``SampleResult`` with the total irradiance as its one
         irradiance column (for the shaded outputs) and the direct and indirect parts in
         ``direct`` / ``indirect`` (for the exports)."""
@@ -138,7 +143,7 @@ class GIResult:
                                    direct=self.direct[:n], indirect=self.indirect[:n])
 
 
-def triangle_albedo(obj, samples: int = 6) -> np.ndarray:  # noqa: ANN001 - Object
+def triangle_albedo(obj: Object, samples: int = 6) -> np.ndarray:
     """(M, 3) linear RGB albedo of ``obj``'s triangles: its material color, or the mean of
     its (sRGB) texture over each triangle, sampled at the ``samples`` (samples + 1) / 2
     points of a barycentric grid."""
@@ -161,7 +166,7 @@ def triangle_albedo(obj, samples: int = 6) -> np.ndarray:  # noqa: ANN001 - Obje
     return linear.mean(axis=1)
 
 
-def subdivide(obj, max_edge: float):  # noqa: ANN001, ANN201 - Object
+def subdivide(obj: Object, max_edge: float) -> Object:
     """``obj`` with every triangle split into 4 at its edges' midpoints (crack-free: the
     midpoint of an edge is shared by both of its triangles; normals and uvs interpolated)
     as many times as its longest edge needs to be at most ``max_edge`` (world units)."""
@@ -174,7 +179,7 @@ def subdivide(obj, max_edge: float):  # noqa: ANN001, ANN201 - Object
     return obj
 
 
-def split_edges(obj, marked: np.ndarray) -> tuple:  # noqa: ANN001 - Object
+def split_edges(obj: Object, marked: np.ndarray) -> tuple:
     """``obj`` with the edges ``marked`` split at their midpoints, crack-free.
 
     ``marked`` (M, 3) bool: edge i of triangle t runs from its corner i to corner i + 1.
@@ -258,7 +263,7 @@ class _Cluster:
     inside: np.ndarray | None  # a closed mesh's bounds: only an eye in them sees a back
 
 
-def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:  # noqa: ANN001
+def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:
     """The patches as meshes of ``ctx`` in clusters of at most ``size`` triangles, one
     mesh per cluster.  A triangle's back side is a reversed copy (drawn with back faces
     culled): black for a one-sided mesh (it hides what lies behind it and reflects
@@ -293,7 +298,7 @@ def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:  # noqa: ANN0
     return out
 
 
-def _patches(scene, result, light_albedo: float) -> tuple:  # noqa: ANN001
+def _patches(scene, result, light_albedo: float) -> tuple:
     """The ``Patches`` of ``scene`` with object vertices as ``result``'s rows and light
     vertices as new rows after them; returns (patches, light rows per light, positions,
     normals of every row)."""
@@ -354,7 +359,7 @@ def hemicube_eyes(positions: np.ndarray, normals: np.ndarray,
     return eyes, EYE_NEAR * size
 
 
-def form_factors(scene, result, resolution: int = 32, backend: str = "soft",  # noqa: ANN001
+def form_factors(scene: Scene, result: SampleResult, resolution: int = 32, backend: str = "soft",
                  light_albedo: float = 0.8, chunk: int = 1024, cluster: int = 1024) -> tuple:
     """The sparse hemicube form factors from every receiver row (``result``'s rows, then
     the lights' vertices) to every patch, from hemicubes of ``resolution`` (even) pixels
@@ -425,9 +430,9 @@ def form_factors(scene, result, resolution: int = 32, backend: str = "soft",  # 
     return F, patches, light_rows, positions, normals
 
 
-def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # noqa: ANN001
+def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str = 3,
                         tolerance: float = 1e-3, max_bounces: int = 64,
-                        result=None, backend: str = "soft",  # noqa: ANN001 - SampleResult
+                        result=None, backend: str = "soft",
                         light_albedo: float = 0.8, chunk: int = 1024,
                         direct: dict | None = None, max_edge: float | None = None,
                         refine: float | tuple[float, int] | None = None) -> GIResult:
@@ -482,10 +487,10 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
                       scene.camera, scene.source)
     options = {"estimator": "weighted_ratio", **(direct or {})}
 
-    def direct_pass(scn):  # noqa: ANN001, ANN202 - Scene -> SampleResult
+    def direct_pass(scn):
         return sample(scn, mode="global", backend=backend, **options)
 
-    def solve(scn, res) -> GIResult:  # noqa: ANN001
+    def solve(scn, res) -> GIResult:
         return _solve(scn, res, resolution, bounces, tolerance, max_bounces, backend,
                       light_albedo, chunk)
 
@@ -508,7 +513,7 @@ def global_illumination(scene, resolution: int = 32, bounces: int | str = 3,  # 
     return _refine_levels(gi, tol, depth, direct_pass, solve)
 
 
-def _refine_levels(gi: GIResult, tol: float, depth: int, direct_pass, solve) -> GIResult:  # noqa: ANN001
+def _refine_levels(gi: GIResult, tol: float, depth: int, direct_pass, solve) -> GIResult:
     """``gi`` refined where the light changes (see ``global_illumination``'s ``refine``):
     ``direct_pass(scene)`` samples a refined scene's direct light, ``solve(scene,
     result)`` gathers its interreflection once, on the last level's mesh.
@@ -560,7 +565,7 @@ def _refine_levels(gi: GIResult, tol: float, depth: int, direct_pass, solve) -> 
     return out
 
 
-def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,  # noqa: ANN001
+def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
            max_bounces: int, backend: str, light_albedo: float, chunk: int) -> GIResult:
     """The form factors and the bounces of ``global_illumination`` on ``result``'s
     direct light (arguments there)."""

@@ -19,8 +19,12 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from .scene import Scene
 
 
 @dataclass
@@ -35,7 +39,7 @@ class Reference:
     passes: int
 
 
-def _occluder_scene(objects: list):  # noqa: ANN202 - an embreex scene
+def _occluder_scene(objects: list):
     try:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
@@ -49,7 +53,7 @@ def _occluder_scene(objects: list):  # noqa: ANN202 - an embreex scene
     return scene, bool(tris)
 
 
-def _light_samples(light, n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:  # noqa: ANN001
+def _light_samples(light, n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
     """Stratified points on the light: per triangle a jittered sqrt-warped grid with a
     share of ``n`` proportional to its area.  Returns (points (S, 3), unit normals (S, 3),
     weights (S,) summing to the light's area)."""
@@ -72,7 +76,7 @@ def _light_samples(light, n: int, rng: np.random.Generator) -> tuple[np.ndarray,
     return np.concatenate(pts), np.concatenate(nrm), np.concatenate(wts)
 
 
-def reference(scene, points: np.ndarray, normals: np.ndarray, samples: int = 256,  # noqa: ANN001
+def reference(scene: Scene, points: np.ndarray, normals: np.ndarray, samples: int = 256,
               passes: int = 4, seed: int = 0, chunk: int = 2048,
               threads: int | None = None) -> Reference:
     """Shadow-ray reference at ``points`` (V, 3) with unit ``normals`` (V, 3) toward every
@@ -94,7 +98,7 @@ def reference(scene, points: np.ndarray, normals: np.ndarray, samples: int = 256
     # (chunk, samples, 3) float64 arrays per thread: keep each near 50 MB.
     chunk = max(1, min(chunk, 2 ** 21 // samples))
 
-    def run_chunk(p: int, li: int, light, y: np.ndarray, ny: np.ndarray,  # noqa: ANN001
+    def run_chunk(p: int, li: int, light, y: np.ndarray, ny: np.ndarray,
                   w: np.ndarray, v0: int) -> None:
         o = origins[v0:v0 + chunk]
         d = y[None] - o[:, None]  # (C, S, 3)

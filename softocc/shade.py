@@ -12,6 +12,7 @@ visibility; then Reinhard tone mapping with an exposure, then sRGB.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,8 +20,12 @@ from . import diagnostics
 from .geometry import box_corners, camera_matrix, fit_frusta
 from .lighting import reinhard, to_srgb8
 
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from .sampling import SampleResult
+    from .scene import Camera, Scene
 
-def id_buffer(scene, backend: str = "soft") -> np.ndarray:  # noqa: ANN001 - Scene
+
+def id_buffer(scene: Scene, backend: str = "soft") -> np.ndarray:
     """(H, W) int64: 1 + the global index of the triangle seen at each pixel of the camera
     (objects first, in order, then lights), 0 where nothing is."""
     from . import create_context
@@ -44,7 +49,7 @@ def id_buffer(scene, backend: str = "soft") -> np.ndarray:  # noqa: ANN001 - Sce
     return (c[..., 0] << 16) | (c[..., 1] << 8) | c[..., 2]
 
 
-def pixel_rays(camera, offset: tuple[float, float] = (0.0, 0.0)  # noqa: ANN001 - Camera
+def pixel_rays(camera: Camera, offset: tuple[float, float] = (0.0, 0.0)
                ) -> tuple[np.ndarray, np.ndarray]:
     """Camera ray origins (3,) and unit directions (H, W, 3) through pixel centres (row 0 at
     the bottom, as the buffers), moved by ``offset`` (x, y) pixels."""
@@ -76,7 +81,7 @@ def _barycentrics(eye: np.ndarray, dirs: np.ndarray, tri: np.ndarray) -> np.ndar
     return np.stack([1 - u - v, u, v], axis=1)
 
 
-def object_pixels(scene, ids: np.ndarray, eye: np.ndarray, dirs: np.ndarray):  # noqa: ANN001, ANN201
+def object_pixels(scene: Scene, ids: np.ndarray, eye: np.ndarray, dirs: np.ndarray):
     """For each object seen in the ID buffer ``ids``, yield (object index, object, pixel
     mask (H, W), the seen triangles' vertex indices (P, 3), their barycentrics (P, 3) at
     the pixel centres' rays)."""
@@ -91,7 +96,7 @@ def object_pixels(scene, ids: np.ndarray, eye: np.ndarray, dirs: np.ndarray):  #
                                                      np.asarray(o.positions)[corners])
 
 
-def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa: ANN001
+def render(scene: Scene, result: SampleResult, backend: str = "soft", exposure: float = 1.0,
            specular: bool = True) -> np.ndarray:
     """The shaded camera view (H, W, 3) uint8 sRGB, row 0 at the top (ready to save)."""
     cam = scene.camera
@@ -122,7 +127,7 @@ def render(scene, result, backend: str = "soft", exposure: float = 1.0,  # noqa:
     return to_srgb8(reinhard(hdr, exposure))[::-1]
 
 
-def _albedo(o, corners: np.ndarray, bary: np.ndarray, steps: list[np.ndarray],  # noqa: ANN001
+def _albedo(o, corners: np.ndarray, bary: np.ndarray, steps: list[np.ndarray],
             textures: dict[int, list[np.ndarray]]) -> np.ndarray:
     """Linear diffuse albedo (P, 3) of object ``o`` at pixels whose rays meet triangles
     ``corners`` (P, 3) at barycentrics ``bary`` (P, 3): the material color, or its texture
@@ -224,7 +229,7 @@ def _bilinear(levels: list[np.ndarray], index: np.ndarray, uv: np.ndarray) -> np
     return out
 
 
-def _phong(o, scene, result, corners, rows, bary, dirs) -> np.ndarray:  # noqa: ANN001
+def _phong(o, scene, result, corners, rows, bary, dirs) -> np.ndarray:
     mat = o.material
     ks = np.asarray(getattr(mat, "specular", (0.0, 0.0, 0.0)), dtype=np.float64)
     if not ks.any() or result.method == "lq":
@@ -245,7 +250,7 @@ def _phong(o, scene, result, corners, rows, bary, dirs) -> np.ndarray:  # noqa: 
     return out
 
 
-def _interpolated(scene, values: np.ndarray, result, backend: str) -> tuple:  # noqa: ANN001
+def _interpolated(scene, values: np.ndarray, result, backend: str) -> tuple:
     """Per-pixel interpolation of per-result-row ``values`` (V,) over the camera view;
     returns (image (H, W) float with NaN where no object is, light mask (H, W))."""
     ids = id_buffer(scene, backend)
@@ -257,7 +262,7 @@ def _interpolated(scene, values: np.ndarray, result, backend: str) -> tuple:  # 
     return out, ids >= base
 
 
-def lit_map(scene, result, backend: str = "soft") -> np.ndarray:  # noqa: ANN001
+def lit_map(scene: Scene, result: SampleResult, backend: str = "soft") -> np.ndarray:
     """The seed's lit/unlit debugging view (H, W, 3) uint8, row 0 at the top: green where
     the interpolated passed-sample count is > 0, red where it is 0 (vertices never
     sampled count as 0), white on the lights, black elsewhere."""
@@ -273,7 +278,7 @@ def lit_map(scene, result, backend: str = "soft") -> np.ndarray:  # noqa: ANN001
 STAGE_COLORS = {0: (170, 170, 170), 1: (220, 60, 60), 2: (240, 160, 40), 3: (230, 220, 60)}
 
 
-def culling_view(scene, result, backend: str = "soft") -> np.ndarray:  # noqa: ANN001
+def culling_view(scene: Scene, result: SampleResult, backend: str = "soft") -> np.ndarray:
     """The culling-stages debugging view (H, W, 3) uint8, row 0 at the top: objects kept in
     grey, culled by stage 1 (view frustum) red, 2 (view occlusion) orange, 3 (light frusta)
     yellow; every object's bounding box outlined in a darker shade of its color."""
@@ -307,7 +312,8 @@ def culling_view(scene, result, backend: str = "soft") -> np.ndarray:  # noqa: A
     return out[::-1]
 
 
-def debug_vertex(scene, result, index: int, light: int = 0, resolution: int = 256,  # noqa: ANN001
+def debug_vertex(scene: Scene, result: SampleResult, index: int, light: int = 0,
+                 resolution: int = 256,
                  backend: str = "soft", occluders: str = "all") -> np.ndarray:
     """The seed's sampling view of result row ``index`` toward ``light``: the hq query
     frustum rendered to color at ``resolution``, the light blue, occluders green
@@ -347,7 +353,7 @@ def debug_vertex(scene, result, index: int, light: int = 0, resolution: int = 25
     return ctx.read_color()[::-1, :, :3]
 
 
-def lit_mesh(scene, result, path: str | Path, exposure: float = 1.0) -> Path:  # noqa: ANN001
+def lit_mesh(scene: Scene, result: SampleResult, path: str | Path, exposure: float = 1.0) -> Path:
     """Write the scene's objects, baked, as a PLY or glTF (.glb / .gltf) file by ``path``'s
     suffix that MeshLab and Blender open; returns the path.  Each vertex carries its
     linear irradiance summed over the lights as floats (PLY ``irradiance_r/g/b``, glTF

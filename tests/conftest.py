@@ -23,7 +23,7 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE")
                       or ("ci" if os.environ.get("CI") == "true" else "dev"))
 
 
-def pytest_collection_modifyitems(config, items):  # noqa: ANN001, ANN201 - pytest hook
+def pytest_collection_modifyitems(config, items):
     # The gl and ray markers follow what a test touches: the adapter's tests and any test
     # naming the moderngl backend; the modules that use the Embree reference.
     for item in items:

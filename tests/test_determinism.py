@@ -161,7 +161,7 @@ def test_bit_identical_across_thread_counts_and_runs():
 
     # and the same in this process, whatever its thread count
     ns: dict = {}
-    exec(compile(SCENE, "<scene>", "exec"), ns)  # noqa: S102 - our own fixed scene
+    exec(compile(SCENE, "<scene>", "exec"), ns)
     here = ns["run"]()
     here.pop("threads")
     assert here == outs[0]

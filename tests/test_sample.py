@@ -344,7 +344,7 @@ def _moderngl_ok() -> bool:
 
     try:
         softocc.create_context(8, 8, backend="moderngl")
-    except Exception:  # noqa: BLE001 - any failure to open a GL context means "not here"
+    except Exception:
         return False
     return True
 

@@ -23,11 +23,11 @@ import numpy as np
 from skimage.io import imsave
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench import Errors  # noqa: E402 - the benchmark's error measure, shared
+from bench import Errors
 
-import softocc  # noqa: E402
-from softocc import shade  # noqa: E402
-from softocc.reference import reference  # noqa: E402
+import softocc
+from softocc import shade
+from softocc.reference import reference
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 

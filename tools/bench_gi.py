@@ -29,7 +29,7 @@ from softocc.radiosity import global_illumination  # noqa: E402
 from softocc.sampling import sample  # noqa: E402
 
 
-def irradiance_image(gi) -> np.ndarray:  # noqa: ANN001 - GIResult
+def irradiance_image(gi) -> np.ndarray:
     """(H, W, 3) the camera's view of ``gi.total`` interpolated across each triangle from
     its vertices (what the shaded image shows before albedo and tone mapping); NaN where
     no object is."""
@@ -56,7 +56,7 @@ REFINE_R = 16  # R does not limit the error (2.4e-2 at R = 16 ... 64): the cheap
 REFERENCE_EDGE = 0.05
 
 
-def refinement(scn, cache: Path | None) -> list[tuple[str, int, float, float]]:  # noqa: ANN001
+def refinement(scn, cache: Path | None) -> list[tuple[str, int, float, float]]:
     """(mesh, object vertices, seconds, image error) for uniform subdivision and for
     refinement where the light changes, 3 bounces at hemicube R = ``REFINE_R``, against
     the image of a uniformly dense mesh (``max_edge`` = ``REFERENCE_EDGE``; stored in
@@ -121,7 +121,7 @@ def chart(rows: dict, refined: list | None, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
-def reference_error(gi, path: Path) -> float | None:  # noqa: ANN001 - GIResult
+def reference_error(gi, path: Path) -> float | None:
     """nMAE of ``gi.total`` against the stored reference (rows matched by position and
     normal), or None when it is missing or was made with other bounces."""
     if not path.exists():
@@ -174,7 +174,7 @@ def southwell(col_ptr: np.ndarray, col_rows: np.ndarray, col_f: np.ndarray,
     return E
 
 
-def solvers(gi) -> list[tuple[str, float, float]]:  # noqa: ANN001 - GIResult
+def solvers(gi) -> list[tuple[str, float, float]]:
     """(solver, seconds, relative error against the converged solution) for Jacobi
     sweeps and progressive refinement shots on ``gi``'s form factors."""
     F = gi.form_factors.tocsr()

@@ -29,7 +29,7 @@ import numpy as np
 LLVM = "/usr/lib/x86_64-linux-gnu/libLLVM-15.so.1"
 
 
-def mitsuba():  # noqa: ANN201 - the mitsuba module
+def mitsuba():
     """Mitsuba with the llvm_ad_rgb variant set (its LLVM found as the module says)."""
     if "DRJIT_LIBLLVM_PATH" not in os.environ and Path(LLVM).exists():
         os.environ["DRJIT_LIBLLVM_PATH"] = LLVM
@@ -39,14 +39,14 @@ def mitsuba():  # noqa: ANN201 - the mitsuba module
     return mi
 
 
-def mitsuba_scene(scene, light_albedo: float = 0.8):  # noqa: ANN001, ANN201
+def mitsuba_scene(scene, light_albedo: float = 0.8):
     """``scene`` as a Mitsuba scene: every object and light a mesh with flat normals (front
     by counter-clockwise winding), a one-sided diffuse BSDF, area emitters on the
     lights (radiance intensity x color)."""
     mi = mitsuba()
     d = {"type": "scene"}
 
-    def mesh(name: str, pos: np.ndarray, tri: np.ndarray, rgb: np.ndarray, emit=None):  # noqa: ANN001, ANN202
+    def mesh(name: str, pos: np.ndarray, tri: np.ndarray, rgb: np.ndarray, emit=None):
         props = mi.Properties()
         props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance":
                                       {"type": "rgb", "value": [float(c) for c in rgb]}})
@@ -79,7 +79,7 @@ def _frame(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, np.cross(normals, t1)
 
 
-def direct(mscene, scene, points: np.ndarray, normals: np.ndarray, n: int = 64,  # noqa: ANN001
+def direct(mscene, scene, points: np.ndarray, normals: np.ndarray, n: int = 64,
            seed: int = 0) -> np.ndarray:
     """(V, 3) direct irradiance: per light triangle n x n stratified area samples, each a
     Mitsuba shadow ray."""
@@ -114,7 +114,7 @@ def direct(mscene, scene, points: np.ndarray, normals: np.ndarray, n: int = 64, 
     return E
 
 
-def indirect(mscene, points: np.ndarray, normals: np.ndarray, bounces: int,  # noqa: ANN001
+def indirect(mscene, points: np.ndarray, normals: np.ndarray, bounces: int,
              spp: int = 4096, passes: int = 4, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(V, 3) indirect irradiance with ``bounces`` bounces and its standard error (V, 3)
     over ``passes`` independent passes of ``spp`` cosine-weighted paths per vertex."""
@@ -145,7 +145,7 @@ def indirect(mscene, points: np.ndarray, normals: np.ndarray, bounces: int,  # n
     return est.mean(axis=0), est.std(axis=0, ddof=1) / np.sqrt(passes)
 
 
-def reference_points(gi, pull: float = 0.1) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def reference_points(gi, pull: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """Points and normals at which to trace for a GIResult's rows: each vertex moved
     ``pull`` of the way to its hemicube's eye (off the edges and the surface, far closer
     than the hemicube's own offset)."""

@@ -67,11 +67,11 @@ class _Kernel:
 
     __slots__ = ("disp", "name")
 
-    def __init__(self, disp, name: str) -> None:  # noqa: ANN001 - a numba dispatcher
+    def __init__(self, disp, name: str) -> None:
         self.disp = disp
         self.name = name
 
-    def __call__(self, *args):  # noqa: ANN002, ANN204
+    def __call__(self, *args):
         out = self.disp(*args)
         sig = tuple(self.disp.typeof_pyval(a) for a in args)
         cres = self.disp.overloads.get(sig)
@@ -140,7 +140,7 @@ class SoftContext(BaseContext):
         self._fb = fb
         self._fb_keep = keep
 
-    def batch(self, jobs: int):  # noqa: ANN201 - Batch is imported lazily
+    def batch(self, jobs: int):
         """Start a batch of ``jobs`` independent jobs; see ``softocc.pipeline.batch.Batch``."""
         from .batch import Batch
 
@@ -321,7 +321,7 @@ class SoftContext(BaseContext):
     def _exec_condition(self, q: Query | None) -> None:
         pass
 
-    def _run_batch(self, batch) -> tuple[np.ndarray, dict, np.ndarray]:  # noqa: ANN001 - Batch
+    def _run_batch(self, batch) -> tuple[np.ndarray, dict, np.ndarray]:
         """Encode a batch's commands as arrays and run all its jobs in one compiled call;
         returns (counts (J, slots) int64, {slot: (J, H, W) uint32 fragments}, weighted sums
         (J, slots) float64)."""

@@ -123,12 +123,12 @@ def set_field(state: GLState, name: str, value: object) -> None:
     d["_pending"] = pending if nxt is None and id(old) in _CACHED_IDS else None
 
 
-def flag_setter(name: str):  # noqa: ANN201 - a property setter
+def flag_setter(name: str):
     """The setter of a context's boolean state property ``name`` (depth_test, depth_mask,
     stencil_test): ``ctx._state.name = bool(value)``, with set_field's work inline (one
     Python call per set, not two: the plain API toggles depth writes twice per query)."""
 
-    def setter(ctx, value: bool) -> None:  # noqa: ANN001 - a BaseContext
+    def setter(ctx, value: bool) -> None:
         v = value if value is True or value is False else bool(value)
         d = ctx._state.__dict__
         old = d["_packed"]

@@ -27,12 +27,12 @@ NO_ALLOC = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}
 
 
 @intrinsic
-def _borrow(typingctx, a):  # noqa: ANN001, ANN202 - numba intrinsic signature
+def _borrow(typingctx, a):
     if not isinstance(a, types.Array):
         return None
     sig = a(a)
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+    def codegen(context, builder, signature, args):
         ary = context.make_array(a)(context, builder, value=args[0])
         ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
         ary.parent = cgutils.get_null_value(ary.parent.type)
@@ -46,7 +46,7 @@ borrow = _borrow
 
 
 @intrinsic
-def address_ptr(typingctx, addr):  # noqa: ANN001, ANN202 - numba intrinsic signature
+def address_ptr(typingctx, addr):
     """The int64 address ``addr`` as a void pointer, for ``numba.carray`` views of arrays
     whose addresses a caller packed into an int64 vector (unowned, as borrowed views are:
     the caller keeps the arrays alive for the whole call)."""
@@ -54,7 +54,7 @@ def address_ptr(typingctx, addr):  # noqa: ANN001, ANN202 - numba intrinsic sign
         return None
     sig = types.voidptr(addr)
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+    def codegen(context, builder, signature, args):
         return builder.inttoptr(args[0], cgutils.voidptr_t)
 
     return sig, codegen

@@ -15,10 +15,10 @@ from numba.extending import intrinsic
 
 
 @intrinsic
-def _fma_f32(typingctx, a, b, c):  # noqa: ANN001, ANN202 - numba intrinsic signature
+def _fma_f32(typingctx, a, b, c):
     sig = types.float32(types.float32, types.float32, types.float32)
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+    def codegen(context, builder, signature, args):
         f32 = ir.FloatType()
         fn = builder.module.declare_intrinsic("llvm.fma", [f32], ir.FunctionType(f32, [f32] * 3))
         return builder.call(fn, args)
@@ -27,16 +27,16 @@ def _fma_f32(typingctx, a, b, c):  # noqa: ANN001, ANN202 - numba intrinsic sign
 
 
 @nb.njit(cache=True, nogil=True)
-def fma32(a, b, c):  # noqa: ANN001, ANN201 - numba scalar
+def fma32(a, b, c):
     """Return float32(a * b + c) rounded once (a, b, c float32)."""
     return _fma_f32(nb.float32(a), nb.float32(b), nb.float32(c))
 
 
 @intrinsic
-def _select_f32(typingctx, c, a, b):  # noqa: ANN001, ANN202 - numba intrinsic signature
+def _select_f32(typingctx, c, a, b):
     sig = types.float32(types.boolean, types.float32, types.float32)
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+    def codegen(context, builder, signature, args):
         cond, x, y = args
         cond = builder.trunc(cond, ir.IntType(1)) if cond.type != ir.IntType(1) else cond
         # freeze(y): the same value, but LLVM no longer sees it as the value loaded from
@@ -49,7 +49,7 @@ def _select_f32(typingctx, c, a, b):  # noqa: ANN001, ANN202 - numba intrinsic s
 
 
 @nb.njit(cache=True, nogil=True)
-def select32(c, a, b):  # noqa: ANN001, ANN201 - numba scalars
+def select32(c, a, b):
     """``a if c else b`` (float32), for a span loop that stores ``select32(passed, z, d)``
     back over the ``d`` it loaded: LLVM turns ``store (c ? z : load p), p`` into a masked
     store (vmaskmovps, slow on AMD Zen: it bounded the fill rate); through a freeze of

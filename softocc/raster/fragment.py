@@ -15,7 +15,7 @@ from .fma import fma32
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def compare(func: int, a, b) -> bool:  # noqa: ANN001 - numba scalars
+def compare(func: int, a, b) -> bool:
     """GL comparison ``a FUNC b``.  The codes are GL's low bits (state.FUNCS): bit 0 passes
     on less, bit 1 on equal, bit 2 on greater; branch-free, so loops over it vectorise."""
     return ((func & 1) != 0) & (a < b) | ((func & 2) != 0) & (a == b) | ((func & 4) != 0) & (a > b)
@@ -42,7 +42,7 @@ def stencil_op(op: int, s: int, ref: int) -> int:
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def plane_at(a0, dadx, dady, x, y) -> np.float32:  # noqa: ANN001 - numba scalars
+def plane_at(a0, dadx, dady, x, y) -> np.float32:
     """A float32 plane at pixel index (x, y) as llvmpipe's fragment shader evaluates it
     (lp_bld_interp.c, attribs_update_simple): fma(dady, y, fma(dadx, x, a0))."""
     return fma32(np.float32(dady), np.float32(y),
@@ -50,8 +50,8 @@ def plane_at(a0, dadx, dady, x, y) -> np.float32:  # noqa: ANN001 - numba scalar
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def fragment_depth(a0: np.float32, dzdx: np.float32, dzdy: np.float32, x,  # noqa: ANN001
-                   y) -> np.float32:  # noqa: ANN001
+def fragment_depth(a0: np.float32, dzdx: np.float32, dzdy: np.float32, x,
+                   y) -> np.float32:
     """Window depth of the fragment at pixel (x, y): the triangle's float32 depth plane,
     clamped to the depth range [0, 1].  A NaN depth (a sliver whose float32 area is 0)
     clamps to 1.0, as llvmpipe's min(z, 1) then max(., 0) does."""

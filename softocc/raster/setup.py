@@ -137,7 +137,7 @@ def vertex_stage(pos: np.ndarray, mvp: np.ndarray, has_mvp: bool, hw: np.float32
 
 
 @nb.njit(**NO_ALLOC, inline="always")
-def i32(v) -> np.int64:  # noqa: ANN001 - numba scalar
+def i32(v) -> np.int64:
     """``v`` (an integer, or a float32 holding one, inside the int32 range) as an int64
     known to fit in 32 bits: a product of two becomes one 32 x 32 -> 64-bit multiply,
     which vectorises (AVX2 has no 64 x 64-bit one).  Subpixel coordinates and their
@@ -355,7 +355,7 @@ def setup_batch(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarra
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def attr_plane(p0: tuple, p1: tuple, p2: tuple, a0v, a1v, a2v) -> tuple:  # noqa: ANN001
+def attr_plane(p0: tuple, p1: tuple, p2: tuple, a0v, a1v, a2v) -> tuple:
     """llvmpipe's float32 plane setup (lp_state_setup.c, calc_coef4) of the attribute with
     values a0v, a1v, a2v at window vertices p0, p1, p2 (records of ``to_window``): returns
     (a0, da/dx, da/dy), a0 the value at the centre of pixel (0, 0)."""

@@ -52,7 +52,7 @@ def _is_depth(depth: types.Type) -> bool:
 class _Row:
     """What every block of one row shares, as vectors (built once per call)."""
 
-    def __init__(self, context, builder: ir.IRBuilder, aryty, ary, y_v, plane_v,  # noqa: ANN001
+    def __init__(self, context, builder: ir.IRBuilder, aryty, ary, y_v, plane_v,
                  dfunc_v, dw_v) -> None:
         self.data = context.make_array(aryty)(context, builder, value=ary).data
         a0, dzdx, dzdy = (builder.extract_value(plane_v, k) for k in range(3))
@@ -158,7 +158,7 @@ def _inside(builder: ir.IRBuilder, edges: list[ir.Value]) -> ir.Value:
 
 
 @intrinsic
-def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,  # noqa: ANN001, ANN201, PLR0913
+def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,
                 edges):
     """Depth-test pixels x .. x+LANES-1 of row y, whose first one is element ``off`` of
     the C-contiguous float32 ``depth``; returns (fragments passed, their lane bits).
@@ -175,7 +175,7 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,  
     sig = types.UniTuple(types.int64, 2)(depth, off, x, lanes, y, plane, dfunc, depth_write,
                                          edges)
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+    def codegen(context, builder, signature, args):
         ary, off_v, x_v, lanes_v, y_v, plane_v, dfunc_v, dw_v, edges_v = args
         row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v)
         mask = _lane_range(builder, builder.extract_value(lanes_v, 0),
@@ -190,7 +190,7 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,  
 
 
 @intrinsic
-def depth_span(typingctx, depth, row_off, lo, hi, y, plane, dfunc, depth_write):  # noqa: ANN001, ANN201, PLR0913
+def depth_span(typingctx, depth, row_off, lo, hi, y, plane, dfunc, depth_write):
     """Depth-test pixels lo..hi of row y (lo <= hi; the row starts at element ``row_off``
     of the C-contiguous float32 ``depth``, at least LANES wide), ``plane``, ``dfunc``,
     ``depth_write`` as in depth_block; returns the number of fragments that passed.
@@ -201,7 +201,7 @@ def depth_span(typingctx, depth, row_off, lo, hi, y, plane, dfunc, depth_write):
         return None
     sig = types.int64(depth, row_off, lo, hi, y, plane, dfunc, depth_write)
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+    def codegen(context, builder, signature, args):
         ary, row_off_v, lo_v, hi_v, y_v, plane_v, dfunc_v, dw_v = args
         row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v)
         width = builder.extract_value(context.make_array(signature.args[0])(
@@ -272,7 +272,7 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
 
 
 @intrinsic
-def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edges):  # noqa: ANN001, ANN201, PLR0913
+def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edges):
     """A narrow triangle's block, pixels x .. x+LANES-1 (x + LANES <= the row width), on
     rows rows[0] .. rows[1]: lanes lanes[0] .. lanes[1] (relative to x) that are inside
     every edge, ``edges`` = (r0, a0, b0, r1, a1, b1, r2, a2, b2): value r_k + i a_k at lane
@@ -286,7 +286,7 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
         return None
     sig = types.int64(depth, x, lanes, rows, plane, dfunc, depth_write, edges)
 
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+    def codegen(context, builder, signature, args):
         ary, x_v, lanes_v, rows_v, plane_v, dfunc_v, dw_v, edges_v = args
         y0, y1 = (builder.extract_value(rows_v, k) for k in (0, 1))
         row = _Row(context, builder, signature.args[0], ary, y0, plane_v, dfunc_v, dw_v)

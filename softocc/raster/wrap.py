@@ -12,14 +12,14 @@ from numba import types
 from numba.extending import intrinsic
 
 
-def _wrapping(build):  # noqa: ANN001, ANN202 - makes an intrinsic
-    def typer(typingctx, a, b):  # noqa: ANN001, ANN202 - numba intrinsic signature
+def _wrapping(build):
+    def typer(typingctx, a, b):
         if not (isinstance(a, types.Integer) and isinstance(b, types.Integer)):
             return None
         # The arguments are cast (truncated) to int32 at the call.
         sig = types.int32(types.int32, types.int32)
 
-        def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        def codegen(context, builder, signature, args):
             return build(builder, args[0], args[1])
 
         return sig, codegen

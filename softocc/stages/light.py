@@ -10,14 +10,19 @@ degrees skip the stage (and then keep every object).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..geometry import box_corners, boxes_in_frusta, look_at, perspective
 
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from ..scene import Light
+
 NDC_CORNERS = np.array([[x, y, z, 1.0] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
 
 
-def light_sides(light) -> list[np.ndarray]:  # noqa: ANN001 - softocc.scene.Light
+def light_sides(light: Light) -> list[np.ndarray]:
     """Unit emission normals of the light's sides: one for a one-sided 2D or spot light,
     two (opposite) for a two-sided one, none for an omni light."""
     if light.kind == "omni":
@@ -26,12 +31,12 @@ def light_sides(light) -> list[np.ndarray]:  # noqa: ANN001 - softocc.scene.Ligh
     return [n, -n] if light.two_sided else [n]
 
 
-def enters_stage3(light) -> bool:  # noqa: ANN001
+def enters_stage3(light: Light) -> bool:
     """Whether the light enters stage 3: a 2D or spot light with angle <= 180 degrees."""
     return light.kind != "omni" and light.angle <= 180.0
 
 
-def light_frustum(light, normal: np.ndarray, depth: float, c_deg: float) -> np.ndarray:  # noqa: ANN001
+def light_frustum(light: Light, normal: np.ndarray, depth: float, c_deg: float) -> np.ndarray:
     """The frustum (4, 4) float64 of one side of a light (see the module docstring)."""
     fov = light.angle if light.angle < 180.0 else 180.0 - c_deg
     half_tan = np.tan(np.radians(fov) / 2)
@@ -61,7 +66,7 @@ def light_cull(lights: list, bounds: np.ndarray, depth: float, c_deg: float) -> 
     return boxes_in_frusta(mvps, bounds).any(axis=0)
 
 
-def lit_sides(light, points: np.ndarray, normals: np.ndarray) -> np.ndarray:  # noqa: ANN001
+def lit_sides(light: Light, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Per-vertex light tests of stages 5-7: (V,) int, the side of ``light`` that lights
     each receiver (0 = its normal side, 1 = its back side of a two-sided light), or -1 when
     the light's whole bounding box is behind the vertex's plane, the vertex is behind the

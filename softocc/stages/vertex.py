@@ -121,8 +121,8 @@ def normal_weights(half_tan: float, R: int) -> np.ndarray:
     return form_factor_weights(perspective(half_tan, 1.0, 2.0)[None], view_normal, R)[0]
 
 
-def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,  # noqa: ANN001
-             chunk: int = 8192, progress=None,  # noqa: ANN001 - a callable or None
+def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,
+             chunk: int = 8192, progress=None,
              normals: np.ndarray | None = None, planes: np.ndarray | None = None,
              origin: np.ndarray | None = None, horizon: tuple | None = None,
              inside: np.ndarray | None = None, cones: np.ndarray | None = None) -> PassResult:
@@ -295,7 +295,7 @@ def receiver_planes(p: Pass, rec: Receivers, light_corners: np.ndarray,
     return planes
 
 
-def _count_lights(b, group, j0: int, j1: int, mvps: np.ndarray, lights: list,  # noqa: ANN001, ANN202
+def _count_lights(b, group, j0: int, j1: int, mvps: np.ndarray, lights: list,
                   only: np.ndarray | None, weights: np.ndarray | None):
     q = b.query("samples_passed", weights=weights)
     with q:

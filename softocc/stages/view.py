@@ -8,9 +8,14 @@ sample; stage 4 drops faces whose plane has the camera behind it.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..geometry import box_corners, boxes_in_frusta, camera_matrix
+
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from ..scene import Camera
 
 BOX_TRIANGLES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                           [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]],
@@ -26,12 +31,12 @@ def points_in_frustum(mvp: np.ndarray, corners: np.ndarray) -> bool:
                 or (z < -w).all() or (z > w).all())
 
 
-def view_cull(camera, bounds: np.ndarray) -> np.ndarray:  # noqa: ANN001
+def view_cull(camera: Camera, bounds: np.ndarray) -> np.ndarray:
     """Stage 1: (K,) bool, object k's bounds (K, 2, 3) may be seen by the camera."""
     return boxes_in_frusta(camera_matrix(camera)[None], bounds)[0]
 
 
-def view_occlusion(camera, objects: list, keep: np.ndarray, backend: str) -> np.ndarray:  # noqa: ANN001
+def view_occlusion(camera: Camera, objects: list, keep: np.ndarray, backend: str) -> np.ndarray:
     """Stage 2: (K,) bool, object k (among ``keep``) has a visible bounding-box sample
     after every kept object's depth is drawn from the camera."""
     from .. import create_context

@@ -16,7 +16,7 @@ from .gl_support import make_gl
 W, H = 20, 14
 
 
-def _draws(ctx, rng: np.random.Generator) -> list:  # noqa: ANN001
+def _draws(ctx, rng: np.random.Generator) -> list:
     meshes = []
     for _ in range(3):
         pos = np.concatenate([rng.uniform(-1.3, 1.3, (9, 2)), rng.uniform(-0.2, 1.2, (9, 1)),

@@ -17,7 +17,7 @@ from tests.helpers import examples
 W, H = 24, 16
 
 
-def _scene(ctx, seed: int):  # noqa: ANN001, ANN202
+def _scene(ctx, seed: int):
     rng = np.random.default_rng(seed)
     pos = np.concatenate([rng.uniform(-1.2, 1.2, (12, 2)), rng.uniform(0, 1, (12, 1)),
                           np.ones((12, 1))], axis=1).astype(np.float32)

@@ -74,7 +74,7 @@ def test_parallel_draws_equal_the_serial_draw(setup: str,
 @given(y0=st.integers(0, 1000), span=st.integers(0, (1 << STRIPE_SHIFT) - 1),
        log_t=st.integers(0, 3), data=st.data())
 def test_owned_run_is_the_owned_rows_of_a_short_range(y0: int, span: int, log_t: int,
-                                                      data) -> None:  # noqa: ANN001
+                                                      data) -> None:
     """owned_run(y0, y1) of a range of at most one stripe's height is exactly its rows
     that owns_row owns, row by row, and owns_row is stripe y >> STRIPE_SHIFT modulo T."""
     threads = 1 << log_t

@@ -21,7 +21,7 @@ SCENES = {"plate": (plate_on_block, ["plate"]), "sphere": (sphere_beside_light, 
 RUNS = [("hq", 8), ("hq", 64), ("hq", 256), ("lq5", 8), ("lq5", 64), ("lq", 256), ("lq", 1024)]
 
 
-def _straddling(r, light) -> np.ndarray:  # noqa: ANN001
+def _straddling(r, light) -> np.ndarray:
     """(V,) bool: the light's box has corners on both sides of the vertex's plane."""
     corners = box_corners(light.bounds)
     h = r.normals @ corners.T - np.einsum("ij,ij->i", r.normals, r.positions)[:, None]
@@ -44,7 +44,7 @@ def test_convex_receivers_read_visibility_one(name, method, resolution, scale):
     np.testing.assert_allclose(r.irradiance[lit], r.unshadowed[lit], rtol=5e-3)
 
 
-def _clip(poly: np.ndarray, dist) -> np.ndarray:  # noqa: ANN001 - a callable
+def _clip(poly: np.ndarray, dist) -> np.ndarray:
     """Sutherland-Hodgman: the part of the convex polygon ``poly`` (n, k) where
     ``dist(vertex) >= 0``."""
     out = []
@@ -58,7 +58,7 @@ def _clip(poly: np.ndarray, dist) -> np.ndarray:  # noqa: ANN001 - a callable
     return np.array(out).reshape(-1, poly.shape[1])
 
 
-def _above_area(mvp: np.ndarray, light, point: np.ndarray, normal: np.ndarray,  # noqa: ANN001
+def _above_area(mvp: np.ndarray, light, point: np.ndarray, normal: np.ndarray,
                 R: int) -> tuple[float, float]:
     """(area, perimeter) in pixels of the light's part with normal . (p - point) > 0,
     inside the frustum ``mvp`` (4, 4) of an R x R viewport."""
@@ -80,7 +80,7 @@ def _above_area(mvp: np.ndarray, light, point: np.ndarray, normal: np.ndarray,  
     return area, perimeter
 
 
-def _query_mvps(r, scn, method: str) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def _query_mvps(r, scn, method: str) -> tuple[np.ndarray, np.ndarray]:
     """The rows of the lit vertices and each one's query matrix (world -> clip), built as
     ``sample`` builds them (one light, C = 10 degrees)."""
     scale = float(np.linalg.norm(np.subtract(*scn.bounds[::-1])))

@@ -22,7 +22,7 @@ def _frustum(forward, half_tan: float = 1.0) -> np.ndarray:
 
 
 @pytest.mark.parametrize("normal", [(0, 0, -1), (0.3, 0, -1), (0.6, -0.5, -0.4), (1, 0, 0)])
-def test_weights_sum_to_the_cosine_weighted_solid_angle_of_the_image(normal) -> None:  # noqa: ANN001
+def test_weights_sum_to_the_cosine_weighted_solid_angle_of_the_image(normal) -> None:
     """A 90-degree frustum looking down -z sees exactly the square z = -1, |x|, |y| <= 1:
     its weights must sum to Lambert's integral of the cosine over that square (clipped
     to the receiver's hemisphere), to the midpoint rule's O(1/R^2)."""
@@ -39,7 +39,7 @@ def test_weights_sum_to_the_cosine_weighted_solid_angle_of_the_image(normal) -> 
 
 @pytest.mark.parametrize("axis, angle", [((0, 0, 1), 60.0), ((0.3, -0.2, 1), 70.0),
                                          ((0, 0, 1), 80.0)])
-def test_spot_weights_sum_to_the_part_of_the_image_in_each_point_s_cone(axis, angle) -> None:  # noqa: ANN001
+def test_spot_weights_sum_to_the_part_of_the_image_in_each_point_s_cone(axis, angle) -> None:
     """The square z = -1 as a spot emitting along ``axis`` (towards the eye): the weights
     with its cone are the plain weights where the pixel's reversed direction lies within
     ``angle`` / 2 of the axis and 0 elsewhere, and they sum to the analytic partial-cone

@@ -65,7 +65,7 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
                                      ) from None
             try:
                 self._mgl = mgl.create_context(**kwargs)
-            except Exception as e:  # noqa: BLE001 - moderngl/glcontext raise plain Exception
+            except Exception as e:
                 raise RuntimeError(
                     f"softocc's moderngl backend could not create a headless EGL context: {e}. "
                     f"It needs moderngl and PyOpenGL ({INSTALL_HINT}) and a working EGL/OpenGL "
@@ -92,7 +92,7 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
                     self._mgl.release()
             raise
 
-    def _setup(self, GL: Any) -> None:  # noqa: N803 - the GL module
+    def _setup(self, GL: Any) -> None:
         """Check the GL context, make the framebuffers and clear them (after __init__'s
         context creation)."""
         self._mgl.mglo.__enter__()
@@ -105,7 +105,7 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
         self.gl_version: str = str(info.get("GL_VERSION", "?"))
         try:
             via_pyopengl = GL.glGetString(GL.GL_RENDERER)
-        except Exception as e:  # noqa: BLE001 - PyOpenGL's errors differ per platform
+        except Exception as e:
             via_pyopengl = None
             why = f"{type(e).__name__}: {e}"
         else:

@@ -49,7 +49,7 @@ def load_gl(force_egl: bool) -> tuple[Any, Any]:
     except ImportError as e:
         GL = None
         missing.append(f"PyOpenGL ({e})")
-    except Exception as e:  # noqa: BLE001 - PyOpenGL raises odd errors without a libGL
+    except Exception as e:
         GL = None
         missing.append(f"a loadable PyOpenGL platform ({type(e).__name__}: {e})")
     if missing:
