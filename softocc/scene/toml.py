@@ -3,7 +3,8 @@
 A scene file has an optional ``[camera]`` table, ``[[object]]`` tables (at least one) and
 ``[[light]]`` tables (at least one), an optional top-level ``description`` string and an
 optional top-level ``up`` ("y" | "z": the up axis of every mesh file in the scene that
-does not give its own).
+does not give its own), and optional ``[[animation]]`` tables (``softocc.scene.animation``;
+``load_toml`` gives the scene as placed, without them).
 Every key is checked: an unknown key, a wrong type or value, a missing or broken file is a
 ``SceneError`` naming the scene file, the key (``object[2].color``; indices count from 0
 in file order) and its line.  Paths are relative to the scene file.
@@ -65,7 +66,8 @@ from .model import (
 )
 from .primitives import PRIMITIVES, Geometry, apply_transform, build
 
-TOP_KEYS = ("camera", "object", "light", "description", "up")
+# "animation": keyframes, read by softocc.scene.animation (a static load is the rest pose).
+TOP_KEYS = ("camera", "object", "light", "description", "up", "animation")
 CAMERA_KEYS = ("eye", "target", "up", "fov_y", "near", "far", "size")
 PLACEMENT_KEYS = ("translate", "rotate", "scale", "transform")
 OBJECT_KEYS = ("name", "mesh", "primitive", "color", "specular", "shininess", "texture",
