@@ -20,6 +20,7 @@ from .pipeline.mesh import Mesh
 __version__ = "0.1.0"
 __all__ = [
     "QUERY_TARGETS",
+    "Animator",
     "BaseContext",
     "GLError",
     "ItemHistogram",
@@ -32,13 +33,15 @@ __all__ = [
     "item_colors",
     "load_scene",
     "sample",
+    "sample_frames",
 ]
 
 
 # The algorithm and the scene loaders import trimesh and friends: load them on use.
 _LAZY = {"sample": (".sampling", "sample"),
          "global_illumination": (".radiosity", "global_illumination"),
-         "load_scene": (".scene", "load"), "from_trimesh": (".scene", "from_trimesh")}
+         "load_scene": (".scene", "load"), "from_trimesh": (".scene", "from_trimesh"),
+         "sample_frames": (".animate", "sample_frames"), "Animator": (".animate", "Animator")}
 
 
 def __getattr__(name: str) -> object:

@@ -200,7 +200,8 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     object); the others still cast shadows.
 
     ``reuse=(old_scene, old_result)`` is the seed's unfinished "minimal recomputation"
-    for a scene that changed (``hq`` only, same settings and lights): a (vertex, light)
+    for a scene that changed (``hq`` only, same settings, light meshes (their intensity and
+    colour may change), camera and scene bounds): a (vertex, light)
     query pair runs again only when the vertex is new or its frustum meets the old or new
     bounds of an object that changed; every other pair keeps its old counts, which equal
     what a full run would give.  ``result.stats`` counts the reused pairs.
@@ -642,7 +643,11 @@ def _reusable(reuse: tuple, scene, method: str, resolution: int, mode: str,  # n
     cams_same = (ca is None) == (cb is None) and (cb is None or all(
         np.array_equal(np.asarray(getattr(ca, f)), np.asarray(getattr(cb, f)))
         for f in ("eye", "target", "up", "fov_y", "near", "far", "size")))
-    if not (same_settings and lights_same and cams_same):
+    # The scene's bounds place the float32 meshes (their centre) and the eyes' offsets (their
+    # size): a move that changes them changes every query.  Intensity and colour scale the
+    # irradiance only, never a count, so lights_same ignores them.
+    if not (same_settings and lights_same and cams_same
+            and np.array_equal(old_scene.bounds, scene.bounds)):
         return none
     old_objs = {o.name: o for o in old_scene.objects}
     new_objs = {o.name: o for o in scene.objects}
