@@ -51,3 +51,24 @@ def test_reuse_is_hq_and_all_occluders_only():
         sample(s, method="lq5", resolution=8, reuse=(s, old))
     with pytest.raises(ValueError, match="occluders"):
         sample(s, resolution=8, occluders="receivers", reuse=(s, old))
+
+
+def test_reuse_after_the_scene_bounds_change_recomputes_everything():
+    # The bounds' centre places every float32 mesh and their size offsets the eyes.
+    old_scene = boxes_scene(2.0)
+    old = sample(old_scene, resolution=8)
+    new_scene = boxes_scene(5.0)  # past the floor's edge
+    fast = sample(new_scene, resolution=8, reuse=(old_scene, old))
+    assert fast.stats["5-7 per vertex"]["reused"] == 0
+    assert np.array_equal(fast.counts, sample(new_scene, resolution=8).counts)
+
+
+def test_reuse_after_an_intensity_change_runs_no_query():
+    old_scene = boxes_scene(2.0)
+    old = sample(old_scene, resolution=8)
+    new_scene = scene(list(old_scene.objects), [quad_light(
+        "light", size=(1, 1), center=(0, 0, 4), intensity=3.0, color=(1.0, 0.5, 0.2))])
+    fast = sample(new_scene, resolution=8, reuse=(old_scene, old))
+    full = sample(new_scene, resolution=8)
+    assert fast.stats["5-7 per vertex"]["jobs"] == 0
+    assert np.array_equal(fast.irradiance, full.irradiance)
