@@ -1,4 +1,5 @@
-"""The ``softocc`` command: ``render`` a scene, ``inspect`` it, or run the ``demo``.
+"""The ``softocc`` command: ``render`` a scene, ``inspect`` it, ``animate`` it, or run the
+``demo``.
 
 Exit codes: 0 ok, 2 bad input (the message names the file and what is wrong; no traceback).
 """
@@ -61,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="draw an occluder, print a query count, write a PNG")
     d.add_argument("-o", "--output", default="demo.png", help="PNG to write")
     d.add_argument("--size", type=int, default=256, help="framebuffer side in pixels")
+    from .cli_animate import add_parser as add_animate
+
+    add_animate(sub)
     c = sub.add_parser("cache", help="show where the compiled kernels are cached")
     c.add_argument("--clear", action="store_true",
                    help="delete every cached kernel version (they compile again on next use)")
@@ -339,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
     try:
-        if args.cmd in ("demo", "render"):
+        if args.cmd in ("demo", "render", "animate"):
             _first_run_note()
         if args.cmd == "demo":
             from .demo import run_demo
@@ -354,6 +358,11 @@ def main(argv: list[str] | None = None) -> int:
             _inspect(args)
         elif args.cmd == "cache":
             _cache(args)
+        elif args.cmd == "animate":
+            from .cli_animate import run
+
+            with _warnings_to_stderr():
+                run(args)
         else:
             _render(args)
     except (ValueError, OSError) as e:  # SceneError is a ValueError
