@@ -169,7 +169,7 @@ def cut_sweep(heights: list[float], n: int = 4, samples: int = 0) -> Sweep:
                  [(0.5 * np.sin(np.pi / 4), "touches"), (0.0, "centre in the plane")],
                  note="Every ratio method is exact while any of the light is above the "
                  "receivers' plane: the light test keeps a pair while any corner of the "
-                 "light's box is in front of the vertex (the seed's test of the centre "
+                 "light's box is in front of the vertex (the original design's test of the centre "
                  "dropped it from h = 0 although part of the light lit the receivers until "
                  "-0.35), hq and lq5 (which falls back to hq here) hide the part below the "
                  "plane from both counts with a horizon quad (the double clip of the cone "
