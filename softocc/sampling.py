@@ -174,7 +174,8 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
            mode: str | None = None, occluders: str = "all", c_deg: float = 10.0,
            progress: bool = False, chunk: int = 8192, cluster: int = 1024,
            reuse: tuple | None = None, estimator: str = "ratio",
-           tolerance: float = 1e-3, receivers: list[str] | None = None) -> SampleResult:
+           tolerance: float = 1e-3, receivers: list[str] | None = None,
+           client: object = None, store: str | Path | None = None) -> SampleResult:
     """Run stages 1-7 on ``scene`` and return the per-vertex ``SampleResult``.
 
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
@@ -210,6 +211,14 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     lq's lights too small for its view or outside it, a light no query saw, a light facing
     away from everything, an all-zero result, a camera inside a closed object).  Each
     stage's stats give its "seconds" and the "compile seconds" numba spent in it.
+
+    ``client``: run stages 5-7 on a Dask cluster (``softocc.distributed``, the extra
+    ``softocc[dask]``): a ``dask.distributed.Client``, a scheduler address
+    ("tcp://host:port") or "local" (a ``LocalCluster`` on this machine); stages 1-4 run
+    here, chunks of receiver rows run on the workers, and the result is bit-identical to
+    the single-process one.  ``store``: with ``client``, a directory the workers write
+    each chunk's results to (one .npz per chunk), which a rerun with the same scene and
+    settings resumes, skipping the chunks already there.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
@@ -249,8 +258,14 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
             for lt in scene.lights}) > 1:
         raise ValueError("estimator='weighted' with method='lq' needs lights of one radiance "
                          "and color: lq counts every light in one query")
+    if client is None and store is not None:
+        raise ValueError("store (chunked results on disk) needs a client")
+    if client is not None:
+        if reuse is not None:
+            raise ValueError("reuse (minimal recomputation) runs in one process: no client")
+        from . import distributed
 
-    from . import create_context
+        distributed.check(client)  # an unreachable scheduler fails before stages 1-4
 
     objects, lights = list(scene.objects), list(scene.lights)
     K, L = len(objects), len(lights)
@@ -358,7 +373,6 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     # a pixel at the rim ~1/cos^3 more per steradian than one on the axis: its result is
     # always the weighted queries' (solid angle x receiver cosine) fraction.
     weighted = estimator != "ratio" or method == "lq"
-    out = _Counts(V, ncol, weighted)
     # Occluders as clusters: a frustum skips the parts of a large mesh it cannot see.
     # Meshes relative to the scene's centre (float64 before the float32 cast): a scene far
     # from the world origin keeps its precision.
@@ -371,65 +385,43 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                 occ_bounds.append(bb)
     occ_bounds = np.array(occ_bounds).reshape(-1, 2, 3)
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
-    bar = _Progress(f"sampling ({method})") if progress else None
-    runner = _Runner(create_context, backend, occ_parts, occ_bounds, lights, chunk, bar,
-                     rec, corners,
-                     e_un * colors.mean(axis=1)[None], resolution, tolerance, estimator,
-                     weighted, origin, vx.light_cones(lights))
-
-    max_half_tan = float(np.tan(np.radians(90.0 - c_deg / 2)))
-    if method == "hq":
-        p, jv, jl = vx.hq_pass(rec, sides, corners, centers, max_half_tan)
-        if reuse is not None:
-            keep, old = _reusable(reuse, scene, method, resolution, mode, occluders, c_deg,
-                                  estimator, points[sv[jv]], normals[sv[jv]], jl, p.mvps)
-            out.put(sv[jv[keep]], jl[keep], *(a[keep] for a in old),
-                    np.full(int(keep.sum()), resolution))
-            runner.run["reused"] = int(keep.sum())
-            p, jv, jl = p.subset(~keep), jv[~keep], jl[~keep]
-        runner.scatter(p, [(0, np.arange(len(jv)), jl)], out, sv)
-    else:
+    far = None
+    if method != "hq":
         far = np.zeros(len(sv))
         for i in range(L):
             far = np.maximum(far, np.linalg.norm(corners[i][None] - rec.eyes[:, None],
                                                  axis=2).max(axis=1) * 2.0)
         far = np.maximum(far, 2 * rec.near)
-        if method == "lq":
-            p = vx.lq_pass(rec, sides, far, c_deg)
-            half_tan = float(np.tan(np.radians(180.0 - c_deg) / 2))
-            intensity = np.array([lt.intensity for lt in lights])
-            pixels, in_view = diagnostics.lq_footprint(
-                p.mvps, rec.points[p.vertex], rec.normals[p.vertex], centers,
-                e_un[p.vertex] / np.maximum(intensity, 1e-300), half_tan)
-            lit = sides[p.vertex] >= 0
-            runner.scatter(p, [(0, np.arange(len(p.vertex)), np.zeros(len(p.vertex), int))],
-                           out, sv, diagnostics.lq_resolution(pixels, lit & in_view))
-            diagnostics.check_lq(pixels, in_view, lit, e_un[p.vertex],
-                                 out.resolution[sv[p.vertex], 0], out.known[sv[p.vertex], 0],
-                                 resolution, c_deg)
-        else:
-            camera, cam_mvps = vx.lq5_assign(rec, sides, corners, centers, far)
-            p, jc = vx.lq5_pass(rec, sides, camera, cam_mvps)
-            assign = []
-            for i in range(L):
-                (mine,) = np.nonzero(camera[p.vertex, i] == jc)
-                assign.append((i, mine, np.full(len(mine), i)))
-            runner.scatter(p, assign, out, sv)
-            fallback = (camera < 0) & (sides >= 0)
-            runner.run["hq fallbacks"] = int(fallback.sum())
-            if fallback.any():
-                p, jv, jl = vx.hq_pass(rec, np.where(fallback, sides, -1), corners, centers,
-                                       max_half_tan)
-                runner.scatter(p, [(0, np.arange(len(jv)), jl)], out, sv)
-    if bar is not None:
-        bar.close()
+    shared = Stage57(method, resolution, estimator, tolerance, chunk, backend, c_deg, weighted,
+                     lights, occ_parts, occ_bounds, corners, centers, origin,
+                     vx.light_cones(lights), colors.mean(axis=1))
+    rows = Rows(rec, sides, e_un, far)
+    if client is not None:
+        part = distributed.run(client, shared, rows, progress=progress, store=store)
+    else:
+        bar = _Progress(f"sampling ({method})") if progress else None
+        keep_old = None if reuse is None else (
+            lambda pts, nrm, jl, mvps: _reusable(reuse, scene, method, resolution, mode,
+                                                 occluders, c_deg, estimator, pts, nrm, jl,
+                                                 mvps))
+        part = run_rows(shared, rows, bar, reuse=keep_old)
+        if bar is not None:
+            bar.close()
+    out = _Counts(V, ncol, weighted)
+    out.put(sv, slice(None), part.counts, part.unoccluded, part.w_occluded,
+            part.w_unoccluded, part.resolution)
+    out.known[sv] = part.known
+    if part.lq is not None:
+        vertex, pixels, in_view, lit = part.lq
+        diagnostics.check_lq(pixels, in_view, lit, e_un[vertex], part.resolution[vertex, 0],
+                             part.known[vertex, 0], resolution, c_deg)
     counts, unocc = out.counts, out.unoccluded
     lit_pairs = int((sides >= 0).sum())
     stats["5-7 per vertex"] = {"vertices in": int(len(sv)),
                                "vertex-light pairs lit": lit_pairs,
                                "vertex-light pairs unlit":
                                    int(light_on.sum()) * len(sv) - lit_pairs,
-                               **runner.run, "fragments": int(counts.sum() + unocc.sum()),
+                               **part.run, "fragments": int(counts.sum() + unocc.sum()),
                                "occluders": occluders, "c_deg": c_deg,
                                "resolution": resolution, "estimator": estimator,
                                "backend": backend, **_lap(t)}
@@ -466,6 +458,143 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
                         known)
 
 
+@dataclass
+class Stage57:
+    """What stages 5-7 share across every receiver row: the settings (as ``sample()``
+    took them), the lights, the occluder clusters ``occ_parts`` ((positions relative to
+    ``origin``, triangles, name) each) with their world bounds ``occ_bounds`` (K, 2, 3),
+    the lights' box ``corners`` (L, 8, 3) and ``centers`` (L, 3), their spot ``cones``
+    (``vx.light_cones``) and ``color_mean`` (L,) (the mean of each light's colour, which
+    scales its irradiance for resolution="auto").  World units throughout."""
+
+    method: str
+    resolution: int | str
+    estimator: str
+    tolerance: float
+    chunk: int
+    backend: str
+    c_deg: float
+    weighted: bool
+    lights: list
+    occ_parts: list
+    occ_bounds: np.ndarray
+    corners: np.ndarray
+    centers: np.ndarray
+    origin: np.ndarray
+    cones: np.ndarray
+    color_mean: np.ndarray
+
+    @property
+    def ncol(self) -> int:
+        """Result columns: one per light, lq's one combined column."""
+        return 1 if self.method == "lq" else len(self.lights)
+
+
+@dataclass
+class Rows:
+    """Stages 5-7's per-row inputs, S sampled receiver vertices: ``rec``, the lit side of
+    each light ``sides`` (S, L) (-1: unlit), the unshadowed irradiance ``e_un`` (S, L)
+    (radiance units x sr) and, for lq and lq5, each row's ``far`` plane (S,) (world
+    units; None for hq).  Every row's results depend on its own inputs only, so any
+    split of the rows gives the same bits (``resolution="auto"`` aside: its levels come
+    from every job, see ``run_rows``)."""
+
+    rec: vx.Receivers
+    sides: np.ndarray
+    e_un: np.ndarray
+    far: np.ndarray | None
+
+    def __len__(self) -> int:
+        return len(self.sides)
+
+    def slice(self, a: int, b: int) -> Rows:
+        """Rows a ... b - 1."""
+        r = self.rec
+        return Rows(vx.Receivers(r.points[a:b], r.normals[a:b], r.eyes[a:b], r.near[a:b]),
+                    self.sides[a:b], self.e_un[a:b], None if self.far is None
+                    else self.far[a:b])
+
+
+@dataclass
+class RowsResult:
+    """``run_rows``' outputs for S rows and the result's columns: ``counts``,
+    ``unoccluded``, ``resolution`` (S, ncol) int64, ``w_occluded`` / ``w_unoccluded``
+    (S, ncol) float64 sr (None unless weighted), ``known`` (S, ncol) bool; ``run``: the
+    counters of the "5-7 per vertex" stats; ``lq``: for lq the diagnostics' inputs per job
+    (row (J,), footprint pixels (J, L), in_view (J, L), lit (J, L)), else None.
+    ``energies``: with ``energies_only``, each pass's per-job irradiance (J,) instead."""
+
+    counts: np.ndarray
+    unoccluded: np.ndarray
+    resolution: np.ndarray
+    w_occluded: np.ndarray | None
+    w_unoccluded: np.ndarray | None
+    known: np.ndarray
+    run: dict
+    lq: tuple | None = None
+    energies: list | None = None
+
+
+def run_rows(shared: Stage57, rows: Rows, bar: _Progress | None = None,
+             levels: list[np.ndarray] | None = None, energies_only: bool = False,
+             reuse=None, contexts: dict | None = None) -> RowsResult:  # noqa: ANN001
+    """Stages 5-7 on ``rows`` alone: build their passes, run them, return their results.
+
+    ``resolution="auto"`` picks each job's R from the irradiance of *every* job of its
+    pass (``auto_resolution``), so a caller that splits the rows runs them twice: first
+    with ``energies_only`` (the passes' per-job irradiance, nothing drawn), then with
+    ``levels``: per pass, this rows' slice of ``auto_resolution`` over all the rows' jobs
+    concatenated in row order.  ``reuse(points, normals, lights, mvps) -> (keep, old)``:
+    hq's minimal recomputation (``_reusable``).  ``contexts``: a dict of contexts by R to
+    draw on (kept by the caller across calls; a fresh one by default)."""
+    n = len(rows)
+    local = np.arange(n)
+    out = _Counts(n, shared.ncol, shared.weighted)
+    runner = _Runner(shared, bar, rows.rec, rows.e_un * shared.color_mean[None], levels,
+                     energies_only)
+    if contexts is not None:
+        runner.contexts = contexts
+    rec, sides, corners, centers = rows.rec, rows.sides, shared.corners, shared.centers
+    max_half_tan = float(np.tan(np.radians(90.0 - shared.c_deg / 2)))
+    lq = None
+    if shared.method == "hq":
+        p, jv, jl = vx.hq_pass(rec, sides, corners, centers, max_half_tan)
+        if reuse is not None:
+            keep, old = reuse(rec.points[jv], rec.normals[jv], jl, p.mvps)
+            out.put(jv[keep], jl[keep], *(a[keep] for a in old),
+                    np.full(int(keep.sum()), shared.resolution))
+            runner.run["reused"] = int(keep.sum())
+            p, jv, jl = p.subset(~keep), jv[~keep], jl[~keep]
+        runner.scatter(p, [(0, np.arange(len(jv)), jl)], out, local)
+    elif shared.method == "lq":
+        p = vx.lq_pass(rec, sides, rows.far, shared.c_deg)
+        half_tan = float(np.tan(np.radians(180.0 - shared.c_deg) / 2))
+        intensity = np.array([lt.intensity for lt in shared.lights])
+        pixels, in_view = diagnostics.lq_footprint(
+            p.mvps, rec.points[p.vertex], rec.normals[p.vertex], centers,
+            rows.e_un[p.vertex] / np.maximum(intensity, 1e-300), half_tan)
+        lit = sides[p.vertex] >= 0
+        runner.scatter(p, [(0, np.arange(len(p.vertex)), np.zeros(len(p.vertex), int))],
+                       out, local, diagnostics.lq_resolution(pixels, lit & in_view))
+        lq = (p.vertex, pixels, in_view, lit)
+    else:
+        camera, cam_mvps = vx.lq5_assign(rec, sides, corners, centers, rows.far)
+        p, jc = vx.lq5_pass(rec, sides, camera, cam_mvps)
+        assign = []
+        for i in range(len(shared.lights)):
+            (mine,) = np.nonzero(camera[p.vertex, i] == jc)
+            assign.append((i, mine, np.full(len(mine), i)))
+        runner.scatter(p, assign, out, local)
+        fallback = (camera < 0) & (sides >= 0)
+        runner.run["hq fallbacks"] = int(fallback.sum())
+        if fallback.any():
+            p, jv, jl = vx.hq_pass(rec, np.where(fallback, sides, -1), corners, centers,
+                                   max_half_tan)
+            runner.scatter(p, [(0, np.arange(len(jv)), jl)], out, local)
+    return RowsResult(out.counts, out.unoccluded, out.resolution, out.w_occluded,
+                      out.w_unoccluded, out.known, runner.run, lq, runner.energies)
+
+
 class _Counts:
     """The per-(vertex, column) outputs of stages 5-7, filled pass by pass."""
 
@@ -491,23 +620,26 @@ class _Runner:
     """Runs passes at their resolution(s): one context (and its meshes) per R, jobs split
     by the R that ``resolution="auto"`` picks for them; collects the statistics."""
 
-    def __init__(self, create_context, backend: str, occ_parts: list,  # noqa: ANN001
-                 occ_bounds: np.ndarray, lights: list, chunk: int, bar: _Progress | None,
-                 rec: vx.Receivers, corners: np.ndarray, e_un: np.ndarray,
-                 resolution: int | str, tolerance: float | None, estimator: str,
-                 weighted: bool, origin: np.ndarray, cones: np.ndarray) -> None:
-        self.create_context, self.backend = create_context, backend
-        self.occ_parts, self.occ_bounds, self.lights = occ_parts, occ_bounds, lights
-        self.chunk, self.bar, self.rec, self.e_un = chunk, bar, rec, e_un
+    def __init__(self, shared: Stage57, bar: _Progress | None, rec: vx.Receivers,
+                 e_un: np.ndarray, levels: list[np.ndarray] | None,
+                 energies_only: bool) -> None:
+        from . import create_context
+
+        self.create_context, self.backend = create_context, shared.backend
+        self.occ_parts, self.occ_bounds = shared.occ_parts, shared.occ_bounds
+        self.lights, self.chunk = shared.lights, shared.chunk
+        self.bar, self.rec, self.e_un = bar, rec, e_un
         self.tick = None if bar is None else bar.update
-        self.corners, self.origin = corners, origin
-        self.cones = cones
-        self.resolution, self.tolerance, self.estimator = resolution, tolerance, estimator
-        self.weighted = weighted
+        self.corners, self.origin, self.cones = shared.corners, shared.origin, shared.cones
+        self.resolution, self.tolerance = shared.resolution, shared.tolerance
+        self.estimator, self.weighted = shared.estimator, shared.weighted
+        # Given auto levels, one per pass in order; or, energies_only, each pass's energies.
+        self.levels = None if levels is None else list(levels)
+        self.energies = [] if energies_only else None
         self.contexts: dict[int, tuple] = {}
         self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
                     "occluder_draws": 0, "hq fallbacks": 0}
-        if resolution == "auto":
+        if shared.resolution == "auto":
             self.run["jobs per resolution"] = {}
 
     def context(self, R: int) -> tuple:
@@ -540,7 +672,11 @@ class _Runner:
             for group in p.groups:
                 for light, _, on in group:
                     e_job += on * self.e_un[p.vertex, light]
-            res = auto_resolution(e_job, self.tolerance, self.estimator)
+            if self.energies is not None:
+                self.energies.append(e_job)
+                return
+            res = (self.levels.pop(0) if self.levels is not None
+                   else auto_resolution(e_job, self.tolerance, self.estimator))
             if least is not None:
                 res = np.maximum(res, least)
             # No occluder reaches the frustum: visibility 1 without drawing anything.
