@@ -54,6 +54,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--debug-views", default=None, metavar="DIR",
                    help="write the lit/unlit map and the culling-stage view to DIR")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
+                   help="run stages 5-7 on a Dask cluster: its scheduler's tcp://HOST:PORT, "
+                        "or 'local' for one on this machine (needs softocc[dask])")
+    r.add_argument("--workers", type=int, default=None,
+                   help="worker processes of --scheduler local (default: one per core)")
+    r.add_argument("--store", default=None, metavar="DIR",
+                   help="with --scheduler: write the results chunk by chunk to DIR; a rerun "
+                        "skips the chunks already there")
     _model_options(r)
     i = sub.add_parser("inspect", help="list a scene's objects, materials, lights and bounds")
     i.add_argument("scene")
@@ -183,6 +191,7 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise ValueError(f"--bounces must lie in [0, 64] or be 'auto', got {args.bounces}")
     if not 0 < args.exposure < float("inf"):
         raise ValueError(f"--exposure must be a positive number, got {args.exposure}")
+    _check_scheduler(args)
     if args.debug_vertex:
         try:
             int(args.debug_vertex[0])
@@ -208,6 +217,22 @@ def _check_arguments(args: argparse.Namespace) -> None:
         # The nearest folder that exists (it may be DIR itself): mkdir makes the rest.
         _check_writable("--debug-views", out, next(d for d in (out, *out.parents)
                                                    if d.exists()))
+
+
+def _check_scheduler(args: argparse.Namespace) -> None:
+    """--scheduler, --workers and --store: a well-formed address that answers, before
+    anything is sampled."""
+    if args.scheduler is None:
+        if args.workers is not None or args.store is not None:
+            raise ValueError("--workers and --store need --scheduler")
+        return
+    from . import distributed
+
+    args.scheduler = distributed.parse_address(args.scheduler)
+    if args.workers is not None and (args.scheduler != "local" or args.workers < 1):
+        raise ValueError("--workers needs --scheduler local and a count of at least 1, got "
+                         f"{args.workers}")
+    distributed.check(args.scheduler)
 
 
 def _check_writable(option: str, path: Path, folder: Path) -> None:
@@ -240,9 +265,15 @@ def _mode(args: argparse.Namespace, scene) -> tuple[str, str]:  # noqa: ANN001 -
 def _sample(args: argparse.Namespace, scene, mode: str):  # noqa: ANN001, ANN202 - SampleResult
     from .sampling import sample
 
-    return sample(scene, method=args.method, resolution=args.resolution,
-                  backend=args.backend, mode=mode, progress=not args.quiet,
-                  estimator=args.estimator, tolerance=args.tolerance)
+    settings = dict(method=args.method, resolution=args.resolution, backend=args.backend,
+                    mode=mode, progress=not args.quiet, estimator=args.estimator,
+                    tolerance=args.tolerance, store=args.store)
+    if args.scheduler != "local":
+        return sample(scene, client=args.scheduler, **settings)
+    from .distributed import local_cluster
+
+    with local_cluster(args.workers) as client:
+        return sample(scene, client=client, **settings)
 
 
 def _report(args: argparse.Namespace, result, why: str, seconds: float) -> None:  # noqa: ANN001
@@ -252,7 +283,8 @@ def _report(args: argparse.Namespace, result, why: str, seconds: float) -> None:
           f"{seconds:.2f} s")
     for stage, s in result.stats.items():
         items = [f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
-                 for k, v in s.items() if k not in ("seconds", "compile seconds")]
+                 for k, v in s.items()
+                 if k not in ("seconds", "compile seconds", "distributed")]
         compiling = s.get("compile seconds", 0.0)
         items.append(f"seconds {s['seconds']:.3f}"
                      + (f" ({compiling:.1f} compiling kernels)" if compiling >= 0.05 else ""))

@@ -16,6 +16,7 @@ the chunk-size rule and the measured overheads.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -27,6 +28,7 @@ import sys
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -101,8 +103,8 @@ def check(client: object, timeout: float = CONNECT_TIMEOUT) -> None:
 def local_client(workers: int | None = None):  # noqa: ANN201 - dask.distributed.Client
     """A Client of a new ``LocalCluster`` on this machine (loopback only): ``workers``
     processes (default one per core) of one Dask thread each, numba's threads shared out
-    among them so they do not oversubscribe the cores.  Close it (``client.close()`` and
-    ``client.cluster.close()``, or ``with``) when done."""
+    among them so they do not oversubscribe the cores.  Close it with ``close(client)``
+    (or use ``local_cluster``)."""
     distributed = _dask()
     cores = os.cpu_count() or 1
     workers = cores if workers is None else workers
@@ -110,9 +112,27 @@ def local_client(workers: int | None = None):  # noqa: ANN201 - dask.distributed
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     cluster = distributed.LocalCluster(
         n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address=None, worker_dashboard_address=None,
         env={"NUMBA_NUM_THREADS": str(max(1, cores // workers))})
     return distributed.Client(cluster)
+
+
+def close(client) -> None:  # noqa: ANN001 - dask.distributed.Client
+    """Close ``client`` and then the cluster it made (``local_client``'s), in that order."""
+    cluster = client.cluster
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int | None = None) -> Iterator:
+    """``with local_cluster(2) as client:``: ``local_client``, closed at the end."""
+    client = local_client(workers)
+    try:
+        yield client
+    finally:
+        close(client)
 
 
 def _connect(client: object) -> tuple:
@@ -272,10 +292,7 @@ def run(client: object, stage: Stage57, rows: Rows, progress: bool = False,
                     None if store is None else Path(store).resolve())
     finally:
         if owned:
-            cluster = client.cluster
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            close(client)
 
 
 def _run(client, stage: Stage57, rows: Rows, progress: bool,  # noqa: ANN001 - Client
@@ -424,5 +441,6 @@ class _Bar:
 
         self.last = time.perf_counter()
         print(tqdm.format_meter(self.n, max(self.total, 1), self.last - self.start,
-                                prefix=self.desc, unit="vertex", bar_format=LINE_FORMAT),
+                                prefix=self.desc, unit="vertices",
+                                bar_format=LINE_FORMAT.replace("{unit}s", "{unit}")),
               file=sys.stderr, flush=True)
