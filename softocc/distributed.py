@@ -351,10 +351,12 @@ def _run(client, stage: Stage57, rows: Rows, progress: bool,  # noqa: ANN001 - C
 
 def _levels(energies: list[list[np.ndarray]], stage: Stage57) -> list[list[np.ndarray]]:
     """Per chunk, per pass, its jobs' slice of ``auto_resolution`` over every job of the
-    pass (the chunks' jobs concatenated in row order are the single-process pass's)."""
+    pass (the chunks' jobs concatenated in row order are the single-process pass's).  A
+    chunk may lack the last pass (lq5's hq fallbacks, run where some row needs one): it
+    has no jobs there."""
     out = [[] for _ in energies]
-    for k in range(len(energies[0]) if energies else 0):
-        e = [chunk[k] for chunk in energies]
+    for k in range(max(map(len, energies), default=0)):
+        e = [chunk[k] if k < len(chunk) else np.zeros(0) for chunk in energies]
         R = auto_resolution(np.concatenate(e), stage.tolerance, stage.estimator)
         for i, piece in enumerate(np.split(R, np.cumsum([len(x) for x in e])[:-1])):
             out[i].append(piece)
