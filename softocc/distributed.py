@@ -48,11 +48,12 @@ from .sampling import (
 CONNECT_TIMEOUT = 5.0
 # The chunk-size rule (docs/distributed.md): at least TASKS_PER_WORKER tasks per worker,
 # so a slow or lost worker costs a fraction of the bake, but no task under MIN_TASK_ROWS
-# rows (a task's fixed cost, ~10 ms measured here, then stays ~1% of its compute) nor
-# over MAX_TASK_ROWS (a chunk's results and inputs stay a few tens of MB).
+# rows (a task's fixed cost, ~20 ms measured here, is then ~10% of an hq R = 32 task's
+# compute at ~11 us a row, less for more lights or a larger R) nor over MAX_TASK_ROWS (a
+# chunk's inputs, passes and results stay within ~100 MB).
 TASKS_PER_WORKER = 4
-MIN_TASK_ROWS = 2048
-MAX_TASK_ROWS = 65536
+MIN_TASK_ROWS = 16384
+MAX_TASK_ROWS = 131072
 ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(\d{1,5})$")
 
 
