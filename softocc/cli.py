@@ -14,8 +14,13 @@ import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: no import at run time
+    from .sampling import SampleResult
+    from .scene import Scene
 
 
 def _int_or_auto(text: str) -> int | str:
@@ -119,7 +124,7 @@ def _model_options(p: argparse.ArgumentParser) -> None:
                    help="add a floor under a model file's bounds (contact shadows)")
 
 
-def _load(args: argparse.Namespace):  # noqa: ANN202 - Scene
+def _load(args: argparse.Namespace) -> Scene:
     """The scene ``args.scene`` with the model-file options; ``render`` prints what the
     loader assumed or added (a default light, camera, floor; the up axis)."""
     from .scene import load
@@ -255,7 +260,7 @@ def _check_writable(option: str, path: Path, folder: Path) -> None:
         raise ValueError(f"{option} {path}: directory {folder} is not writable")
 
 
-def _mode(args: argparse.Namespace, scene) -> tuple[str, str]:  # noqa: ANN001 - Scene
+def _mode(args: argparse.Namespace, scene: Scene) -> tuple[str, str]:
     """The sampling mode and why it is the one: --mode, else global when a bake output
     (--mesh-out, --vertex-data) is asked (a bake covers every vertex, and an image
     rendered from it is as good), else the scene's.  Refuses images without a camera."""
@@ -272,7 +277,7 @@ def _mode(args: argparse.Namespace, scene) -> tuple[str, str]:  # noqa: ANN001 -
     return "global", "every vertex: the scene has no camera"
 
 
-def _sample(args: argparse.Namespace, scene, mode: str):  # noqa: ANN001, ANN202 - SampleResult
+def _sample(args: argparse.Namespace, scene: Scene, mode: str) -> SampleResult:
     from .sampling import sample
 
     settings = dict(method=args.method, resolution=args.resolution, backend=args.backend,
@@ -286,7 +291,8 @@ def _sample(args: argparse.Namespace, scene, mode: str):  # noqa: ANN001, ANN202
         return sample(scene, client=client, **settings)
 
 
-def _report(args: argparse.Namespace, result, why: str, seconds: float) -> None:  # noqa: ANN001
+def _report(args: argparse.Namespace, result: SampleResult, why: str,
+            seconds: float) -> None:
     """The summary: settings, each stage's statistics, what the vertex-light pairs saw."""
     print(f"{args.scene}: {result.mode} mode ({why}), method {args.method}, "
           f"R = {args.resolution}, estimator {args.estimator}, backend {args.backend}, "
@@ -312,7 +318,8 @@ def _report(args: argparse.Namespace, result, why: str, seconds: float) -> None:
     print(line)
 
 
-def _bounce(args: argparse.Namespace, scene, result) -> tuple:  # noqa: ANN001
+def _bounce(args: argparse.Namespace, scene: Scene,
+            result: SampleResult) -> tuple[Scene, SampleResult]:
     """(scene, result) with --bounces of diffuse interreflection added: the total
     irradiance as one combined column, over the GI's scene (its receivers, refined where
     asked).  The light transport needs every vertex: its direct pass runs in global mode."""
@@ -334,7 +341,7 @@ def _bounce(args: argparse.Namespace, scene, result) -> tuple:  # noqa: ANN001
     return gi.scene, gi.sample_result()
 
 
-def _write_outputs(args: argparse.Namespace, scene, result) -> None:  # noqa: ANN001
+def _write_outputs(args: argparse.Namespace, scene: Scene, result: SampleResult) -> None:
     from skimage.io import imsave
 
     from . import shade
@@ -367,7 +374,8 @@ def _warnings_to_stderr() -> Iterator[None]:
     """Warnings as "softocc: warning: ..." lines on stderr as they come, each text once."""
     shown: set[str] = set()
 
-    def show(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+    def show(message: Warning | str, category: type, filename: str, lineno: int,
+             file: object = None, line: str | None = None) -> None:
         if str(message) not in shown:
             shown.add(str(message))
             print(f"softocc: warning: {message}", file=sys.stderr, flush=True)
