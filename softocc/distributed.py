@@ -6,8 +6,9 @@ scattered to every worker once; the S sampled receiver rows are cut into contigu
 chunks, one task each, and every task runs ``sampling.run_rows`` on its rows alone.  A
 row's results depend on its own inputs only, so the assembled result is bit-identical to
 the single-process one at any worker count and chunk size; ``resolution="auto"``, whose
-levels come from every job of a pass, first maps a cheap task over the chunks for their
-jobs' irradiance, picks the levels here and hands each chunk its slice.  Tasks are pure:
+levels come from every job's pilot in a pass, first maps a task over the chunks that draws
+their pilots, picks the levels here from all of them and hands each chunk its slice with
+its own pilots, so that only the jobs given a larger R are drawn again.  Tasks are pure:
 a chunk whose worker dies runs again on another and gives the same bits.
 
 Needs the extra ``softocc[dask]`` (``dask[distributed]``).  See docs/distributed.md for
@@ -40,7 +41,7 @@ from .sampling import (
     Rows,
     RowsResult,
     Stage57,
-    auto_resolution,
+    auto_pass_levels,
     run_rows,
 )
 
@@ -183,11 +184,13 @@ def _contexts(token: str) -> dict:
     return _local.contexts
 
 
-def _energies_task(shared: _Shared, rows: Rows) -> list[np.ndarray]:
-    return run_rows(shared.stage, rows, energies_only=True).energies
+def _pilot_task(shared: _Shared, rows: Rows) -> tuple[list, dict]:
+    """resolution="auto"'s first round on one chunk: its passes' pilots and counters."""
+    part = run_rows(shared.stage, rows, pilot_only=True, contexts=_contexts(shared.token))
+    return part.pilots, part.run
 
 
-def _rows_task(shared: _Shared, rows: Rows, levels: list | None,
+def _rows_task(shared: _Shared, rows: Rows, levels: dict | None,
                path: str | None) -> tuple[dict, RowsResult | None]:
     """Run one chunk; returns (meta, result), the result written to ``path`` instead when
     given (then None)."""
@@ -315,11 +318,12 @@ def _run(client, stage: Stage57, rows: Rows, progress: bool,  # noqa: ANN001 - C
     futures = []
     try:
         levels = [None] * len(bounds)
+        auto = None
         if stage.resolution == "auto":
-            futures = [client.submit(_energies_task, shared, rows.slice(a, b),
-                                     key=f"softocc-energies-{token}-{a}")
+            futures = [client.submit(_pilot_task, shared, rows.slice(a, b),
+                                     key=f"softocc-pilots-{token}-{a}")
                        for a, b in bounds]
-            levels = _levels(client.gather(futures), stage)
+            levels, auto = _levels(client.gather(futures), stage)
         todo = [i for i, p in enumerate(paths) if p is None or not p.exists()]
         futures = [client.submit(_rows_task, shared, rows.slice(*bounds[i]), levels[i],
                                  None if paths[i] is None else str(paths[i]),
@@ -344,24 +348,33 @@ def _run(client, stage: Stage57, rows: Rows, progress: bool,  # noqa: ANN001 - C
         if p is not None:
             parts[i] = _read_chunk(p)
     out = _merge(parts, bounds, stage)
+    if auto is not None:
+        out.run["auto"] = auto
     out.run["distributed"] = _summary(metas, workers, step, len(bounds) - len(todo), wall)
     if progress:
         _print_summary(out.run["distributed"])
     return out
 
 
-def _levels(energies: list[list[np.ndarray]], stage: Stage57) -> list[list[np.ndarray]]:
-    """Per chunk, per pass, its jobs' slice of ``auto_resolution`` over every job of the
-    pass (the chunks' jobs concatenated in row order are the single-process pass's).  A
-    chunk may lack the last pass (lq5's hq fallbacks, run where some row needs one): it
-    has no jobs there."""
-    out = [[] for _ in energies]
-    for k in range(max(map(len, energies), default=0)):
-        e = [chunk[k] if k < len(chunk) else np.zeros(0) for chunk in energies]
-        R = auto_resolution(np.concatenate(e), stage.tolerance, stage.estimator)
-        for i, piece in enumerate(np.split(R, np.cumsum([len(x) for x in e])[:-1])):
-            out[i].append(piece)
-    return out
+def _levels(pilots: list[tuple[list, dict]], stage: Stage57) -> tuple[list[dict], dict]:
+    """Per chunk the ``levels`` of its second round (``run_rows``): per pass its pilots
+    and its jobs' slice of ``auto_pass_levels`` over every job of the pass (the chunks'
+    jobs concatenated in row order are the single-process pass's), with its first round's
+    counters; and the "auto" statistics summed over the passes.  A chunk may lack the last
+    pass (lq5's hq fallbacks, run where some row needs one): it has no jobs there."""
+    out = [{"passes": [], "run": run} for _, run in pilots]
+    auto = {"pilot jobs": 0, "penumbra jobs": 0, "redrawn": 0, "modelled error": 0.0,
+            "budget": 0.0}
+    for k in range(max((len(p) for p, _ in pilots), default=0)):
+        have = [i for i, (p, _) in enumerate(pilots) if k < len(p)]
+        res, stats = auto_pass_levels([pilots[i][0][k] for i in have], stage.tolerance,
+                                      stage.auto_model)
+        for key, v in stats.items():
+            auto[key] += v
+        for i, r in zip(have, res, strict=True):
+            piece = pilots[i][0][k]
+            out[i]["passes"].append((piece[0], piece[1], r))
+    return out, auto
 
 
 def _merge(parts: list[RowsResult], bounds: list, stage: Stage57) -> RowsResult:

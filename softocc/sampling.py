@@ -179,9 +179,11 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     """Run stages 1-7 on ``scene`` and return the per-vertex ``SampleResult``.
 
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
-    viewport, or "auto": each job's R (4 ... 256) chosen from the unshadowed irradiance its
-    lights give the vertex, for a mean relative irradiance error of about ``tolerance``
-    (the error model ``AUTO_MODEL``, calibrated on the benchmark scene; an lq job gets at
+    viewport, or "auto": jobs no occluder reaches are decided without drawing, the others
+    drawn at AUTO_PILOT and those whose modelled error needs it drawn again at up to 256
+    (``auto_resolution``), for a mean irradiance error (over the sampled vertices, relative
+    to their mean shadowed irradiance, as ``tools/bench.py`` measures it) of at most
+    ``tolerance``; a warning says when the error model cannot reach it (an lq job gets at
     least the R at which each of its lights covers 4 pixels, up to 1024); ``estimator``:
     "ratio" (analytic unshadowed irradiance x visibility: the seed's counts made physical;
     ``lq``'s visibility is already weighted, so there it equals "weighted_ratio") or
@@ -247,13 +249,6 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     if reuse is not None and (method != "hq" or occluders != "all" or resolution == "auto"):
         raise ValueError("reuse (minimal recomputation) works with method='hq', "
                          "occluders='all' and a fixed resolution only")
-    # (lq's ratio estimator is weighted: no footprint bias.)
-    if resolution == "auto" and estimator == "ratio" and method != "lq" \
-            and tolerance < AUTO_RATIO_FLOOR:
-        warnings.warn(f"tolerance {tolerance:g} is below the ratio estimator's footprint bias "
-                      f"(about {AUTO_RATIO_FLOOR:g} on the benchmark scene), which no "
-                      "resolution removes; estimator='weighted_ratio' converges",
-                      stacklevel=2)
     if method == "lq" and estimator == "weighted" and len({
             (lt.intensity, *np.asarray(lt.color, dtype=float).tolist())
             for lt in scene.lights}) > 1:
@@ -416,6 +411,16 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         vertex, pixels, in_view, lit = part.lq
         diagnostics.check_lq(pixels, in_view, lit, e_un[vertex], part.resolution[vertex, 0],
                              part.known[vertex, 0], resolution, c_deg)
+    auto = part.run.get("auto")
+    if auto is not None and auto["modelled error"] > auto["budget"] * (1 + 1e-9):
+        reach = auto["modelled error"] / max(auto["budget"] / tolerance, 1e-300)
+        # (lq's ratio estimator is weighted: no footprint bias.)
+        why = ("the ratio estimator's footprint bias, which no resolution removes; "
+               "estimator='weighted_ratio' converges"
+               if estimator == "ratio" and method != "lq" else
+               f"what R = {AUTO_LEVELS[-1]} reaches")
+        warnings.warn(f"tolerance {tolerance:g} is below the error modelled for this scene "
+                      f"at best ({reach:.2g}): {why}", stacklevel=2)
     counts, unocc = out.counts, out.unoccluded
     lit_pairs = int((sides >= 0).sum())
     stats["5-7 per vertex"] = {"vertices in": int(len(sv)),
@@ -486,6 +491,13 @@ class Stage57:
     color_mean: np.ndarray
 
     @property
+    def auto_model(self) -> str:
+        """The estimator whose AUTO_MODEL table resolution="auto" uses: lq's "ratio" is
+        weighted (no footprint bias), which is "weighted_ratio"."""
+        return ("weighted_ratio" if self.method == "lq" and self.estimator == "ratio"
+                else self.estimator)
+
+    @property
     def ncol(self) -> int:
         """Result columns: one per light, lq's one combined column."""
         return 1 if self.method == "lq" else len(self.lights)
@@ -498,7 +510,7 @@ class Rows:
     (radiance units x sr) and, for lq and lq5, each row's ``far`` plane (S,) (world
     units; None for hq).  Every row's results depend on its own inputs only, so any
     split of the rows gives the same bits (``resolution="auto"`` aside: its levels come
-    from every job, see ``run_rows``)."""
+    from every job's pilot, see ``run_rows``)."""
 
     rec: vx.Receivers
     sides: np.ndarray
@@ -523,7 +535,8 @@ class RowsResult:
     (S, ncol) float64 sr (None unless weighted), ``known`` (S, ncol) bool; ``run``: the
     counters of the "5-7 per vertex" stats; ``lq``: for lq the diagnostics' inputs per job
     (row (J,), footprint pixels (J, L), in_view (J, L), lit (J, L)), else None.
-    ``energies``: with ``energies_only``, each pass's per-job irradiance (J,) instead."""
+    ``pilots``: with ``pilot_only`` (resolution="auto"), per pass the pilot's
+    ``(res, found, e_job, penumbra, shadowed)`` (see ``_Runner.scatter``) instead."""
 
     counts: np.ndarray
     unoccluded: np.ndarray
@@ -533,26 +546,29 @@ class RowsResult:
     known: np.ndarray
     run: dict
     lq: tuple | None = None
-    energies: list | None = None
+    pilots: list | None = None
 
 
 def run_rows(shared: Stage57, rows: Rows, bar: _Progress | None = None,
-             levels: list[np.ndarray] | None = None, energies_only: bool = False,
+             levels: dict | None = None, pilot_only: bool = False,
              reuse=None, contexts: dict | None = None) -> RowsResult:  # noqa: ANN001
     """Stages 5-7 on ``rows`` alone: build their passes, run them, return their results.
 
-    ``resolution="auto"`` picks each job's R from the irradiance of *every* job of its
-    pass (``auto_resolution``), so a caller that splits the rows runs them twice: first
-    with ``energies_only`` (the passes' per-job irradiance, nothing drawn), then with
-    ``levels``: per pass, this rows' slice of ``auto_resolution`` over all the rows' jobs
-    concatenated in row order.  ``reuse(points, normals, lights, mvps) -> (keep, old)``:
-    hq's minimal recomputation (``_reusable``).  ``contexts``: a dict of contexts by R to
-    draw on (kept by the caller across calls; a fresh one by default)."""
+    ``resolution="auto"`` draws the jobs an occluder reaches at AUTO_PILOT, then picks each
+    job's R from the pilots of *every* job of its pass (``auto_pass_levels``), so a caller
+    that splits the rows runs them twice: first with ``pilot_only`` (per pass the pilot's
+    results and what the level choice needs, in ``pilots``), then with ``levels``:
+    ``{"passes": [(pilot res, pilot found, final res) per pass], "run": the first round's
+    counters}``, the final res this rows' slice of ``auto_pass_levels`` over all the rows'
+    pilots concatenated in row order; only the jobs whose R changed are drawn again.
+    ``reuse(points, normals, lights, mvps) -> (keep, old)``: hq's minimal recomputation
+    (``_reusable``).  ``contexts``: a dict of contexts by R to draw on (kept
+    by the caller across calls; a fresh one by default)."""
     n = len(rows)
     local = np.arange(n)
     out = _Counts(n, shared.ncol, shared.weighted)
     runner = _Runner(shared, bar, rows.rec, rows.e_un * shared.color_mean[None], levels,
-                     energies_only)
+                     pilot_only)
     if contexts is not None:
         runner.contexts = contexts
     rec, sides, corners, centers = rows.rec, rows.sides, shared.corners, shared.centers
@@ -593,7 +609,7 @@ def run_rows(shared: Stage57, rows: Rows, bar: _Progress | None = None,
                                    max_half_tan)
             runner.scatter(p, [(0, np.arange(len(jv)), jl)], out, local)
     return RowsResult(out.counts, out.unoccluded, out.resolution, out.w_occluded,
-                      out.w_unoccluded, out.known, runner.run, lq, runner.energies)
+                      out.w_unoccluded, out.known, runner.run, lq, runner.pilots)
 
 
 class _Counts:
@@ -622,8 +638,7 @@ class _Runner:
     by the R that ``resolution="auto"`` picks for them; collects the statistics."""
 
     def __init__(self, shared: Stage57, bar: _Progress | None, rec: vx.Receivers,
-                 e_un: np.ndarray, levels: list[np.ndarray] | None,
-                 energies_only: bool) -> None:
+                 e_un: np.ndarray, levels: dict | None, pilot_only: bool) -> None:
         from . import create_context
 
         self.create_context, self.backend = create_context, shared.backend
@@ -633,15 +648,21 @@ class _Runner:
         self.tick = None if bar is None else bar.update
         self.corners, self.origin, self.cones = shared.corners, shared.origin, shared.cones
         self.resolution, self.tolerance = shared.resolution, shared.tolerance
-        self.estimator, self.weighted = shared.estimator, shared.weighted
-        # Given auto levels, one per pass in order; or, energies_only, each pass's energies.
-        self.levels = None if levels is None else list(levels)
-        self.energies = [] if energies_only else None
+        self.estimator, self.weighted = shared.auto_model, shared.weighted
+        # Given auto levels (with the pilots), one per pass in order; or, pilot_only, each
+        # pass's pilot.
+        self.levels = None if levels is None else list(levels["passes"])
+        self.pilots = [] if pilot_only else None
         self.contexts: dict[int, tuple] = {}
         self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
                     "occluder_draws": 0, "hq fallbacks": 0}
-        if shared.resolution == "auto":
+        if levels is not None:  # the first round's counters (its pilots' draws)
+            self.run |= {k: v for k, v in levels["run"].items() if not isinstance(v, dict)}
+        if shared.resolution == "auto" and not pilot_only:
             self.run["jobs per resolution"] = {}
+            if levels is None:  # the caller of a split run sums these itself
+                self.run["auto"] = {"pilot jobs": 0, "penumbra jobs": 0, "redrawn": 0,
+                                    "modelled error": 0.0, "budget": 0.0}
 
     def context(self, R: int) -> tuple:
         """(context, occluder meshes, light meshes) of an R x R viewport."""
@@ -667,87 +688,185 @@ class _Runner:
         # Jobs with a light not wholly above the receiver's plane hide the part below it.
         quads, straddle = vx.horizon_quads(p.mvps, self.rec.normals[p.vertex],
                                            ~planes[:, :3].any(axis=1))
+        found = (np.zeros((J, G), np.int64), np.zeros((J, G), np.int64), np.zeros((J, G)),
+                 np.zeros((J, G)))
+        hz = (quads, straddle)
         if self.resolution == "auto":
-            # The unshadowed irradiance each job's queries cover (all its enabled lights).
-            e_job = np.zeros(J)
-            for group in p.groups:
-                for light, _, on in group:
-                    e_job += on * self.e_un[p.vertex, light]
-            if self.energies is not None:
-                self.energies.append(e_job)
-                return
-            res = (self.levels.pop(0) if self.levels is not None
-                   else auto_resolution(e_job, self.tolerance, self.estimator))
-            if least is not None:
-                res = np.maximum(res, least)
             # No occluder reaches the frustum: visibility 1 without drawing anything.
             inside = (boxes_in_frusta(p.mvps, self.occ_bounds, planes)
                       if len(self.occ_bounds) else np.zeros((J, 0), dtype=bool))
             free = ~inside.any(axis=1)
-            res[free] = 0
-            self.run["queries known without drawing"] += 2 * G * int(free.sum())
-            if self.tick is not None:
-                self.tick(int(free.sum()))  # done already
+            if self.levels is not None:
+                # The second round of a split run: the pilots are the first round's.
+                res0, found, res = self.levels.pop(0)
+                found = tuple(np.array(a) for a in found)
+            else:
+                self.run["queries known without drawing"] += 2 * G * int(free.sum())
+                if self.tick is not None:
+                    self.tick(int(free.sum()))  # done already
+                res0 = np.where(free, 0, AUTO_PILOT)
+                if least is not None:
+                    res0 = np.where(free, 0, np.maximum(res0, least))
+                self._draw(p, res0, np.flatnonzero(~free), planes, hz, inside, found,
+                           self.tick)
+                pilot = (res0, found, *self._auto_pilot(p, free, found))
+                if self.pilots is not None:
+                    self.pilots.append(pilot)
+                    return
+                (res,), stats = auto_pass_levels([pilot], self.tolerance, self.estimator)
+                for k, v in stats.items():
+                    self.run["auto"][k] += v
+            self._draw(p, res, np.flatnonzero(res != res0), planes, hz, inside, found, None)
+            per = self.run["jobs per resolution"]
+            for R in np.unique(res[res > 0]):
+                per[int(R)] = per.get(int(R), 0) + int((res == R).sum())
         else:
             res = np.full(J, self.resolution)
-            inside = None  # run_pass culls chunk by chunk
-        occ, unocc = np.zeros((J, G), np.int64), np.zeros((J, G), np.int64)
-        w_occ, w_unocc = np.zeros((J, G)), np.zeros((J, G))
-        for R in np.unique(res[res > 0]):
-            sel = np.flatnonzero(res == R)
-            ctx, occ_meshes, light_meshes, horizon = self.context(int(R))
-            sub = p.subset(sel)
-            r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
-                            self.tick, self.rec.normals[sub.vertex]
-                            if self.weighted else None, planes[sel],
-                            self.origin, (horizon, quads[sel], straddle[sel]),
-                            None if inside is None else inside[sel], self.cones)
-            occ[sel], unocc[sel] = r.occluded, r.unoccluded
-            if r.w_occluded is not None:
-                w_occ[sel], w_unocc[sel] = r.w_occluded, r.w_unoccluded
-            for key in ("jobs", "queries", "queries known without drawing", "occluder_draws"):
-                self.run[key] += r.stats[key]
-            if self.resolution == "auto":
-                per = self.run["jobs per resolution"]
-                per[int(R)] = per.get(int(R), 0) + len(sel)
+            # run_pass culls chunk by chunk
+            self._draw(p, res, np.arange(J), planes, hz, None, found, self.tick)
+        occ, unocc, w_occ, w_unocc = found
         for g, jobs, cols in assign:
             out.put(sv[p.vertex[jobs]], cols, occ[jobs, g], unocc[jobs, g], w_occ[jobs, g],
                     w_unocc[jobs, g], res[jobs])
             out.known[sv[p.vertex[jobs]], cols] = res[jobs] == 0
 
+    def _draw(self, p: vx.Pass, res: np.ndarray, jobs: np.ndarray, planes: np.ndarray,
+              hz: tuple, inside: np.ndarray | None, found: tuple, tick) -> None:  # noqa: ANN001
+        """Run the jobs ``jobs`` of pass ``p``, each at its R ``res[job]``, and write their
+        counts and weighted sums into the (J, G) arrays ``found``; ``hz``: the horizon's
+        (quads, straddle) of every job of ``p``; ``tick``: the progress callback or None."""
+        quads, straddle = hz
+        for R in np.unique(res[jobs]):
+            sel = jobs[res[jobs] == R]
+            ctx, occ_meshes, light_meshes, horizon = self.context(int(R))
+            sub = p.subset(sel)
+            r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
+                            tick, self.rec.normals[sub.vertex]
+                            if self.weighted else None, planes[sel],
+                            self.origin, (horizon, quads[sel], straddle[sel]),
+                            None if inside is None else inside[sel], self.cones)
+            found[0][sel], found[1][sel] = r.occluded, r.unoccluded
+            if r.w_occluded is not None:
+                found[2][sel], found[3][sel] = r.w_occluded, r.w_unoccluded
+            for key in ("jobs", "queries", "queries known without drawing", "occluder_draws"):
+                self.run[key] += r.stats[key]
 
-# The automatic resolution's error model: the mean irradiance error of a query at R is
-# about k R^-p of the irradiance it covers (fitted on scenes/boxes.toml against the
-# ray-traced reference by tools/bench.py; see docs/bench.md).
-AUTO_LEVELS = (4, 8, 16, 32, 64, 128, 256)
-AUTO_RATIO_FLOOR = 7e-4
-AUTO_MODEL = {"ratio": (0.031, 1.01), "weighted": (1.77, 1.61),
-              "weighted_ratio": (0.051, 1.24)}
+    def _auto_pilot(self, p: vx.Pass, free: np.ndarray, found: tuple) -> tuple:
+        """resolution="auto" after the pilot: per job the unshadowed irradiance its groups
+        cover (J,), its class (J,) bool (penumbra: a partial shadow on the light, or too few
+        light pixels to tell) and the shadowed irradiance (J, G) estimated from the pilot's
+        fractions, which the tolerance is relative to."""
+        occ, unocc, w_occ, w_unocc = found
+        J, G = occ.shape
+        e = np.zeros((J, G))  # the unshadowed irradiance each job's groups cover
+        for g, group in enumerate(p.groups):
+            for light, _, on in group:
+                e[:, g] += on * self.e_un[p.vertex, light]
+        a, b = (w_occ, w_unocc) if self.weighted else (occ, unocc)
+        frac = np.where(free[:, None], 1.0, a / np.where(b > 0, b, 1.0))
+        penumbra = auto_penumbra(e, a, b, unocc, self.estimator).any(axis=1)
+        return e.sum(axis=1), penumbra, e * frac
 
 
-def auto_resolution(e_job: np.ndarray, tolerance: float, estimator: str) -> np.ndarray:
-    """Per job, the side R of its viewport (one of AUTO_LEVELS) for a target mean relative
-    irradiance error ``tolerance``, given the unshadowed irradiance ``e_job`` (J,) each job
-    covers.  With per-job error e_j k R_j^-p and cost R_j^2, the cheapest R_j meeting the
-    mean error sum_j e_j k R_j^-p = tolerance sum_j e_j is R_j = c e_j^(1 / (p + 2)):
-    bright, near lights get pixels, dim and distant ones few.  Rounded to the nearest
-    level in log2, then c grows in quarter octaves until the rounded levels meet the
-    modelled tolerance too (or every job has the largest level)."""
-    k, p = AUTO_MODEL[estimator]
+# resolution="auto": every job that an occluder can reach is drawn first at AUTO_PILOT (the
+# pilot); its counts sort it into a class and estimate the shadowed irradiance the
+# tolerance is relative to; auto_resolution then draws again the jobs whose modelled error
+# a larger R reduces most per pixel.  AUTO_MODEL[estimator][class][i] is the mean
+# irradiance error at AUTO_LEVELS[i] per unit of unshadowed irradiance of the jobs of that
+# class ("penumbra": the pilot saw a partial shadow or fewer than AUTO_MIN_PIXELS light
+# pixels; "clean": all or nothing of the light visible), the largest over the shipped
+# scenes, measured against converged runs by ``tools/bench.py --auto`` (docs/auto.md;
+# those tables were measured before the clip-space horizon: the ratio and weighted
+# penumbra rows here take the larger of them and scenes/room.toml re-measured since).
+AUTO_LEVELS = (16, 32, 64, 128, 256)
+AUTO_PILOT = AUTO_LEVELS[0]
+AUTO_MIN_PIXELS = 8
+AUTO_REDRAW = 1024  # a drawn job's cost beyond its pixels (setup, culls), in pixels
+AUTO_MODEL = {
+    "ratio": {"penumbra": (2.9e-2, 2.3e-2, 2.3e-2, 2.1e-2, 2.1e-2),
+              "clean": (8.3e-4, 4.6e-4, 1.6e-4, 7.8e-5, 7.8e-5)},
+    "weighted": {"penumbra": (3.4e-2, 1.2e-2, 5.3e-3, 1.4e-3, 5.6e-4),
+                 "clean": (0.0, 0.0, 0.0, 0.0, 0.0)},
+    "weighted_ratio": {"penumbra": (2.5e-2, 1.3e-2, 7e-3, 8.9e-4, 3.6e-4),
+                       "clean": (8.3e-4, 4.5e-4, 1.4e-4, 4.6e-5, 3.1e-5)},
+}
+
+
+def auto_penumbra(e: np.ndarray, a: np.ndarray, b: np.ndarray, unoccluded: np.ndarray,
+                  estimator: str) -> np.ndarray:
+    """Elementwise, whether a pilot query pair is of the "penumbra" class of AUTO_MODEL:
+    it covers unshadowed irradiance ``e`` > 0 and saw part of its light hidden (0 < ``a``
+    < ``b``: the occluded and unoccluded weighted sums, or counts for "ratio") or fewer
+    than AUTO_MIN_PIXELS light pixels (``unoccluded`` counts: too few to tell).  With
+    "weighted" every pair is: each carries the light's own pixel quantisation."""
+    if estimator == "weighted":
+        return np.ones(np.shape(e), dtype=bool)
+    return (e > 0) & (((a > 0) & (a < b)) | (unoccluded < AUTO_MIN_PIXELS))
+
+
+def auto_pass_levels(pilots: list, tolerance: float, estimator: str) -> tuple[list, dict]:
+    """The final R of every job of one pass from its pilots: ``pilots`` are the pass's
+    pieces in row order (one, or one per chunk of a split run), each ``(res, found,
+    e_job, penumbra, shadowed)`` as ``_Runner.scatter`` draws them (``res`` 0: known
+    without drawing).  ``auto_resolution`` over the drawn jobs of every piece, for the
+    error budget ``tolerance`` x the pass's estimated shadowed irradiance; no job falls
+    below its pilot's R (lq's least R).  Returns (per piece its final res, the "auto"
+    statistics of the pass)."""
+    res0 = np.concatenate([pc[0] for pc in pilots])
+    e_job = np.concatenate([pc[2] for pc in pilots])
+    penumbra = np.concatenate([pc[3] for pc in pilots])
+    shadowed = np.concatenate([pc[4] for pc in pilots])
+    drawn = np.flatnonzero(res0 > 0)
+    budget = tolerance * float(shadowed.sum())
+    R, modelled = auto_resolution(e_job[drawn], penumbra[drawn], budget, estimator)
+    res = res0.copy()
+    res[drawn] = np.maximum(R, res0[drawn])
+    stats = {"pilot jobs": len(drawn), "penumbra jobs": int(penumbra[drawn].sum()),
+             "redrawn": int((res != res0).sum()), "modelled error": modelled,
+             "budget": budget}
+    return np.split(res, np.cumsum([len(pc[0]) for pc in pilots])[:-1]), stats
+
+
+def auto_resolution(e_job: np.ndarray, penumbra: np.ndarray, budget: float,
+                    estimator: str) -> tuple[np.ndarray, float]:
+    """Per drawn job the side R of its viewport (one of AUTO_LEVELS; AUTO_PILOT keeps the
+    pilot's counts) and the modelled mean error sum_j e_j kappa_j(R_j), given the
+    unshadowed irradiance ``e_job`` (J,) each job covers, its class ``penumbra`` (J,) bool
+    and the error ``budget`` (the tolerance times the estimated shadowed irradiance, same
+    units as ``e_job``).  The pixels drawn again, AUTO_REDRAW + R^2 per redrawn job, are
+    minimised subject to the modelled error <= ``budget``: each job takes the level that
+    minimises its cost + lambda e_j kappa_j(R), lambda bisected (log scale) to the
+    smallest that meets the budget.  When no choice meets it, the budget becomes the
+    least modelled error plus 1 % (the returned error then exceeds ``budget``)."""
+    model = AUTO_MODEL[estimator]
+    levels = np.asarray(AUTO_LEVELS, dtype=np.float64)
     e = np.maximum(np.asarray(e_job, dtype=np.float64), 0.0)
-    if not len(e) or e.sum() <= 0:
-        return np.full(len(e), AUTO_LEVELS[0])
-    share = e ** (1.0 / (p + 2.0))
-    c = (k * np.sum(e ** (2.0 / (p + 2.0))) / (tolerance * e.sum())) ** (1.0 / p)
-    levels = np.asarray(AUTO_LEVELS)
-    lo = np.log2(levels[0])
-    while True:
-        idx = np.clip(np.rint(np.log2(np.maximum(c * share, 1e-300)) - lo), 0, len(levels) - 1)
-        R = levels[idx.astype(int)]
-        if (np.sum(e * k * R ** -p) <= tolerance * e.sum() * (1 + 1e-12)
-                or (R == levels[-1]).all()):
-            return R
-        c *= 2.0 ** 0.25
+    kappa = np.where(np.asarray(penumbra, dtype=bool)[:, None],
+                     np.asarray(model["penumbra"])[None], np.asarray(model["clean"])[None])
+    err = e[:, None] * kappa
+    cost = np.where(levels == AUTO_PILOT, 0.0, AUTO_REDRAW + levels ** 2)[None]
+    rows = np.arange(len(e))
+
+    def pick(log_lam: float) -> tuple[np.ndarray, float]:
+        i = np.argmin(cost + np.exp(log_lam) * err, axis=1)
+        return i, float(err[rows, i].sum())
+
+    lo, hi = -20.0, 80.0
+    least = float(err.min(axis=1).sum())
+    if least > budget:
+        # Out of reach: the cheapest choice within 1 % of the least modelled error.
+        budget = least * 1.01
+    if pick(lo)[1] <= budget:
+        hi = lo
+    else:
+        for _ in range(24):
+            mid = 0.5 * (lo + hi)
+            if pick(mid)[1] <= budget:
+                hi = mid
+            else:
+                lo = mid
+    i, total = pick(hi)
+    return levels[i].astype(np.int64), total
 
 
 def _same_mesh(a, b) -> bool:  # noqa: ANN001 - scene objects or lights

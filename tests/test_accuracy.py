@@ -5,6 +5,7 @@ vertices / mean E_ref (all lights summed, the first color channel)."""
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -53,3 +54,30 @@ def test_the_spot_scene_agrees_with_the_reference() -> None:
     got = {est: error(sample(scene, resolution=64, estimator=est), rows, e_ref)
            for est in ("ratio", "weighted_ratio")}
     assert got["weighted_ratio"] < 3e-3 and got["ratio"] < 3e-3, got
+
+
+AUTO_SCENES = [*sorted((ROOT / "scenes").glob("*.toml")), ROOT / "scenes" / "model3ds.3ds",
+               ROOT / "tools" / "scenes" / "wall_spheres.toml"]  # the last held out of the fit
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", AUTO_SCENES, ids=lambda p: p.name)
+def test_auto_meets_its_tolerance_or_says_it_cannot(path: Path) -> None:
+    """resolution="auto" on every shipped scene and one its model was not fitted on, at
+    three tolerances: the measured mean error is at most the tolerance, or sample() warned
+    that its model cannot reach it (the ratio estimator's footprint bias, which no R
+    removes; weighted's light quantisation at R = 256) -- weighted_ratio always reaches
+    these tolerances here."""
+    scene = softocc.load_scene(path)
+    rows, e_ref = truth(scene, samples=4096, passes=4, max_vertices=3000)
+    for est in ("weighted_ratio", "weighted", "ratio"):
+        for tol in (3e-3, 1e-3, 3e-4):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                r = sample(scene, resolution="auto", tolerance=tol, estimator=est)
+            got = error(r, rows, e_ref)
+            if caught:
+                assert est != "weighted_ratio", (tol, caught[0].message)
+                assert ("footprint bias" in str(caught[0].message)) == (est == "ratio")
+                continue
+            assert got <= tol, (est, tol, got)

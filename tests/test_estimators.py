@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-from softocc.sampling import AUTO_LEVELS, AUTO_MODEL, auto_resolution, sample
+from softocc.sampling import AUTO_LEVELS, AUTO_MODEL, AUTO_PILOT, auto_resolution, sample
 from tests.stages import box, plane, quad_light, row, scene
 
 
@@ -117,23 +117,44 @@ def test_a_half_covered_partial_cone_gives_half(estimator: str) -> None:
 
 
 def test_auto_resolution_model() -> None:
-    k, p = AUTO_MODEL["weighted_ratio"]
+    pen = np.asarray(AUTO_MODEL["weighted_ratio"]["penumbra"])
     e = np.full(50, 2.0)
-    for tol in (3e-3, 1e-3, 3e-4):
-        # Equal jobs: the smallest level whose modelled error k R^-p meets the tolerance.
-        R = auto_resolution(e, tol, "weighted_ratio")
-        assert set(R) == {min(lv for lv in AUTO_LEVELS if k * lv ** -p <= tol)}
+    for tol in (3e-2, 1e-2, 3e-3):
+        # Equal penumbra jobs: the smallest level whose modelled error meets the tolerance.
+        R, err = auto_resolution(e, np.ones(50, bool), tol * e.sum(), "weighted_ratio")
+        want = AUTO_LEVELS[int(np.argmax(pen <= tol))]
+        assert set(R) == {want} and err <= tol * e.sum()
     rng = np.random.default_rng(0)
     e = rng.lognormal(0, 1.5, 300)
-    R = auto_resolution(e, 1e-3, "ratio")
-    order = np.argsort(e)
-    assert (np.diff(R[order]) >= 0).all() and R[order[-1]] > R[order[0]]
-    assert set(R) <= set(AUTO_LEVELS)
-    assert (auto_resolution(e, 3e-4, "ratio") >= R).all()
-    # The rounded levels meet the modelled mean error.
-    kr, pr = AUTO_MODEL["ratio"]
-    assert np.sum(e * kr * R ** -pr) <= 1e-3 * e.sum() * (1 + 1e-9)
-    assert list(auto_resolution(np.zeros(3), 1e-3, "ratio")) == [AUTO_LEVELS[0]] * 3
+    penumbra = rng.random(300) < 0.3
+    R, err = auto_resolution(e, penumbra, 1e-3 * e.sum(), "weighted_ratio")
+    assert set(R) <= set(AUTO_LEVELS) and err <= 1e-3 * e.sum()
+    # Within a class, brighter jobs get no fewer pixels; penumbra jobs more than clean ones.
+    for cls in (penumbra, ~penumbra):
+        order = np.argsort(e[cls])
+        assert (np.diff(R[cls][order]) >= 0).all()
+    assert R[penumbra].mean() > R[~penumbra].mean() and R[penumbra].max() > AUTO_PILOT
+    tighter, _ = auto_resolution(e, penumbra, 3e-4 * e.sum(), "weighted_ratio")
+    assert (tighter >= R).all()
+    # A budget the pilot meets draws nothing again; one no level meets gives each job its
+    # least modelled error, and says so.
+    R, err = auto_resolution(e, penumbra, 1.0 * e.sum(), "weighted_ratio")
+    assert (R == AUTO_PILOT).all()
+    # ratio's penumbra error stops falling (its footprint bias): out of reach, the
+    # cheapest choice within 1 % of the least modelled error, no penumbra job beyond the
+    # first level of its floor.
+    ratio = {k: np.asarray(v) for k, v in AUTO_MODEL["ratio"].items()}
+    least = (e * np.where(penumbra, ratio["penumbra"].min(), ratio["clean"].min())).sum()
+    R, err = auto_resolution(e, penumbra, 1e-7 * e.sum(), "ratio")
+    assert least <= err <= 1.01 * least * (1 + 1e-9)
+    assert R[penumbra].max() == AUTO_LEVELS[int(np.argmin(ratio["penumbra"]))]
+    assert list(auto_resolution(np.zeros(3), np.ones(3, bool), 0.0, "ratio")[0]) == \
+        [AUTO_PILOT] * 3
+    # The model's tables: one value per level, no level credited with less error than a
+    # higher one.
+    for est in AUTO_MODEL.values():
+        for table in est.values():
+            assert len(table) == len(AUTO_LEVELS) and (np.diff(table) <= 0).all()
 
 
 def test_auto_draws_like_fixed_runs_and_decides_free_pairs_without_drawing() -> None:
@@ -145,7 +166,10 @@ def test_auto_draws_like_fixed_runs_and_decides_free_pairs_without_drawing() -> 
     a = sample(scn, resolution="auto", tolerance=2e-3, estimator="weighted_ratio")
     s = a.stats["5-7 per vertex"]
     assert a.resolution == "auto" and a.known.any() and (~a.known & (a.pair_resolution > 0)).any()
-    assert sum(s["jobs per resolution"].values()) == s["jobs"]
+    # Every job an occluder reaches is drawn at the pilot level, some of them again.
+    assert sum(s["jobs per resolution"].values()) == s["auto"]["pilot jobs"]
+    assert s["jobs"] == s["auto"]["pilot jobs"] + s["auto"]["redrawn"] > 0
+    assert s["auto"]["modelled error"] <= s["auto"]["budget"]
     assert s["queries known without drawing"] >= 2 * int(a.known.sum())
     np.testing.assert_array_equal(a.visibility[a.known], 1.0)
     np.testing.assert_array_equal(a.counts[a.known], 0)
@@ -178,9 +202,10 @@ def test_estimator_and_auto_argument_errors() -> None:
     assert lq.irradiance.shape[1] == 1 and (lq.irradiance > 0).any()
     with pytest.warns(UserWarning, match="footprint bias"):
         sample(scn, resolution="auto", tolerance=1e-4, estimator="ratio")
-    with warnings.catch_warnings():  # lq's ratio estimator is weighted: no such bias
-        warnings.simplefilter("error")
+    with warnings.catch_warnings(record=True) as caught:  # lq's ratio is weighted: no bias
+        warnings.simplefilter("always")
         sample(scn, method="lq", resolution="auto", tolerance=1e-4, estimator="ratio")
+    assert not any("footprint bias" in str(w.message) for w in caught)
 
 
 def test_reuse_keeps_the_weighted_sums() -> None:

@@ -19,9 +19,19 @@ threads and with ``LP_NUM_THREADS=0``; their counts are checked equal to softocc
 Embree rays with N = 16 ... 4096 per vertex (both cores).  ``--others`` adds a smaller
 table for every other scene in ``scenes/`` (errors on at most 3,000 vertices).
 
-Writes ``bench.csv``, ``bench.md`` (tables, the targets, the fitted error model of
-``resolution="auto"``) and ``bench.png`` (time per vertex against error, log-log, Pareto
-fronts marked) into ``--out``; ``--docs`` also copies the table and chart to ``docs/``.
+Writes ``bench.csv``, ``bench.md`` (tables, the targets) and ``bench.png`` (time per
+vertex against error, log-log, Pareto fronts marked, fixed R joined per estimator,
+``resolution="auto"`` starred) into ``--out``; ``--docs`` also copies the table and chart
+to ``docs/``.
+
+``--auto`` instead calibrates ``resolution="auto"`` on every scene in ``scenes/`` (and the
+``--holdout`` scenes, measured but not fitted): per estimator, class (the pilot run's
+penumbra or clean jobs) and level the error per unit of unshadowed irradiance against a
+converged run (``weighted_ratio`` at R = 1024, noise-free, unbiased; scenes of more than
+20,000 vertices are not fitted), their largest over the fitted scenes (the
+``softocc.sampling.AUTO_MODEL`` it prints), and ``auto`` at three tolerances against the
+reference and against the cheapest fixed R that meets each: ``auto.csv``, ``auto.md`` and
+``auto.png``.
 """
 
 from __future__ import annotations
@@ -38,17 +48,21 @@ import time
 import warnings
 from pathlib import Path
 
+import numba
 import numpy as np
 
 import softocc
 from softocc.reference import reference
-from softocc.sampling import sample
+from softocc.sampling import AUTO_LEVELS, AUTO_PILOT, auto_penumbra, sample
 
 ROOT = Path(__file__).resolve().parents[1]
 HQ_RS = (8, 16, 32, 64, 128)
 ESTIMATORS = ("ratio", "weighted", "weighted_ratio")
 TOLERANCES = (3e-3, 1e-3, 3e-4)
 RAYS = (16, 64, 256, 1024, 4096)
+AUTO_FIXED = (4, 8, 16, 32, 64, 128, 256)  # the fixed R that --auto compares auto with
+TRUTH_R = 1024  # --auto's converged run
+FIT_MAX_VERTICES = 20_000  # larger scenes are measured (fixed R <= 64) but not fitted
 
 
 def pareto(times: np.ndarray, errors: np.ndarray) -> np.ndarray:
@@ -136,6 +150,9 @@ def adapter_run(scene_path: str, resolution: int, lp_threads: str | None,
     (LP_NUM_THREADS is read when llvmpipe loads); returns its time per vertex, counts
     file and renderer, or {"error": ...} when GL is unavailable."""
     env = dict(os.environ)
+    # The worker imports the softocc this process runs (not whichever one is installed).
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(Path(softocc.__file__).resolve().parents[1]), env.get("PYTHONPATH", "")])
     env.pop("LP_NUM_THREADS", None)
     if lp_threads is not None:
         env["LP_NUM_THREADS"] = lp_threads
@@ -346,6 +363,249 @@ def table(rows: list[dict]) -> list[str]:
     return lines
 
 
+def auto_kappa(truth: np.ndarray, unshadowed: np.ndarray, known: np.ndarray,
+               pilot: tuple, fixed: dict, lit: np.ndarray, estimator: str) -> dict:
+    """The per-class error of ``estimator`` at each of AUTO_LEVELS: mean |E_R - E_truth|
+    per unit of unshadowed irradiance over the drawn (vertex, light) pairs of the class
+    (``softocc.sampling.auto_penumbra`` of the AUTO_PILOT run's ``pilot`` = (occluded,
+    unoccluded weighted sums or counts, unoccluded counts); "clean" the other drawn pairs)
+    at vertices ``lit`` (V,) by the reference.  ``truth``, ``unshadowed``, ``known`` (an
+    auto run's pairs decided without drawing) and the pilot's: (V, L) arrays of the
+    evaluated rows; ``fixed``: {R: irradiance (V, L)}.  Returns {"penumbra": (levels,),
+    "clean": (levels,), "share": {class: its unshadowed irradiance / the truth's
+    total}}."""
+    drawn = ~known & (unshadowed > 0) & lit[:, None]
+    pen = drawn & auto_penumbra(unshadowed, *pilot, estimator)
+    out = {"share": {}}
+    for name, m in (("penumbra", pen), ("clean", drawn & ~pen)):
+        e = unshadowed[m].sum()
+        out[name] = np.array([np.abs(fixed[R] - truth)[m].sum() / e if e > 0 else 0.0
+                              for R in AUTO_LEVELS])
+        out["share"][name] = float(e / max(truth[lit].sum(), 1e-300))
+    return out
+
+
+def auto_envelope(kappas: list[dict]) -> dict:
+    """The largest per-class error over the scenes' ``auto_kappa`` tables, made
+    non-increasing in R (a level is credited with no less error than any higher one)."""
+    out = {}
+    for name in ("penumbra", "clean"):
+        env = np.max([k[name] for k in kappas], axis=0)
+        out[name] = np.maximum.accumulate(env[::-1])[::-1]
+    return out
+
+
+def ceil2(v: float) -> str:
+    """``v`` rounded up to two significant digits, as Python source (the model's tables
+    may only err high)."""
+    if v <= 0:
+        return "0.0"
+    e = int(np.floor(np.log10(v))) - 1
+    m = int(np.ceil(round(v / 10.0 ** e, 9)))  # 10 ... 100
+    if m == 100:
+        m, e = 10, e + 1
+    return f"{m / 10:g}e{e + 1}"
+
+
+def auto_scene(path: str, repeat: int, ref_samples: int, fit: bool) -> dict:
+    """--auto on one scene: the reference (at most 3,000 vertices), every estimator at the
+    fixed R of AUTO_FIXED (up to 64 above FIT_MAX_VERTICES) and auto at TOLERANCES, timed
+    in ``repeat`` interleaved rounds after a warm-up (the fastest: a shared host's load
+    only ever adds), and when ``fit`` the
+    per-class error tables against the converged run.  Returns {"vertices", "rows" (dict
+    per config: label, estimator, kind, R or tolerance, us_per_vertex, irradiance_error),
+    "kappa" {estimator: auto_kappa} or None}."""
+    scene = softocc.load_scene(path)
+    base = sample(scene, resolution=4)
+    sel = np.flatnonzero(base.sampled)
+    rows_eval = sel if len(sel) <= 3000 else np.sort(
+        np.random.default_rng(1).choice(sel, 3000, replace=False))
+    ref = reference(scene, base.positions[rows_eval], base.normals[rows_eval],
+                    samples=ref_samples, passes=4, seed=7)
+    err = Errors(ref, rows_eval)
+    big = len(sel) > FIT_MAX_VERTICES
+    fixed_rs = [R for R in AUTO_FIXED if not big or R <= 64]
+    configs = [(f"hq R={R} {est}", est, "fixed", R, {"resolution": R, "estimator": est})
+               for est in ESTIMATORS for R in fixed_rs]
+    configs += [(f"hq auto tol={tol:g} {est}", est, "auto", tol,
+                 {"resolution": "auto", "tolerance": tol, "estimator": est})
+                for est in ESTIMATORS for tol in TOLERANCES]
+    times: dict[str, list[float]] = {c[0]: [] for c in configs}
+    results = {}
+    # Timed on one thread: on a shared host each parallel region can wait a scheduler
+    # quantum (~8 ms a kernel call measured on the 2-core development machine under
+    # load), which would rank the settings by their number of kernel calls, not their work.
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    for round_ in range(repeat + 1):
+        for label, _, _, _, kw in configs:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # tolerances the model cannot reach
+                t = time.perf_counter()
+                results[label] = sample(scene, **kw)
+                dt = time.perf_counter() - t
+            if round_:
+                times[label].append(dt)
+    numba.set_num_threads(threads)
+    rows = []
+    for label, est, kind, x, _ in configs:
+        rows.append({"scene": path, "method": label, "estimator": est, "kind": kind,
+                     "setting": x, "us_per_vertex": min(times[label])
+                     / len(sel) * 1e6, "irradiance_error": err.of(results[label])[1]})
+    kappa = None
+    if fit and not big:
+        truth = sample(scene, resolution=TRUTH_R, estimator="weighted_ratio")
+        lit = err.lit
+        kappa = {}
+        for est in ESTIMATORS:
+            known = results[f"hq auto tol={TOLERANCES[0]:g} {est}"].known[rows_eval]
+            p = results[f"hq R={AUTO_PILOT} {est}"]
+            a, b = ((p.counts, p.unoccluded) if est == "ratio"
+                    else (p.weighted, p.weighted_unoccluded))
+            pilot = (a[rows_eval], b[rows_eval], p.unoccluded[rows_eval])
+            fixed = {R: results[f"hq R={R} {est}"].irradiance[rows_eval][..., 0]
+                     for R in AUTO_LEVELS}
+            kappa[est] = auto_kappa(truth.irradiance[rows_eval][..., 0],
+                                    truth.unshadowed[rows_eval][..., 0], known, pilot, fixed,
+                                    lit, est)
+    return {"vertices": len(sel), "rows": rows, "kappa": kappa}
+
+
+def auto_summary(rows: list[dict]) -> list[dict]:
+    """Per scene, estimator and tolerance: auto's measured error and time; the smallest
+    (cheapest) fixed R whose measured error meets the tolerance, its time and auto's time
+    over it; and auto's time over that of the fixed-R front at auto's own error
+    (``time_at``, log-log between the fixed R; None when no fixed R reaches it)."""
+    out = []
+    for r in rows:
+        if r["kind"] != "auto":
+            continue
+        fixed = sorted((f for f in rows if f["kind"] == "fixed" and f["scene"] == r["scene"]
+                        and f["estimator"] == r["estimator"]), key=lambda f: f["setting"])
+        meet = [f for f in fixed if f["irradiance_error"] <= r["setting"]]
+        best = meet[0] if meet else None
+        same = time_at(np.array([f["us_per_vertex"] for f in fixed]),
+                       np.array([f["irradiance_error"] for f in fixed]),
+                       r["irradiance_error"])
+        out.append({"scene": r["scene"], "estimator": r["estimator"],
+                    "tolerance": r["setting"], "error": r["irradiance_error"],
+                    "us_per_vertex": r["us_per_vertex"],
+                    "fixed_R": best["setting"] if best else None,
+                    "fixed_us": best["us_per_vertex"] if best else None,
+                    "time_ratio": r["us_per_vertex"] / best["us_per_vertex"] if best
+                    else None,
+                    "same_error_ratio": r["us_per_vertex"] / same if np.isfinite(same)
+                    else None})
+    return out
+
+
+def auto_chart(rows: list[dict], path: Path) -> None:
+    """Per scene, error against time: fixed R joined per estimator, auto starred at each
+    tolerance (its value drawn as a short dash at the star's time)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    cols = 3
+    fig, axes = plt.subplots((len(scenes) + cols - 1) // cols, cols,
+                             figsize=(5 * cols, 4 * ((len(scenes) + cols - 1) // cols)),
+                             squeeze=False)
+    for ax, scene in zip(axes.ravel(), scenes, strict=False):
+        for c, est in zip(("C0", "C1", "C2"), ESTIMATORS, strict=True):
+            mine = [r for r in rows if r["scene"] == scene and r["estimator"] == est]
+            fx = [r for r in mine if r["kind"] == "fixed"]
+            au = [r for r in mine if r["kind"] == "auto"]
+            ax.plot([r["us_per_vertex"] for r in fx], [r["irradiance_error"] for r in fx],
+                    "o-", c=c, ms=3, lw=0.8, label=f"fixed R, {est}")
+            for r in fx:
+                ax.annotate(str(r["setting"]), (r["us_per_vertex"], r["irradiance_error"]),
+                            fontsize=5, xytext=(2, 2), textcoords="offset points")
+            ax.scatter([r["us_per_vertex"] for r in au], [r["irradiance_error"] for r in au],
+                       marker="*", s=80, c=c, zorder=3, label=f"auto, {est}")
+            ax.scatter([r["us_per_vertex"] for r in au], [r["setting"] for r in au],
+                       marker="_", s=120, c=c, zorder=3)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_title(Path(scene).name, fontsize=9)
+        ax.set_xlabel("µs per vertex", fontsize=8)
+        ax.set_ylabel("irradiance error", fontsize=8)
+    for ax in axes.ravel()[len(scenes):]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=6)
+    fig.suptitle("resolution=\"auto\" (stars; its tolerance: the dash above or below) "
+                 "against fixed R (dots, labelled R)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def auto_main(args: argparse.Namespace, out: Path) -> None:
+    """--auto: calibrate and chart resolution="auto" (see the module docstring)."""
+    paths = [str(p.relative_to(ROOT)) for p in sorted((ROOT / "scenes").glob("*.toml"))]
+    if args.quick:
+        paths = [args.scene]
+    studies = {p: auto_scene(p, args.repeat or 3, 1024 if args.quick else 4096, True)
+               for p in paths}
+    studies.update({p: auto_scene(p, args.repeat or 3, 1024 if args.quick else 4096, False)
+                    for p in args.holdout})
+    rows = [r for s in studies.values() for r in s["rows"]]
+    fitted = {p: s["kappa"] for p, s in studies.items() if s["kappa"] is not None}
+    model = {est: auto_envelope([k[est] for k in fitted.values()]) for est in ESTIMATORS}
+    lines = ["# resolution=\"auto\": its error model and its calibration", "",
+             f"Per estimator and job class, the mean irradiance error per unit of unshadowed "
+             f"irradiance at R = {', '.join(map(str, AUTO_LEVELS))}, against `weighted_ratio` "
+             f"at R = {TRUTH_R} (classes from the R = {AUTO_PILOT} pilot; share: the class's "
+             "unshadowed irradiance / the scene's shadowed total).", "",
+             "| scene | estimator | class | share | " + " | ".join(f"R={R}" for R in AUTO_LEVELS)
+             + " |", "|---|---|---|---:|" + "---:|" * len(AUTO_LEVELS)]
+    for p, k in fitted.items():
+        for est in ESTIMATORS:
+            for c in ("penumbra", "clean"):
+                lines.append(f"| `{p}` | {est} | {c} | {k[est]['share'][c]:.3f} | "
+                             + " | ".join(f"{v:.2e}" for v in k[est][c]) + " |")
+    lines += ["", "Their envelope (`softocc.sampling.AUTO_MODEL`):", "", "```python",
+              "AUTO_MODEL = {"]
+    for est in ESTIMATORS:
+        lines.append(f'    "{est}": {{' + ", ".join(
+            f'"{c}": (' + ", ".join(ceil2(v) for v in model[est][c]) + ")"
+            for c in ("penumbra", "clean")) + "},")
+    lines += ["}", "```", "", "Calibration: auto's measured error (against the reference, "
+              "as `tools/bench.py` measures it) at each tolerance, and the cheapest fixed R "
+              "whose measured error meets the tolerance, auto's time over its time, and "
+              "over the time the fixed-R front needs for auto's own error (interpolated "
+              "log-log). Times: µs per vertex on one thread (see `auto_scene`), the fastest "
+              f"of {args.repeat or 3} interleaved rounds. The scenes after `{paths[-1]}` "
+              "are held out of the fit; **over**: the measured error exceeds the tolerance "
+              "(`sample()` warned for each such row: the model cannot reach it).", "",
+              "| scene | estimator | tolerance | auto error | auto µs | cheapest fixed R | "
+              "its µs | time ratio | at auto's error |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for s in auto_summary(rows):
+        fixed = ("none | - | -" if s["fixed_R"] is None else
+                 f"{s['fixed_R']} | {s['fixed_us']:.1f} | {s['time_ratio']:.2f}")
+        same = "-" if s["same_error_ratio"] is None else f"{s['same_error_ratio']:.2f}"
+        verdict = "" if s["error"] <= s["tolerance"] else " **over**"
+        lines.append(f"| `{s['scene']}` | {s['estimator']} | {s['tolerance']:g} | "
+                     f"{s['error']:.2e}{verdict} | {s['us_per_vertex']:.1f} | {fixed} | "
+                     f"{same} |")
+    with open(out / "auto.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (out / "auto.md").write_text("\n".join(lines) + "\n")
+    auto_chart(rows, out / "auto.png")
+    print("\n".join(lines))
+    if args.docs:
+        (ROOT / "docs").mkdir(exist_ok=True)
+        shutil.copy(out / "auto.md", ROOT / "docs" / "auto.md")
+        shutil.copy(out / "auto.png", ROOT / "docs" / "auto.png")
+    print(f"wrote {out / 'auto.csv'}, {out / 'auto.md'}, {out / 'auto.png'}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark and write its CSV, markdown tables and chart."""
     argv = sys.argv[1:] if argv is None else argv
@@ -360,9 +620,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--others", action="store_true", help="also every other scene in scenes/")
     ap.add_argument("--no-adapter", action="store_true", help="skip the llvmpipe rows")
     ap.add_argument("--docs", action="store_true", help="copy bench.md/png to docs/")
+    ap.add_argument("--auto", action="store_true",
+                    help="calibrate resolution='auto' on every scene instead (auto.md/png)")
+    ap.add_argument("--holdout", nargs="*", default=[],
+                    help="with --auto: scene files measured but not fitted")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.auto:
+        auto_main(args, out)
+        return
     repeat = args.repeat or (1 if args.quick else 3)
 
     rows, info = bench_scene(args.scene, softocc_configs(args.quick),
@@ -410,7 +677,8 @@ def main(argv: list[str] | None = None) -> None:
             notes.append(f"- irradiance error {target:g}: softocc's best needs {a:.1f} µs per "
                          f"vertex, Embree rays {b:.1f} µs: {b / a:.1f}x (target >= 3x: "
                          f"{verdict})")
-    # The error model of resolution="auto", refitted here.
+    # A power law through the fixed-R errors (resolution="auto" models errors per class:
+    # --auto).
     fits = []
     for est in ESTIMATORS:
         pts = [(int(r["method"].split("R=")[1].split()[0]), r["irradiance_error"])
@@ -421,8 +689,9 @@ def main(argv: list[str] | None = None) -> None:
             use = x <= 32 if est == "ratio" else x > 0  # ratio flattens above R = 32
             k, p = fit_power(x[use], y[use])
             fits.append(f"`{est}`: k = {k:.3g}, p = {p:.2f}")
-    notes.append("- fitted irradiance error k R^-p of `hq` (the model behind "
-                 "`resolution=\"auto\"`, `softocc.sampling.AUTO_MODEL`): " + "; ".join(fits))
+    notes.append("- fitted irradiance error k R^-p of `hq` over the scene (for comparison; "
+                 "`resolution=\"auto\"` models it per job class: `tools/bench.py --auto`, "
+                 "docs/auto.md): " + "; ".join(fits))
 
     with open(out / "bench.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -81,3 +81,42 @@ def test_quick_run_writes_csv_table_and_chart(tmp_path):
     if gl_status()[0] is not None or on_ci():
         assert "adapter llvmpipe LP_NUM_THREADS=0 hq R=32" in names
         assert md.count("counts identical: yes") == 2
+
+
+def test_ceil2_rounds_up_to_two_digits():
+    for v in (0.0241, 0.013, 8.8e-4, 3.08e-5, 0.0999, 1e-3):
+        s = bench.ceil2(v)
+        assert float(s) >= v and float(s) <= v * 1.1 + 1e-300, (v, s)
+    assert bench.ceil2(0.0241) == "2.5e-2" and bench.ceil2(0.0) == "0.0"
+
+
+def test_auto_kappa_and_envelope():
+    """Two pairs drawn, one penumbra (its pilot saw half the light), one clean; a free pair
+    adds nothing; the envelope is the larger table, non-increasing in R."""
+    levels = len(bench.AUTO_LEVELS)
+    truth = np.array([[1.0], [0.5], [2.0]])
+    un = np.array([[1.0], [1.0], [2.0]])
+    known = np.array([[False], [False], [True]])
+    pilot = (np.array([[4.0], [2.0], [0.0]]), np.array([[4.0], [4.0], [0.0]]),
+             np.array([[100], [100], [0]]))
+    fixed = {R: truth + np.array([[0.0], [0.1 / R], [1.0]]) for R in bench.AUTO_LEVELS}
+    k = bench.auto_kappa(truth, un, known, pilot, fixed, np.ones(3, bool), "weighted_ratio")
+    np.testing.assert_allclose(k["penumbra"], [0.1 / R for R in bench.AUTO_LEVELS])
+    np.testing.assert_array_equal(k["clean"], np.zeros(levels))
+    assert k["share"] == {"penumbra": 1.0 / 3.5, "clean": 1.0 / 3.5}
+    other = {"penumbra": np.linspace(0.5, 0.1, levels)[::-1], "clean": np.full(levels, 1e-3)}
+    env = bench.auto_envelope([k, other])
+    np.testing.assert_allclose(env["penumbra"], np.full(levels, 0.5))
+    np.testing.assert_allclose(env["clean"], np.full(levels, 1e-3))
+
+
+def test_quick_auto_run_writes_the_calibration(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    bench.main(["--auto", "--quick", "--repeat", "1", "--scene", str(scene),
+                "--out", str(tmp_path / "out")])
+    md = (tmp_path / "out" / "auto.md").read_text()
+    assert "AUTO_MODEL = {" in md and "| scene | estimator | tolerance |" in md
+    rows = list(csv.DictReader(open(tmp_path / "out" / "auto.csv")))
+    assert {r["kind"] for r in rows} == {"fixed", "auto"} and len(rows) == 3 * (7 + 3)
+    assert (tmp_path / "out" / "auto.png").stat().st_size > 10_000
