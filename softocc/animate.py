@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .sampling import SampleResult, _same_mesh, sample
+from .result import SampleResult
+from .sampling import _same_mesh, sample
 from .scene.animation import AnimatedScene, scene_at
 from .scene.model import Camera, Scene
 

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # annotations only: no import at run time
-    from .sampling import SampleResult
+    from .result import SampleResult
     from .scene import Scene
 
 

@@ -35,13 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from . import kernel_cache
+from .auto import auto_pass_levels
 from .sampling import (
     LINE_FORMAT,
     PROGRESS_INTERVAL,
     Rows,
     RowsResult,
     Stage57,
-    auto_pass_levels,
     run_rows,
 )
 

@@ -41,7 +41,7 @@ from .geometry import (
 from .pipeline.items import MAX_ITEM, item_colors
 
 if TYPE_CHECKING:  # annotations only: no import at run time
-    from .sampling import SampleResult
+    from .result import SampleResult
     from .scene import Object, Scene
 
 # The eye of a vertex's hemicube moves this fraction of the mean edge length of its

@@ -6,18 +6,24 @@ unchanged on the software backend and on the moderngl adapter.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import diagnostics, kernel_cache
+from .auto import (
+    AUTO_LEVELS,
+    AUTO_PILOT,
+    auto_pass_levels,
+    auto_penumbra,
+)
 from .geometry import boxes_in_frusta, clusters
 from .lighting import polygon_irradiance
+from .result import SampleResult
 from .stages import light as light_stage
 from .stages import vertex as vx
 from .stages import view
@@ -25,125 +31,6 @@ from .stages import view
 METHODS = ("hq", "lq", "lq5")
 ESTIMATORS = ("ratio", "weighted", "weighted_ratio")
 
-
-@dataclass
-class SampleResult:
-    """Per-vertex results.  V = unique receiver vertices considered (position and normal),
-    L = lights (one combined column for ``lq``).
-
-    ``counts`` / ``unoccluded`` (V, L) int64: light fragments that passed with occluders /
-    without them (none of a light's part below the receiver's plane), at
-    ``pair_resolution`` (V, L) (the R x R viewport of each pair's query, 0 where none ran);
-    ``visibility`` = counts / unoccluded (0 where nothing was counted): the fraction of the
-    light's *image-plane footprint* that is unoccluded, which weighs each piece of the
-    light by its projected size in the query frustum (not the area-uniform visibility, not
-    irradiance) -- except for ``lq``, whose visibility is always weighted / weighted_unoccluded
-    (its 170-degree view gives a pixel at its rim ~1/cos^3 less solid angle than one on
-    its axis, so counts would let a sliver of light near the horizon outweigh a light
-    overhead); ``unshadowed`` (V, L, 3): Lambert's analytic
-    unshadowed irradiance of the light's polygons (radiance x color), in the scene's
-    radiance units times steradians; ``irradiance`` (V, L, 3), same units, estimates the
-    physical (shadowed) irradiance: with ``estimator="ratio"`` unshadowed x visibility
-    (biased where the footprint weighting differs from cos / r^2), with ``"weighted"``
-    radiance x color x ``weighted``, where ``weighted`` / ``weighted_unoccluded`` (V, L)
-    are the weighted queries' sums of pixel solid angle x receiver cosine over the
-    visible / all light pixels (steradians; None for "ratio" but with ``lq``; ``lq``'s
-    lights share its one pair of sums, as if of one radiance), which converge to the
-    physical values as R grows; with ``"weighted_ratio"`` unshadowed x weighted /
-    weighted_unoccluded (the analytic light, the weighted queries' shadow fraction: no
-    footprint bias, and the light's own pixel quantisation cancels).  ``known`` (V, L)
-    bool marks pairs decided without drawing (``resolution="auto"``: no occluder in the
-    frustum, visibility 1, counts 0).  ``object_vertices[k]`` maps object k's vertices to rows;
-    ``culled_by[k]`` is the stage (1, 2 or 3) that removed object k, 0 if kept.
-    After global illumination (``GIResult.sample_result``) ``irradiance`` is the total as
-    one column and ``direct`` / ``indirect`` (V, 3) keep its two parts (same units; None
-    otherwise).
-    """
-
-    positions: np.ndarray
-    normals: np.ndarray
-    sampled: np.ndarray
-    counts: np.ndarray
-    unoccluded: np.ndarray
-    visibility: np.ndarray
-    irradiance: np.ndarray
-    unshadowed: np.ndarray
-    light_names: list[str]
-    method: str
-    resolution: int | str
-    mode: str
-    object_vertices: list[np.ndarray]
-    culled_by: np.ndarray
-    stats: dict = field(default_factory=dict)
-    estimator: str = "ratio"
-    pair_resolution: np.ndarray | None = None
-    weighted: np.ndarray | None = None
-    weighted_unoccluded: np.ndarray | None = None
-    known: np.ndarray | None = None
-    direct: np.ndarray | None = None
-    indirect: np.ndarray | None = None
-
-    def save_npz(self, path: str | Path, scene=None) -> Path:  # noqa: ANN001 - Scene
-        """Write the result to ``path`` (.npz; the name is used as given) and return it.
-
-        Keys: each per-row array of ``ROW_ARRAYS`` the result has (V rows: the unique
-        receiver vertices), ``light_names`` (L,), the strings ``method``, ``estimator``,
-        ``resolution``, ``mode``, ``backend`` and ``version`` (softocc's), and ``stats``
-        (the per-stage stats as JSON text).  With ``scene`` (the scene that was sampled)
-        also the data per object, in the model's own vertex order: ``object_names`` (K,)
-        and, for the object named n, ``objects/n/positions`` (N_k, 3) and
-        ``objects/n/normals`` (N_k, 3) (the scene object's, world units, in the source
-        model's own axes: ``up`` says which axis is up there), ``objects/n/faces``
-        (M_k, 3) int32 indices into them, ``objects/n/rows`` (N_k,) each vertex's result
-        row, and ``objects/n/<a>`` = ``<a>[rows]`` for every other per-row array a:
-        ``irradiance`` (N_k, L, 3) linear, ``visibility`` (N_k, L), ``counts``,
-        ``unoccluded``, ``unshadowed``, ``sampled``, ``known``, ``pair_resolution``... """
-        from . import __version__
-
-        arrays = {k: getattr(self, k) for k in ROW_ARRAYS if getattr(self, k) is not None}
-        meta = {"light_names": np.array(self.light_names), "method": np.array(self.method),
-                "estimator": np.array(self.estimator),
-                "resolution": np.array(str(self.resolution)), "mode": np.array(self.mode),
-                "backend": np.array(self.stats.get("5-7 per vertex", {}).get("backend", "")),
-                "version": np.array(__version__),
-                "stats": np.array(json.dumps(self.stats, default=_jsonable))}
-        if scene is not None:
-            meta.update(self._per_object(scene, arrays))
-        path = Path(path)
-        with path.open("wb") as f:  # a file object: numpy appends no ".npz" to the name
-            np.savez_compressed(f, **arrays, **meta)
-        return path
-
-    def _per_object(self, scene, arrays: dict) -> dict:  # noqa: ANN001 - Scene
-        """The ``objects/<name>/...`` arrays of ``save_npz``."""
-        objects = list(scene.objects)
-        if [len(o.positions) for o in objects] != [len(v) for v in self.object_vertices]:
-            raise ValueError("save_npz: the scene's objects are not the ones this result "
-                             "was sampled from (object or vertex counts differ)")
-        from .scene.loaders import Y_UP
-
-        # Row vectors: world = model @ R.T, so model = world @ R (a y-up model's rotation).
-        axes = Y_UP[:3, :3] if scene.up == "y" else np.eye(3)
-        out = {"object_names": np.array([o.name for o in objects]), "up": np.array(scene.up)}
-        for o, rows in zip(objects, self.object_vertices, strict=True):
-            key = f"objects/{o.name}/"
-            out |= {key + "positions": np.asarray(o.positions) @ axes,
-                    key + "normals": np.asarray(o.normals) @ axes,
-                    key + "faces": np.asarray(o.triangles), key + "rows": rows}
-            out |= {key + k: a[rows] for k, a in arrays.items()
-                    if k not in ("positions", "normals")}
-        return out
-
-
-# The per-vertex arrays of a SampleResult, one row per unique receiver vertex.
-ROW_ARRAYS = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
-              "irradiance", "unshadowed", "pair_resolution", "known", "weighted",
-              "weighted_unoccluded", "direct", "indirect")
-
-
-def _jsonable(x: object) -> object:
-    # numpy scalars in the stats (counts, flags) as Python numbers.
-    return x.item() if isinstance(x, np.generic) else str(x)
 
 
 def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray, ...]:
@@ -767,106 +654,6 @@ class _Runner:
         penumbra = auto_penumbra(e, a, b, unocc, self.estimator).any(axis=1)
         return e.sum(axis=1), penumbra, e * frac
 
-
-# resolution="auto": every job that an occluder can reach is drawn first at AUTO_PILOT (the
-# pilot); its counts sort it into a class and estimate the shadowed irradiance the
-# tolerance is relative to; auto_resolution then draws again the jobs whose modelled error
-# a larger R reduces most per pixel.  AUTO_MODEL[estimator][class][i] is the mean
-# irradiance error at AUTO_LEVELS[i] per unit of unshadowed irradiance of the jobs of that
-# class ("penumbra": the pilot saw a partial shadow or fewer than AUTO_MIN_PIXELS light
-# pixels; "clean": all or nothing of the light visible), the largest over the shipped
-# scenes, measured against converged runs by ``tools/bench.py --auto`` (docs/auto.md;
-# those tables were measured before the clip-space horizon: the ratio and weighted
-# penumbra rows here take the larger of them and scenes/room.toml re-measured since).
-AUTO_LEVELS = (16, 32, 64, 128, 256)
-AUTO_PILOT = AUTO_LEVELS[0]
-AUTO_MIN_PIXELS = 8
-AUTO_REDRAW = 1024  # a drawn job's cost beyond its pixels (setup, culls), in pixels
-AUTO_MODEL = {
-    "ratio": {"penumbra": (2.9e-2, 2.3e-2, 2.3e-2, 2.1e-2, 2.1e-2),
-              "clean": (8.3e-4, 4.6e-4, 1.6e-4, 7.8e-5, 7.8e-5)},
-    "weighted": {"penumbra": (3.4e-2, 1.2e-2, 5.3e-3, 1.4e-3, 5.6e-4),
-                 "clean": (0.0, 0.0, 0.0, 0.0, 0.0)},
-    "weighted_ratio": {"penumbra": (2.5e-2, 1.3e-2, 7e-3, 8.9e-4, 3.6e-4),
-                       "clean": (8.3e-4, 4.5e-4, 1.4e-4, 4.6e-5, 3.1e-5)},
-}
-
-
-def auto_penumbra(e: np.ndarray, a: np.ndarray, b: np.ndarray, unoccluded: np.ndarray,
-                  estimator: str) -> np.ndarray:
-    """Elementwise, whether a pilot query pair is of the "penumbra" class of AUTO_MODEL:
-    it covers unshadowed irradiance ``e`` > 0 and saw part of its light hidden (0 < ``a``
-    < ``b``: the occluded and unoccluded weighted sums, or counts for "ratio") or fewer
-    than AUTO_MIN_PIXELS light pixels (``unoccluded`` counts: too few to tell).  With
-    "weighted" every pair is: each carries the light's own pixel quantisation."""
-    if estimator == "weighted":
-        return np.ones(np.shape(e), dtype=bool)
-    return (e > 0) & (((a > 0) & (a < b)) | (unoccluded < AUTO_MIN_PIXELS))
-
-
-def auto_pass_levels(pilots: list, tolerance: float, estimator: str) -> tuple[list, dict]:
-    """The final R of every job of one pass from its pilots: ``pilots`` are the pass's
-    pieces in row order (one, or one per chunk of a split run), each ``(res, found,
-    e_job, penumbra, shadowed)`` as ``_Runner.scatter`` draws them (``res`` 0: known
-    without drawing).  ``auto_resolution`` over the drawn jobs of every piece, for the
-    error budget ``tolerance`` x the pass's estimated shadowed irradiance; no job falls
-    below its pilot's R (lq's least R).  Returns (per piece its final res, the "auto"
-    statistics of the pass)."""
-    res0 = np.concatenate([pc[0] for pc in pilots])
-    e_job = np.concatenate([pc[2] for pc in pilots])
-    penumbra = np.concatenate([pc[3] for pc in pilots])
-    shadowed = np.concatenate([pc[4] for pc in pilots])
-    drawn = np.flatnonzero(res0 > 0)
-    budget = tolerance * float(shadowed.sum())
-    R, modelled = auto_resolution(e_job[drawn], penumbra[drawn], budget, estimator)
-    res = res0.copy()
-    res[drawn] = np.maximum(R, res0[drawn])
-    stats = {"pilot jobs": len(drawn), "penumbra jobs": int(penumbra[drawn].sum()),
-             "redrawn": int((res != res0).sum()), "modelled error": modelled,
-             "budget": budget}
-    return np.split(res, np.cumsum([len(pc[0]) for pc in pilots])[:-1]), stats
-
-
-def auto_resolution(e_job: np.ndarray, penumbra: np.ndarray, budget: float,
-                    estimator: str) -> tuple[np.ndarray, float]:
-    """Per drawn job the side R of its viewport (one of AUTO_LEVELS; AUTO_PILOT keeps the
-    pilot's counts) and the modelled mean error sum_j e_j kappa_j(R_j), given the
-    unshadowed irradiance ``e_job`` (J,) each job covers, its class ``penumbra`` (J,) bool
-    and the error ``budget`` (the tolerance times the estimated shadowed irradiance, same
-    units as ``e_job``).  The pixels drawn again, AUTO_REDRAW + R^2 per redrawn job, are
-    minimised subject to the modelled error <= ``budget``: each job takes the level that
-    minimises its cost + lambda e_j kappa_j(R), lambda bisected (log scale) to the
-    smallest that meets the budget.  When no choice meets it, the budget becomes the
-    least modelled error plus 1 % (the returned error then exceeds ``budget``)."""
-    model = AUTO_MODEL[estimator]
-    levels = np.asarray(AUTO_LEVELS, dtype=np.float64)
-    e = np.maximum(np.asarray(e_job, dtype=np.float64), 0.0)
-    kappa = np.where(np.asarray(penumbra, dtype=bool)[:, None],
-                     np.asarray(model["penumbra"])[None], np.asarray(model["clean"])[None])
-    err = e[:, None] * kappa
-    cost = np.where(levels == AUTO_PILOT, 0.0, AUTO_REDRAW + levels ** 2)[None]
-    rows = np.arange(len(e))
-
-    def pick(log_lam: float) -> tuple[np.ndarray, float]:
-        i = np.argmin(cost + np.exp(log_lam) * err, axis=1)
-        return i, float(err[rows, i].sum())
-
-    lo, hi = -20.0, 80.0
-    least = float(err.min(axis=1).sum())
-    if least > budget:
-        # Out of reach: the cheapest choice within 1 % of the least modelled error.
-        budget = least * 1.01
-    if pick(lo)[1] <= budget:
-        hi = lo
-    else:
-        for _ in range(24):
-            mid = 0.5 * (lo + hi)
-            if pick(mid)[1] <= budget:
-                hi = mid
-            else:
-                lo = mid
-    i, total = pick(hi)
-    return levels[i].astype(np.int64), total
 
 
 def _same_mesh(a, b) -> bool:  # noqa: ANN001 - scene objects or lights

@@ -21,7 +21,7 @@ from .geometry import box_corners, camera_matrix, fit_frusta
 from .lighting import reinhard, to_srgb8
 
 if TYPE_CHECKING:  # annotations only: no import at run time
-    from .sampling import SampleResult
+    from .result import SampleResult
     from .scene import Camera, Scene
 
 

@@ -1,11 +1,21 @@
 """Shared pytest setup: hypothesis profiles (CI runs more examples, deterministically)."""
 
 import functools
+import importlib.util
 import inspect
 import os
 
 import pytest
-from hypothesis import HealthCheck, settings
+
+# Without the test extras every module fails to import, each with its own traceback: say
+# once what is missing and how to install it instead.
+_MISSING = [m for m in ("numpy", "numba", "trimesh", "skimage", "hypothesis", "scipy")
+            if importlib.util.find_spec(m) is None]
+if _MISSING:
+    pytest.exit(f"softocc's dependencies are not installed ({', '.join(_MISSING)}): run "
+                "pip install -e \".[test]\" first (the README's test command)", returncode=4)
+
+from hypothesis import HealthCheck, settings  # noqa: E402 - after the dependency check
 
 settings.register_profile(
     "ci", max_examples=200, derandomize=True, deadline=None,

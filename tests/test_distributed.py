@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 import softocc
-from softocc.sampling import ROW_ARRAYS, sample
+from softocc.result import ROW_ARRAYS
+from softocc.sampling import sample
 
 try:
     import dask

@@ -5,12 +5,14 @@ drawing, and equality with fixed-resolution runs where it draws."""
 from __future__ import annotations
 
 import importlib.util
+import os
 import warnings
 
 import numpy as np
 import pytest
 
-from softocc.sampling import AUTO_LEVELS, AUTO_MODEL, AUTO_PILOT, auto_resolution, sample
+from softocc.auto import AUTO_LEVELS, AUTO_MODEL, AUTO_PILOT, auto_resolution
+from softocc.sampling import sample
 from tests.stages import box, plane, quad_light, row, scene
 
 
@@ -222,8 +224,8 @@ def test_reuse_keeps_the_weighted_sums() -> None:
     np.testing.assert_array_equal(fast.irradiance, full.irradiance)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("embreex") is None,
-                    reason="embreex (softocc[ray]) missing")
+@pytest.mark.skipif(importlib.util.find_spec("embreex") is None and os.environ.get("CI") != "true",
+                    reason="embreex (softocc[ray]) missing (CI installs it: there this fails)")
 def test_lq_irradiance_error_within_twice_hq_beside_a_straddling_light() -> None:
     """Against Embree shadow rays, on a floor beside a light that straddles its plane:
     lq's one-query result weighted by solid angle x cosine (R = 1024: the light ~22

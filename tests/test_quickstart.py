@@ -55,7 +55,8 @@ def _unrecorded(venv: Path) -> list[str]:
 
 
 def test_quick_start_commands_in_any_order(tmp_path):
-    if shutil.which("git") is None or not (ROOT / ".git").exists():
+    if (shutil.which("git") is None or not (ROOT / ".git").exists()) \
+            and os.environ.get("CI") != "true":  # CI runs in a clone: there this must run
         pytest.skip("needs a git checkout to copy")
     line1, line2 = _quick_start()
     repo, elsewhere = tmp_path / "softocc", tmp_path / "elsewhere"

@@ -29,7 +29,7 @@ to ``docs/``.
 penumbra or clean jobs) and level the error per unit of unshadowed irradiance against a
 converged run (``weighted_ratio`` at R = 1024, noise-free, unbiased; scenes of more than
 20,000 vertices are not fitted), their largest over the fitted scenes (the
-``softocc.sampling.AUTO_MODEL`` it prints), and ``auto`` at three tolerances against the
+``softocc.auto.AUTO_MODEL`` it prints), and ``auto`` at three tolerances against the
 reference and against the cheapest fixed R that meets each: ``auto.csv``, ``auto.md`` and
 ``auto.png``.
 """
@@ -52,8 +52,9 @@ import numba
 import numpy as np
 
 import softocc
+from softocc.auto import AUTO_LEVELS, AUTO_PILOT, auto_penumbra
 from softocc.reference import reference
-from softocc.sampling import AUTO_LEVELS, AUTO_PILOT, auto_penumbra, sample
+from softocc.sampling import sample
 
 ROOT = Path(__file__).resolve().parents[1]
 HQ_RS = (8, 16, 32, 64, 128)
@@ -367,7 +368,7 @@ def auto_kappa(truth: np.ndarray, unshadowed: np.ndarray, known: np.ndarray,
                pilot: tuple, fixed: dict, lit: np.ndarray, estimator: str) -> dict:
     """The per-class error of ``estimator`` at each of AUTO_LEVELS: mean |E_R - E_truth|
     per unit of unshadowed irradiance over the drawn (vertex, light) pairs of the class
-    (``softocc.sampling.auto_penumbra`` of the AUTO_PILOT run's ``pilot`` = (occluded,
+    (``softocc.auto.auto_penumbra`` of the AUTO_PILOT run's ``pilot`` = (occluded,
     unoccluded weighted sums or counts, unoccluded counts); "clean" the other drawn pairs)
     at vertices ``lit`` (V,) by the reference.  ``truth``, ``unshadowed``, ``known`` (an
     auto run's pairs decided without drawing) and the pilot's: (V, L) arrays of the
@@ -567,7 +568,7 @@ def auto_main(args: argparse.Namespace, out: Path) -> None:
             for c in ("penumbra", "clean"):
                 lines.append(f"| `{p}` | {est} | {c} | {k[est]['share'][c]:.3f} | "
                              + " | ".join(f"{v:.2e}" for v in k[est][c]) + " |")
-    lines += ["", "Their envelope (`softocc.sampling.AUTO_MODEL`):", "", "```python",
+    lines += ["", "Their envelope (`softocc.auto.AUTO_MODEL`):", "", "```python",
               "AUTO_MODEL = {"]
     for est in ESTIMATORS:
         lines.append(f'    "{est}": {{' + ", ".join(

@@ -28,7 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from scaling import floor_scene  # noqa: E402 - the tools folder, added above
 
 from softocc import distributed as sd  # noqa: E402
-from softocc.sampling import ROW_ARRAYS, sample  # noqa: E402
+from softocc.result import ROW_ARRAYS  # noqa: E402
+from softocc.sampling import sample  # noqa: E402
 
 
 def _noop(x: int) -> int:
