@@ -93,7 +93,8 @@ def reference(scene: Scene, points: np.ndarray, normals: np.ndarray, samples: in
     V, L = len(points), len(scene.lights)
     vis = np.zeros((passes, V, L))
     irr = np.zeros((passes, V, L, 3))
-    origins = points + normals * (1e-5 * scale)
+    eps = 1e-5 * scale
+    origins = points + normals * eps
     threads = threads or os.cpu_count() or 1
     # (chunk, samples, 3) float64 arrays per thread: keep each near 50 MB.
     chunk = max(1, min(chunk, 2 ** 21 // samples))
@@ -122,9 +123,13 @@ def reference(scene: Scene, points: np.ndarray, normals: np.ndarray, samples: in
         seen = front.copy()
         if any_occluder and front.any():
             ci, si = np.nonzero(front)
-            hit = embree.run(o[ci].astype(np.float32), d[ci, si].astype(np.float32),
+            # Rays start eps along themselves (a ray's t_near): a vertex on the edge of
+            # two faces, moved off its own face along its normal, still lies on the
+            # other face's plane, and Embree reports that face at t = 0 as an occluder.
+            dc = d[ci, si]
+            hit = embree.run((o[ci] + dc * eps).astype(np.float32), dc.astype(np.float32),
                              query="OCCLUDED",
-                             dists=(r[ci, si] * (1 - 1e-6)).astype(np.float32))
+                             dists=(r[ci, si] * (1 - 1e-6) - eps).astype(np.float32))
             seen[ci[hit >= 0], si[hit >= 0]] = False
         total = (w[None] * front).sum(axis=1)
         vis[p, v0:v0 + chunk, li] = np.where(

@@ -114,3 +114,18 @@ def test_a_spot_s_cone_belongs_to_each_light_point():
     assert abs(ref.irradiance[0, 0, 0] - exact) < max(4 * ref.irradiance_stderr[0, 0, 0],
                                                       2e-3 * exact)
     assert 0 < ref.visibility[0, 0] == 1.0  # what the cone lets through is unoccluded
+
+
+def test_a_vertex_at_the_foot_of_a_wall_is_not_occluded_by_the_wall():
+    # A floor vertex on the line where a wall meets the floor, the light wholly on the
+    # wall's room side: no ray toward the light crosses the wall, so the visibility is 1
+    # and the irradiance Lambert's.  The wall's plane holds the vertex (moved off the
+    # floor along its normal only), which Embree would report as a hit at t = 0.
+    wall = plane("wall", (4.0, 4.0), center=(-0.6, 0.0, 2.0), normal=(1.0, 0.0, 0.0))
+    scn = light_scene([wall])
+    p = np.array([[-0.6, 0.0, 0.0]])
+    ref = reference(scn, p, N, samples=1024, passes=2)
+    assert ref.visibility[0, 0] == 1.0
+    light = scn.lights[0]
+    exact = polygon_irradiance(p, N, light.positions, light.triangles, light.intensity)[0]
+    assert abs(ref.irradiance[0, 0, 0] - exact) < 1e-2 * exact
