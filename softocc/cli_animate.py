@@ -1,7 +1,7 @@
 """``softocc animate SCENE --frames A:B -o DIR``: sample an animated scene frame by frame
-(``softocc.animate.Animator``) and write one PNG per frame, an animated GIF (``--gif``) and
-per-frame ``.npz`` vertex data (``--vertex-data``), with a progress bar and one summary line
-per frame."""
+(``softocc.animate.Animator``) and write one PNG per frame, an animated GIF (``--gif``), an
+H.264 MP4 (``--mp4``, streamed frame by frame) and per-frame ``.npz`` vertex data
+(``--vertex-data``), with a progress bar and one summary line per frame."""
 
 from __future__ import annotations
 
@@ -10,6 +10,11 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # annotations only
+    import numpy as np
+    from imageio.core.format import Format
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,7 +28,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--frames", default=None, metavar="A:B[:STEP]",
                    help="frames A to B inclusive (default: the scene's whole frame range)")
     a.add_argument("--gif", action="store_true", help="also write DIR/animation.gif")
-    a.add_argument("--fps", type=float, default=24.0, help="frames per second of the GIF")
+    a.add_argument("--mp4", action="store_true",
+                   help="also write DIR/animation.mp4 (H.264; needs softocc[video])")
+    a.add_argument("--fps", type=float, default=24.0,
+                   help="frames per second of the GIF and the MP4")
     a.add_argument("--vertex-data", action="store_true",
                    help="also write DIR/frame_NNNN.npz (softocc.SampleResult.save_npz)")
     a.add_argument("--state", default=None, metavar="FILE",
@@ -78,8 +86,11 @@ def run(args: argparse.Namespace) -> None:
     images = animated.base.camera is not None
     if mode == "perspective" and not images:
         raise ValueError(f"{args.scene}: perspective mode needs a [camera] in the scene")
-    if args.gif and not images:
-        raise ValueError(f"{args.scene}: --gif needs a [camera] in the scene")
+    for flag in ("gif", "mp4"):
+        if getattr(args, flag) and not images:
+            raise ValueError(f"{args.scene}: --{flag} needs a [camera] in the scene")
+    if args.mp4:
+        _ffmpeg()
     if not images and not args.vertex_data:
         raise ValueError(f"{args.scene}: the scene has no [camera] to render frames with; "
                          "give --vertex-data for per-frame .npz files")
@@ -106,6 +117,7 @@ def _frames(args: argparse.Namespace, animated, which: range, mode: str, out: Pa
         bar = tqdm(total=len(which), desc="frames", unit="frame", leave=False)
     say = print if bar is None else bar.write
     gif = []
+    mp4 = _mp4_writer(out / "animation.mp4", args.fps) if args.mp4 else None
     t0 = time.perf_counter()
     print(f"{args.scene}: frames {which.start}..{which.stop - 1} (step {which.step}), "
           f"{mode} mode, method {args.method}, R = {args.resolution}, -> {out}/")
@@ -118,6 +130,8 @@ def _frames(args: argparse.Namespace, animated, which: range, mode: str, out: Pa
             written.append(png.name)
             if args.gif:
                 gif.append(img)
+            if mp4 is not None:
+                mp4.append_data(_even(img))
         if args.vertex_data:
             written.append(f.result.save_npz(out / f"frame_{f.frame:04d}.npz", f.scene).name)
         if state is not None:
@@ -128,6 +142,9 @@ def _frames(args: argparse.Namespace, animated, which: range, mode: str, out: Pa
             bar.update(1)
     if bar is not None:
         bar.close()
+    if mp4 is not None:
+        mp4.close()
+        print(f"  mp4: {out / 'animation.mp4'}")
     if gif:
         import imageio.v3 as iio
 
@@ -135,3 +152,32 @@ def _frames(args: argparse.Namespace, animated, which: range, mode: str, out: Pa
         iio.imwrite(out / "animation.gif", gif, duration=1000.0 / args.fps, loop=0)
         print(f"  gif: {out / 'animation.gif'}")
     print(f"  {len(which)} frames in {time.perf_counter() - t0:.2f} s")
+
+
+def _ffmpeg() -> None:
+    """Fail before any sampling when the MP4 encoder is missing."""
+    try:
+        import imageio_ffmpeg
+
+        imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError) as e:
+        raise ValueError(f"--mp4 needs ffmpeg through imageio-ffmpeg: pip install "
+                         f"softocc[video] ({e})") from None
+
+
+def _mp4_writer(path: Path, fps: float) -> Format.Writer:
+    """An H.264 writer taking one frame at a time (frames never all held in memory)."""
+    import imageio.v2 as iio2
+
+    # macro_block_size 1: frames are padded to even sizes by ``_even`` (yuv420p needs
+    # them) rather than rescaled by imageio.
+    return iio2.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", quality=8,
+                           macro_block_size=1, pixelformat="yuv420p")
+
+
+def _even(img: np.ndarray) -> np.ndarray:
+    """``img`` (H, W, C) with its last row and column repeated where H or W is odd."""
+    import numpy as np
+
+    h, w = img.shape[:2]
+    return np.pad(img[..., :3], ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")

@@ -71,6 +71,34 @@ def test_writes_frames_gif_and_vertex_data(scene_file, tmp_path, capsys):
     assert "frame 2: unchanged" in capsys.readouterr().out
 
 
+def test_mp4_has_every_frame_in_order(scene_file, tmp_path):
+    import imageio.v2 as iio2
+    import imageio.v3 as iio
+
+    out = tmp_path / "out"
+    # 40 x 30 frames (even); the frames differ as the box slides across the lit floor.
+    assert main(["animate", str(scene_file), "-o", str(out), "--resolution", "8", "--mp4",
+                 "--quiet"]) == 0
+    pngs = [iio.imread(out / f"frame_000{i}.png")[..., :3].astype(float) for i in range(3)]
+    with iio2.get_reader(out / "animation.mp4") as r:
+        movie = [f.astype(float) for f in r]
+    assert len(movie) == 3 and movie[0].shape == (30, 40, 3)
+    # H.264 is lossy: each movie frame is nearest to its own PNG, not another frame's.
+    for i, f in enumerate(movie):
+        err = [np.abs(f - p).mean() for p in pngs]
+        assert int(np.argmin(err)) == i and err[i] < 6.0, err
+
+
+def test_frames_are_padded_to_even_sizes():
+    from softocc.cli_animate import _even
+
+    img = np.arange(3 * 5 * 4, dtype=np.uint8).reshape(3, 5, 4)
+    e = _even(img)
+    assert e.shape == (4, 6, 3)
+    assert (e[:3, :5] == img[..., :3]).all()
+    assert (e[3, :5] == img[2, :, :3]).all() and (e[:3, 5] == img[:, 4, :3]).all()
+
+
 @pytest.mark.parametrize("extra, what", [
     (["--frames", "5:2"], "--frames"),
     (["--frames", "a:b"], "--frames"),
