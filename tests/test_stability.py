@@ -284,16 +284,21 @@ def test_thin_occluder_error_is_bounded_by_pixel_quantisation():
 # Flicker: tiny light and camera moves.
 
 
-def test_tiny_light_moves_change_counts_in_whole_pixels():
-    sw = sweeps.flicker_sweep([1e-3], 4, 2)
+@pytest.mark.parametrize("moving", ["light", "occluder"])
+def test_tiny_moves_change_counts_in_whole_pixels(moving):
+    sw = sweeps.flicker_sweep([1e-3, 0.03], 4, 2, moving=moving)
     case = sw.cases[0]
     r = run(sw, HQ32)
-    assert r.error[0] < 0.01  # mean |dE - dE_true| / E_unshadowed; measured 0.002
+    # mean |dE - dE_true| / E_unshadowed; measured 0.002 (light), 0.004 (occluder)
+    assert r.error[0] < 0.01
     same = np.diff(r.counts[0], axis=0) == 0
     assert (np.diff(case.truth, axis=0) != 0).all()  # the truth changes every frame
     assert same.mean() > 0.5  # but most probes keep their counts from frame to frame
+    assert r.jitter[0] > 2  # and the rest pop by a whole column: rms dE >> the true one
+    # A step of about a pixel (1/32 of the light) moves as much as the truth (0.96, 0.99).
+    assert 0.7 < r.jitter[1] < 1.3
     r8 = run(sw, HQ8)
-    assert r8.jitter[0] < 0.5  # R = 8 barely moves: |dE| ~ 3% of the true change
+    assert r8.jitter[0] < 0.5  # R = 8 barely moves: |dE| ~ 0-4% of the true change
 
 
 def test_camera_moves_do_not_change_vertex_lighting():

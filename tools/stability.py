@@ -44,7 +44,7 @@ def markdown(results: list[tuple[Sweep, list[Run]]], camera: dict[str, float],
                   + f"; {sw.cases[0].truth.shape[1]} probes per point.", ""]
         if sw.note:
             lines += [sw.note, ""]
-        flick = sw.key == "flicker"
+        flick = sw.key.startswith("flicker")
         lines += ["| method | worst error where valid | failure region (error > "
                   f"{FAIL:g} or missed) | behaviour there |", "|---|---:|---|---|"]
         for r in runs:

@@ -333,32 +333,45 @@ def thin_sweep(widths: list[float], n: int = 4) -> Sweep:
                  "whatever the width, and shrink only as the strip's shadow does.")
 
 
-def flicker_sweep(steps: list[float], frames: int = 4, n: int = 4) -> Sweep:
-    """The half-covered 1 x 1 light moving by ``step`` along x per frame (``frames``
-    frames; probes across the penumbra): the change of each probe's irradiance from frame
-    to frame against the exact change."""
+def flicker_sweep(steps: list[float], frames: int = 4, n: int = 4,
+                  moving: str = "light") -> Sweep:
+    """The half-covered 1 x 1 light over probes across the penumbra, with the light
+    (``moving="light"``) or the occluding plate (``"occluder"``) moved by ``step`` along
+    x per frame (``frames`` frames): the change of each probe's irradiance from frame to
+    frame against the exact change."""
+    if moving not in ("light", "occluder"):
+        raise ValueError(f"moving must be 'light' or 'occluder', got {moving!r}")
     cases = []
     for s in steps:
         scenes = []
         for f in range(frames):
             scn, _ = _half_plane_scene(1.0, 0.2, n)
             probe, occ = scn.objects
-            light = transformed(Scene((probe,), scn.lights), 1.0, (f * s, 0, 0)).lights[0]
+            moved = transformed(Scene((occ,), scn.lights), 1.0, (f * s, 0, 0))
+            light = (moved if moving == "light" else scn).lights[0]
+            occ = moved.objects[0] if moving == "occluder" else occ
             scenes.append(Scene((probe, occ), (light,)))
 
         def fn(scn: Scene, p: np.ndarray, nn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             b = scn.lights[0].bounds
+            x1 = scn.objects[1].bounds[1, 0]  # the plate's edge
             return parallel_truth(p, nn, (b[0, 0], b[1, 0], b[0, 1], b[1, 1], 2.0),
-                                  [(-2.0, 0.0, -1.0, 1.0, 1.0)]), np.zeros(len(p))
+                                  [(x1 - 2.0, x1, -1.0, 1.0, 1.0)]), np.zeros(len(p))
         cases.append(_case(s, scenes, fn))
-    return Sweep("flicker", "light moving by tiny steps from frame to frame", "light step "
-                 "per frame (light size 1)", "log", "exact frame-to-frame change", cases,
+    what = "light" if moving == "light" else "occluding plate"
+    return Sweep("flicker" if moving == "light" else "flicker_occluder",
+                 f"{what} moving by tiny steps from frame to frame",
+                 f"{what} step per frame (light size 1)", "log",
+                 "exact frame-to-frame change", cases,
                  [(1 / 32, "hq R=32 pixel"), (1 / 8, "hq R=8 pixel")],
                  note="The shadow edge here is aligned with the pixel columns (the worst "
                  "case): counts change by whole columns.  For steps below a pixel most "
                  "frames change nothing (rms ratio << 1) and some jump by 1 / R (ratio >> "
                  "1: popping); only steps of several pixels give the true change (ratio ~ "
-                 "1).  lq R=256 weighted does not change at all for steps below 1e-3.")
+                 "1)." + (" lq R=256 weighted does not change at all for steps below 1e-3."
+                          if moving == "light" else " The plate sits halfway between the "
+                          "light and the probes, so a step of the plate moves its shadow "
+                          "edge on the light's image by twice the step."))
 
 
 def sweeps(quick: bool = False) -> list[Sweep]:
@@ -377,6 +390,7 @@ def sweeps(quick: bool = False) -> list[Sweep]:
             offset_sweep([0.0, 1e5], n),
             thin_sweep([0.1, 0.003], n),
             flicker_sweep([0.003], 3, n),
+            flicker_sweep([0.003], 3, n, moving="occluder"),
         ]
     return [
         cone_sweep([0.0, 20.0, 40.0, 45.0, 50.0, 60.0, 70.0, 80.0, 82.0, 83.0, 84.0, 85.0,
@@ -392,4 +406,5 @@ def sweeps(quick: bool = False) -> list[Sweep]:
         offset_sweep([0.0, 10.0, 100.0, 1e3, 1e4, 3e4, 1e5, 1e6], n),
         thin_sweep([0.3, 0.1, 0.05, 0.03, 0.02, 0.01, 0.005, 3e-3, 1e-3], n),
         flicker_sweep([1e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1], 8, n),
+        flicker_sweep([1e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1], 8, n, moving="occluder"),
     ]
