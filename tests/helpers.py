@@ -132,3 +132,35 @@ def examples(share: float) -> int:
     from hypothesis import settings
 
     return max(5, round(settings.default.max_examples * share))
+
+
+# ---------------------------------------------------------------------------------------
+# Scene files for the CLI, animation and tool tests, written from their fields.
+
+
+def toml_table(header: str, **fields: object) -> str:
+    """One TOML table: ``header`` as written (``"[camera]"``, ``"[[object]]"``) and a
+    ``key = value`` line per field (numbers, strings, booleans and lists of them, whose
+    JSON spelling is their TOML spelling)."""
+    import json
+
+    return "\n" + "\n".join([header, *(f"{k} = {json.dumps(v)}" for k, v in fields.items())]) + "\n"
+
+
+def camera_toml(eye: list, target: list, **fields: object) -> str:
+    """A ``[camera]`` table."""
+    return toml_table("[camera]", eye=eye, target=target, **fields)
+
+
+def object_toml(name: str, primitive: str, **fields: object) -> str:
+    """An ``[[object]]`` table of a primitive."""
+    return toml_table("[[object]]", name=name, primitive=primitive, **fields)
+
+
+def lamp_toml(center: list | None = None, intensity: float = 10.0,
+              name: str | None = "lamp") -> str:
+    """A 1 x 1 quad light facing down (``center`` default 4 above the origin), named
+    ``name`` (none when None)."""
+    named = {} if name is None else {"name": name}
+    return toml_table("[[light]]", **named, primitive="quad", size=[1, 1],
+                      center=center or [0, 0, 4], normal=[0, 0, -1], intensity=intensity)

@@ -9,38 +9,16 @@ import pytest
 from softocc.animate import Animator, sample_frames
 from softocc.sampling import sample
 from softocc.scene.animation import load_animated, scene_at
+from tests.helpers import camera_toml, lamp_toml, object_toml
 
 ARRAYS = ("positions", "normals", "sampled", "counts", "unoccluded", "visibility",
           "irradiance", "unshadowed", "pair_resolution", "known", "weighted",
           "weighted_unoccluded")
 
-FLOOR_BOXES = """
-[[object]]
-name = "floor"
-primitive = "plane"
-size = [8, 8]
-subdivisions = 12
-
-[[object]]
-name = "a"
-primitive = "box"
-extents = [1, 1, 1]
-translate = [-2, -2, 0.5]
-
-[[object]]
-name = "b"
-primitive = "box"
-extents = [1, 1, 1]
-translate = [2, 2, 0.5]
-
-[[light]]
-name = "lamp"
-primitive = "quad"
-size = [1, 1]
-center = [0, 0, 4]
-normal = [0, 0, -1]
-intensity = 10.0
-"""
+FLOOR_BOXES = (object_toml("floor", "plane", size=[8, 8], subdivisions=12)
+               + object_toml("a", "box", extents=[1, 1, 1], translate=[-2, -2, 0.5])
+               + object_toml("b", "box", extents=[1, 1, 1], translate=[2, 2, 0.5])
+               + lamp_toml())
 
 # Global mode: a box slides and holds, then the light dims and turns red, then moves.
 SLIDE = FLOOR_BOXES + """
@@ -67,12 +45,7 @@ translate = [0.3, 0, 0]
 """
 
 # Perspective mode, weighted estimator: a box turns, then the camera orbits.
-ORBIT = """
-[camera]
-eye = [0, -9, 5]
-target = [0, 0, 0]
-size = [32, 24]
-""" + FLOOR_BOXES + """
+ORBIT = camera_toml([0, -9, 5], [0, 0, 0], size=[32, 24]) + FLOOR_BOXES + """
 [[animation]]
 target = "a"
 interpolation = "smooth"

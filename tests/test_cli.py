@@ -13,38 +13,12 @@ import pytest
 
 from softocc import kernel_cache
 from softocc.cli import main
-from tests.helpers import figure_glb
+from tests.helpers import camera_toml, figure_glb, lamp_toml, object_toml
 
-SCENE = """
-description = "test scene: a floor, a sheet over it, a light"
-
-[camera]
-eye = [0, -7, 3]
-target = [0, 0, 1.5]
-fov_y = 50.0
-size = [48, 36]
-
-[[object]]
-name = "floor"
-primitive = "plane"
-size = [4, 4]
-subdivisions = 4
-color = [0.5, 0.6, 0.7]
-
-[[object]]
-name = "sheet"
-primitive = "plane"
-size = [1, 1]
-center = [0, 0, 1.5]
-
-[[light]]
-name = "lamp"
-primitive = "quad"
-size = [1, 1]
-center = [0, 0, 4]
-normal = [0, 0, -1]
-intensity = 10.0
-"""
+SCENE = ('description = "test scene: a floor, a sheet over it, a light"\n'
+         + camera_toml([0, -7, 3], [0, 0, 1.5], fov_y=50.0, size=[48, 36])
+         + object_toml("floor", "plane", size=[4, 4], subdivisions=4, color=[0.5, 0.6, 0.7])
+         + object_toml("sheet", "plane", size=[1, 1], center=[0, 0, 1.5]) + lamp_toml())
 
 
 def _no_camera(text: str) -> str:
@@ -122,13 +96,7 @@ def test_render_every_output(scene_file, tmp_path, capsys):
         assert f in stdout
 
 
-HIDDEN = SCENE + """
-[[object]]
-name = "aside"
-primitive = "plane"
-size = [1, 1]
-center = [9, 0, 0]
-"""
+HIDDEN = SCENE + object_toml("aside", "plane", size=[1, 1], center=[9, 0, 0])
 
 
 def test_mode_defaults_image_perspective_bake_global(tmp_path, capsys):

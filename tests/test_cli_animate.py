@@ -7,33 +7,12 @@ import numpy as np
 import pytest
 
 from softocc.cli import main
+from tests.helpers import camera_toml, lamp_toml, object_toml
 
-SCENE = """
-[camera]
-eye = [0, -7, 4]
-target = [0, 0, 0.5]
-size = [40, 30]
-
-[[object]]
-name = "floor"
-primitive = "plane"
-size = [4, 4]
-subdivisions = 6
-
-[[object]]
-name = "box"
-primitive = "box"
-extents = [0.8, 0.8, 0.8]
-translate = [-1, 0, 0.4]
-
-[[light]]
-name = "lamp"
-primitive = "quad"
-size = [1, 1]
-center = [0, 0, 4]
-normal = [0, 0, -1]
-intensity = 10.0
-
+SCENE = (camera_toml([0, -7, 4], [0, 0, 0.5], size=[40, 30])
+         + object_toml("floor", "plane", size=[4, 4], subdivisions=6)
+         + object_toml("box", "box", extents=[0.8, 0.8, 0.8], translate=[-1, 0, 0.4])
+         + lamp_toml() + """
 [[animation]]
 target = "box"
 [[animation.key]]
@@ -41,7 +20,7 @@ frame = 0
 [[animation.key]]
 frame = 2
 translate = [1.5, 0, 0]
-"""
+""")
 
 
 @pytest.fixture

@@ -8,31 +8,10 @@ import pytest
 
 from softocc.scene import SceneError, load_toml
 from softocc.scene.animation import frames, load_animated, scene_at
+from tests.helpers import camera_toml, lamp_toml, object_toml
 
-BASE = """
-[camera]
-eye = [0, -6, 3]
-target = [0, 0, 0]
-
-[[object]]
-name = "floor"
-primitive = "plane"
-size = [4, 4]
-
-[[object]]
-name = "box"
-primitive = "box"
-extents = [1, 1, 1]
-translate = [0, 0, 0.5]
-
-[[light]]
-name = "lamp"
-primitive = "quad"
-size = [1, 1]
-center = [0, 0, 4]
-normal = [0, 0, -1]
-intensity = 10.0
-"""
+BASE = (camera_toml([0, -6, 3], [0, 0, 0]) + object_toml("floor", "plane", size=[4, 4])
+        + object_toml("box", "box", extents=[1, 1, 1], translate=[0, 0, 0.5]) + lamp_toml())
 
 SLIDE = """
 [[animation]]

@@ -7,31 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.helpers import lamp_toml, object_toml
+
 ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("bench", ROOT / "tools" / "bench.py")
 bench = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(bench)
 
-TINY = """
-[[object]]
-name = "floor"
-primitive = "plane"
-size = [4, 4]
-subdivisions = 4
-
-[[object]]
-name = "block"
-primitive = "box"
-extents = [1, 1, 0.5]
-translate = [0.5, 0.0, 1.0]
-
-[[light]]
-primitive = "quad"
-size = [1, 1]
-center = [0, 0, 3]
-normal = [0, 0, -1]
-intensity = 5.0
-"""
+TINY = (object_toml("floor", "plane", size=[4, 4], subdivisions=4)
+        + object_toml("block", "box", extents=[1, 1, 0.5], translate=[0.5, 0.0, 1.0])
+        + lamp_toml([0, 0, 3], 5.0, name=None))
 
 
 def test_pareto_front():
