@@ -234,14 +234,19 @@ def _key_lines(doc: _Doc, tables: object) -> None:
             j += 1
 
 
-def _track(doc: _Doc, i: int, t: object, base: Scene, names: dict[str, str]) -> Track:
-    prefix = f"animation[{i}]"
+def _table(doc: _Doc, prefix: str, t: object, keys: tuple[str, ...]) -> None:
+    """Raise the file's error unless ``t`` is a table whose keys are all in ``keys``."""
     if not isinstance(t, dict):
         raise doc.error(f"expected a table, got {t!r}", prefix)
     for k in t:
-        if k not in TRACK_KEYS:
-            raise doc.error(f"unknown key {k!r}; expected one of {sorted(TRACK_KEYS)}",
+        if k not in keys:
+            raise doc.error(f"unknown key {k!r}; expected one of {sorted(keys)}",
                             f"{prefix}.{k}")
+
+
+def _track(doc: _Doc, i: int, t: object, base: Scene, names: dict[str, str]) -> Track:
+    prefix = f"animation[{i}]"
+    _table(doc, prefix, t, TRACK_KEYS)
     target = t.get("target")
     if not isinstance(target, str):
         raise doc.error("needs target = \"name\" (an object, a light or \"camera\")", prefix)
@@ -306,12 +311,7 @@ def _vec(doc: _Doc, t: dict, key: str, prefix: str) -> np.ndarray:
 
 
 def _key(doc: _Doc, prefix: str, t: object, kind: str) -> Key:
-    if not isinstance(t, dict):
-        raise doc.error(f"expected a table, got {t!r}", prefix)
-    for k in t:
-        if k not in KEY_KEYS:
-            raise doc.error(f"unknown key {k!r}; expected one of {sorted(KEY_KEYS)}",
-                            f"{prefix}.{k}")
+    _table(doc, prefix, t, KEY_KEYS)
     frame = t.get("frame")
     if isinstance(frame, bool) or not isinstance(frame, int):
         raise doc.error(f"needs frame = an integer, got {frame!r}",
