@@ -18,6 +18,21 @@ from tests import slowref
 FBS = [(16, 16), (33, 20), (64, 48)]
 
 
+def zipper(lo: list[int], hi: list[int], rng: np.random.Generator) -> list[list[int]]:
+    """Triangles joining two rows of vertex indices (each row left to right, ``lo``
+    below ``hi``), counter-clockwise, each step advancing a random row: a strip whose
+    shared edges run at random slopes."""
+    tris, i, j = [], 0, 0
+    while i < len(lo) - 1 or j < len(hi) - 1:
+        if j == len(hi) - 1 or (i < len(lo) - 1 and rng.random() < 0.5):
+            tris.append([lo[i], lo[i + 1], hi[j]])
+            i += 1
+        else:
+            tris.append([lo[i], hi[j + 1], hi[j]])
+            j += 1
+    return tris
+
+
 def overdraw(pos: np.ndarray, tris: np.ndarray, fb: tuple, viewport: tuple) -> np.ndarray:
     """Stencil image after one draw counting every fragment, (H, W) int."""
     ctx = softocc.create_context(*fb)
@@ -160,16 +175,7 @@ def test_sliver_strips(fbvp: tuple, rows: int, per_row: int, perspective: bool,
         xs = np.concatenate([[-1.0], np.sort(xs[np.abs(xs) < 1]), [1.0]])
         ids.append(list(range(len(pts), len(pts) + len(xs))))
         pts += [(x, y) for x in xs]
-    tris = []
-    for lo, hi in zip(ids, ids[1:], strict=False):
-        i = j = 0
-        while i < len(lo) - 1 or j < len(hi) - 1:
-            if j == len(hi) - 1 or (i < len(lo) - 1 and rng.random() < 0.5):
-                tris.append([lo[i], lo[i + 1], hi[j]])
-                i += 1
-            else:
-                tris.append([lo[i], hi[j + 1], hi[j]])
-                j += 1
+    tris = [t for lo, hi in zip(ids, ids[1:], strict=False) for t in zipper(lo, hi, rng)]
     pos = with_w(np.array(pts), rng, perspective)
     check_tiles_viewport(pos, np.array(tris), fb, vp, rng)
 
@@ -339,14 +345,7 @@ def test_huge_strip_clipped_into_the_viewport(fbvp: tuple, R: float, per_row: in
             for _ in range(2)]
     pts = [(x, -R) for x in rows[0]] + [(x, R) for x in rows[1]]
     lo, hi = list(range(len(rows[0]))), list(range(len(rows[0]), len(pts)))
-    tris, i, j = [], 0, 0
-    while i < len(lo) - 1 or j < len(hi) - 1:
-        if j == len(hi) - 1 or (i < len(lo) - 1 and rng.random() < 0.5):
-            tris.append([lo[i], lo[i + 1], hi[j]])
-            i += 1
-        else:
-            tris.append([lo[i], hi[j + 1], hi[j]])
-            j += 1
+    tris = zipper(lo, hi, rng)
     co, si = np.cos(angle), np.sin(angle)
     xy = np.array(pts) @ np.array([[co, si], [-si, co]])
     pos = np.column_stack([xy, np.zeros(len(pts)), np.ones(len(pts))])
