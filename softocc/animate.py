@@ -146,12 +146,17 @@ def _same_camera(a: Camera | None, b: Camera | None) -> bool:
                for f in ("eye", "target", "up", "fov_y", "near", "far", "size"))
 
 
+def _same_array(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    """Both None, or equal arrays."""
+    return a is b or (a is not None and b is not None and np.array_equal(a, b))
+
+
 def _identical(a: Scene, b: Scene) -> bool:
     """Whether ``sample`` sees the same input in both scenes (materials aside: they only
     shade)."""
     if len(a.objects) != len(b.objects) or len(a.lights) != len(b.lights):
         return False
-    objects = all(x is y or (_same_mesh(x, y) and np.array_equal(x.normals, y.normals)
+    objects = all(x is y or (_same_mesh(x, y) and _same_array(x.normals, y.normals)
                              and x.two_sided == y.two_sided)
                   for x, y in zip(a.objects, b.objects, strict=True))
     lights = all(x is y or (_same_mesh(x, y) and (x.kind, x.two_sided, x.angle, x.intensity)
