@@ -12,10 +12,9 @@ from softocc.radiosity import (
     global_illumination,
     hemicube_frusta,
     hemicube_weights,
-    split_edges,
-    subdivide,
     triangle_albedo,
 )
+from softocc.refine import split_edges, subdivide
 from softocc.sampling import sample
 from softocc.scene.model import Material
 
