@@ -460,3 +460,99 @@ class _Bar:
                                 prefix=self.desc, unit="vertices",
                                 bar_format=LINE_FORMAT.replace("{unit}s", "{unit}")),
               file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Global illumination on a cluster: the hemicube gather in chunks of receivers, each
+# chunk's form factors kept on its worker, each bounce a map over the chunks with the
+# patch radiance broadcast (softocc.radiosity.global_illumination(client=...)).
+
+GI_MIN_TASK_ROWS = 256  # a hemicube costs ~0.3-1 ms: >= 256 rows keeps ~20 ms overhead small
+GI_MAX_TASK_ROWS = 16384
+
+
+def gi_task_rows(V: int, workers: int) -> int:
+    """Receivers per gather task: ceil(V / (4 workers)) within [GI_MIN_TASK_ROWS,
+    GI_MAX_TASK_ROWS]; a ``dask.config`` value "softocc.gi-task-rows" overrides it."""
+    import dask
+
+    given = dask.config.get("softocc.gi-task-rows", None)
+    if given is not None:
+        if isinstance(given, bool) or not isinstance(given, int) or given < 1:
+            raise ValueError(f"softocc.gi-task-rows must be a positive integer, got {given!r}")
+        return given
+    return int(min(GI_MAX_TASK_ROWS, max(GI_MIN_TASK_ROWS,
+                                         math.ceil(V / (TASKS_PER_WORKER * max(workers, 1))))))
+
+
+def _gather_task(setup: object, eyes: np.ndarray, near: np.ndarray, normals: np.ndarray,
+                 chunk: int) -> object:
+    """One chunk's form factors (scipy CSR, its receivers x the patches)."""
+    import scipy.sparse as sp
+
+    from .radiosity import gather
+
+    ip, ix, d = gather(setup, eyes, near, normals, chunk)
+    return sp.csr_matrix((d, ix, ip), shape=(len(eyes), len(setup.patches.corners)))
+
+
+def _dot_task(F: object, radiance: np.ndarray) -> np.ndarray:
+    return F @ radiance
+
+
+class DistributedForms:
+    """Form factors held on a cluster's workers in row chunks (``futures``, in row order):
+    ``dot(radiance)`` is F @ radiance as a map over the chunks (the same bits as the
+    whole matrix's product: each row's sum runs over its own entries in order),
+    ``collect()`` the whole scipy CSR matrix."""
+
+    def __init__(self, client: object, futures: list, shape: tuple[int, int]) -> None:
+        self.client, self.futures, self.shape = client, futures, shape
+
+    def dot(self, radiance: np.ndarray) -> np.ndarray:
+        """F @ ``radiance`` ((T, 3) patch radiance, broadcast to the workers)."""
+        b = self.client.scatter(radiance, broadcast=True)
+        parts = self.client.gather([self.client.submit(_dot_task, f, b, pure=False)
+                                    for f in self.futures])
+        self.client.cancel([b])
+        return np.concatenate(parts) if parts else np.zeros((0, radiance.shape[1]))
+
+    def collect(self) -> object:
+        """The whole (V, T) scipy CSR matrix, the chunks stacked in row order."""
+        import scipy.sparse as sp
+
+        parts = self.client.gather(self.futures)
+        return sp.vstack(parts, format="csr") if parts else sp.csr_matrix(self.shape)
+
+    def release(self) -> None:
+        """Drop the chunks from the workers."""
+        self.client.cancel(self.futures)
+
+
+def gather_distributed(client: object, setup: object, eyes: np.ndarray, near: np.ndarray,
+                       normals: np.ndarray, chunk: int = 1024) -> DistributedForms:
+    """The hemicube form factors of ``softocc.radiosity.gather`` computed on ``client``'s
+    workers (a Client), chunks of ``gi_task_rows`` receivers a task, ``setup`` scattered
+    to every worker once.  Bit-identical to ``gather`` for any number of workers: a
+    receiver's row depends on its own inputs only."""
+    V = len(eyes)
+    workers = max(1, len(client.nthreads()))
+    step = gi_task_rows(V, workers)
+    shared = client.scatter(setup, broadcast=True)
+    token = uuid.uuid4().hex[:16]
+    futures = [client.submit(_gather_task, shared, eyes[a:a + step], near[a:a + step],
+                             normals[a:a + step], chunk, key=f"softocc-gi-{token}-{a}")
+               for a in range(0, V, step)]
+    distributed = _dask()
+    distributed.wait(futures)
+    for f in futures:
+        if f.status == "error":
+            f.result()  # a task's exception is raised here, with its message
+    client.cancel([shared])
+    return DistributedForms(client, futures, (V, len(setup.patches.corners)))
+
+
+def connect(client: object) -> tuple:
+    """(Client, whether it was made here and must be closed) for a ``client`` argument:
+    a Client, "local" or a scheduler address."""
+    return _connect(client)

@@ -53,6 +53,17 @@ EYE_INTO_FACE = 0.05
 EYE_ABOVE = 0.01
 EYE_NEAR = 0.005
 
+# The solve's own meshes (global_illumination's ``elements`` and ``emitter_split``):
+# elements="auto" splits, for the solve only, every edge longer than ELEMENT_RATIO x the
+# median edge length of the scene's triangles (a box of 12 triangles amid 0.125 wall
+# quads); emitter_split="auto" splits every patch into four sub-patches (tolerance
+# EMITTER_TOLERANCE = 0: the sub-patches carry the linear variation of the indirect light
+# too, which no midpoint test of the direct light sees) while the scene has at most
+# EMITTER_AUTO_MAX object triangles.
+ELEMENT_RATIO = 2.0
+EMITTER_TOLERANCE = 0.0
+EMITTER_AUTO_MAX = 65536
+
 
 def hemicube_frusta(point: np.ndarray, normal: np.ndarray, near: float, far: float,
                     offset: float) -> np.ndarray:
@@ -291,32 +302,85 @@ def hemicube_eyes(positions: np.ndarray, normals: np.ndarray,
 
 
 def form_factors(scene: Scene, result: SampleResult, resolution: int = 32, backend: str = "soft",
-                 light_albedo: float = 0.8, chunk: int = 1024, cluster: int = 1024) -> tuple:
+                 light_albedo: float = 0.8, chunk: int = 1024, cluster: int = 1024,
+                 rows: np.ndarray | None = None) -> tuple:
     """The sparse hemicube form factors from every receiver row (``result``'s rows, then
-    the lights' vertices) to every patch, from hemicubes of ``resolution`` (even) pixels
-    a side, ``chunk`` hemicubes per batch.  Returns (F as a scipy CSR (V, T) matrix,
-    Patches, light rows, positions, normals)."""
+    the lights' vertices; or only the rows ``rows``) to every patch, from hemicubes of
+    ``resolution`` (even) pixels a side, ``chunk`` hemicubes per batch.  Returns (F as a
+    scipy CSR (V, T) matrix, V the receivers, Patches, light rows, positions, normals)."""
     import scipy.sparse as sp
 
-    from . import create_context
-
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) \
-            or resolution < 2 or resolution % 2:
-        raise ValueError(f"the hemicube resolution must be an even integer >= 2, got "
-                         f"{resolution!r}")
+    check_resolution(resolution)
     patches, light_rows, positions, normals = _patches(scene, result, light_albedo)
     T = len(patches.corners)
     if T > MAX_ITEM:
         raise ValueError(f"{T} patches do not fit a 24-bit item id")
-    V = len(positions)
-    R = resolution
+    sel = np.arange(len(positions)) if rows is None else np.asarray(rows, np.int64)
+    eyes, near = hemicube_eyes(positions, normals, patches)
+    setup = GatherSetup(patches, resolution, backend, cluster, scene_far(scene))
+    indptr, indices, data = gather(setup, eyes[sel], near[sel], normals[sel], chunk)
+    F = sp.csr_matrix((data, indices, indptr), shape=(len(sel), T))
+    return F, patches, light_rows, positions, normals
+
+
+def check_resolution(resolution: object) -> None:
+    """Raise ValueError unless ``resolution`` is a hemicube side: an even integer >= 2."""
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) \
+            or resolution < 2 or resolution % 2:
+        raise ValueError(f"the hemicube resolution must be an even integer >= 2, got "
+                         f"{resolution!r}")
+
+
+def scene_far(scene: Scene) -> float:
+    """The hemicubes' far plane: twice the diagonal of ``scene``'s bounds."""
+    return 2.0 * float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
+
+
+@dataclass
+class GatherSetup:
+    """What every hemicube of a gather shares: the patches, the hemicube side
+    ``resolution``, the backend, the largest cluster of patches drawn as one mesh, and the
+    far plane.  Picklable (a Dask worker builds its own context from it)."""
+
+    patches: Patches
+    resolution: int
+    backend: str
+    cluster: int
+    far: float
+
+
+_GATHER_CACHE: dict = {}
+
+
+def _gather_state(setup: GatherSetup) -> tuple:
+    """(context, clusters, bounds, planes, weights, viewports, scissors) for ``setup``,
+    kept for the last setup seen (a worker gathers many chunks of one setup)."""
+    from . import create_context
+
+    key = id(setup)
+    got = _GATHER_CACHE.get("state")
+    if got is not None and got[0] == key and got[1] is setup:
+        return got[2]
+    R = setup.resolution
     weights, viewports, scissors = hemicube_layout(R)
-    ctx = create_context(R, 3 * R, backend=backend)
-    clusters = _clusters(ctx, patches, cluster)
+    ctx = create_context(R, 3 * R, backend=setup.backend)
+    clusters = _clusters(ctx, setup.patches, setup.cluster)
     bounds = np.array([c.bounds for c in clusters])
     planes = [c.plane for c in clusters]
-    eyes, near = hemicube_eyes(positions, normals, patches)
-    far = 2.0 * float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
+    state = (ctx, clusters, bounds, planes, weights, viewports, scissors)
+    _GATHER_CACHE["state"] = (key, setup, state)
+    return state
+
+
+def gather(setup: GatherSetup, eyes: np.ndarray, near: np.ndarray, normals: np.ndarray,
+           chunk: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hemicube form factors of the receivers at ``eyes`` (V, 3) with near planes
+    ``near`` (V,) and unit ``normals`` (V, 3), ``chunk`` hemicubes per batch: CSR arrays
+    (indptr (V + 1,) int64, patch indices int64, form factors float32).  Each receiver's
+    row depends on its own inputs only: the same bits for any split of the receivers."""
+    ctx, clusters, bounds, planes, weights, viewports, scissors = _gather_state(setup)
+    V = len(eyes)
+    far = setup.far
     axes = cube_axes(normals)  # (V, 5, 3)
     ups = np.stack([axes[:, 1]] + [normals] * 4, axis=1)
     indptr, indices, data = [np.zeros(1, np.int64)], [], []
@@ -356,9 +420,9 @@ def form_factors(scene: Scene, result: SampleResult, resolution: int = 32, backe
         indptr.append(indptr[-1][-1] + h.offsets[1:])
         indices.append(h.ids - 1)
         data.append(h.weights)
-    F = sp.csr_matrix((np.concatenate(data), np.concatenate(indices),
-                       np.concatenate(indptr)), shape=(V, T))
-    return F, patches, light_rows, positions, normals
+    return (np.concatenate(indptr), np.concatenate(indices).astype(np.int64),
+            np.concatenate(data)) if indices else (indptr[0], np.zeros(0, np.int64),
+                                                   np.zeros(0, np.float32))
 
 
 def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str = 3,
@@ -366,7 +430,10 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
                         result=None, backend: str = "soft",
                         light_albedo: float = 0.8, chunk: int = 1024,
                         direct: dict | None = None, max_edge: float | None = None,
-                        refine: float | tuple[float, int] | None = None) -> GIResult:
+                        refine: float | tuple[float, int] | None = None,
+                        elements: float | str | None = "auto",
+                        emitter_split: float | str | None = "auto",
+                        client: object = None) -> GIResult:
     """Direct light plus diffuse interreflection at every vertex of ``scene``.
 
     ``result``: the direct pass (a ``SampleResult`` of every vertex: global mode), else
@@ -391,8 +458,26 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
     crack-free), and the new vertices are sampled (with ``direct``'s settings: with a
     ``result``, give those it was made with).  The refined scene is
     ``GIResult.scene`` (its rows are the result's: export it with its vertex colours);
-    ``stats["refine vertices"]`` the object vertices after each level.  Returns a
-    ``GIResult`` (units there)."""
+    ``stats["refine vertices"]`` the object vertices after each level.
+
+    The solve's own meshes, not output: ``elements`` (world units, "auto" or None) splits
+    every edge longer than it (auto: ``ELEMENT_RATIO`` x the median edge) into hidden
+    receivers that gather like the vertices but are not returned, so a large face (a box
+    of two triangles a side) reflects the light across it rather than the mean of its
+    corners; ``emitter_split`` (a tolerance >= 0, "auto": ``EMITTER_TOLERANCE`` up to
+    ``EMITTER_AUTO_MAX`` object triangles, else None; None: no sub-patches) splits the
+    patches' edges whose midpoint's direct light departs from the mean of their ends' by
+    more than it x the mean direct irradiance (0: every edge, each patch into four;
+    ``emitter_mesh``: a direct pass on the split scene, with ``direct``'s settings), and
+    the hemicubes see the sub-patches, each lit by the direct light sampled at its
+    corners and the receivers' indirect light interpolated linearly, so the dark strip of
+    a wall beside a concave edge is not lit by its patch's mean.  Both "auto"s are off
+    when ``result`` is given (its direct light is then the one used; an explicit value
+    samples the sub-patches' direct light anew).  ``client``: a
+    ``dask.distributed.Client`` or "local": the hemicubes run on its workers in chunks of
+    receivers (bit-identical to the single process;
+    ``softocc.distributed.gather_distributed``).  Returns a ``GIResult``
+    (units there)."""
     from .sampling import sample
 
     if bounces != "auto" and (isinstance(bounces, bool) or not isinstance(
@@ -409,6 +494,20 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
                 depth, bool) or not isinstance(depth, (int, np.integer)) or depth < 0:
             raise ValueError(f"refine must be a tolerance > 0 or (tolerance, depth >= 0), "
                              f"got {refine!r}")
+    if elements not in ("auto", None) and not (
+            isinstance(elements, (int, float, np.floating)) and not isinstance(elements, bool)
+            and elements > 0):
+        raise ValueError(f"elements must be an edge length > 0, 'auto' or None, got "
+                         f"{elements!r}")
+    if emitter_split not in ("auto", None) and not (
+            isinstance(emitter_split, (int, float, np.floating))
+            and not isinstance(emitter_split, bool) and emitter_split >= 0):
+        raise ValueError(f"emitter_split must be a tolerance >= 0, 'auto' or None, got "
+                         f"{emitter_split!r}")
+    check_resolution(resolution)
+    if result is not None:  # its direct light is the given one: no sub-patches sampled
+        elements = None if elements == "auto" else elements
+        emitter_split = None if emitter_split == "auto" else emitter_split
     if result is not None and max_edge is not None:
         raise ValueError("max_edge changes the scene first: its direct pass cannot be given")
     if max_edge is not None:
@@ -423,8 +522,27 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
 
     def solve(scn, res) -> GIResult:
         return _solve(scn, res, resolution, bounces, tolerance, max_bounces, backend,
-                      light_albedo, chunk)
+                      light_albedo, chunk, elements, emitter_split, direct_pass, client)
 
+    made = False
+    if client is not None:
+        from .distributed import connect
+
+        client, made = connect(client)
+    try:
+        return _global_illumination(scene, result, direct_pass, solve, tol if refine
+                                    is not None else None, depth if refine is not None
+                                    else 0)
+    finally:
+        if made:
+            from .distributed import close
+
+            close(client)
+
+
+def _global_illumination(scene, result, direct_pass, solve, tol, depth) -> GIResult:
+    """``global_illumination`` once its arguments are checked (``tol`` None: no
+    refinement)."""
     t = time.perf_counter()
     seconds = None
     if result is None:
@@ -439,43 +557,205 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
     gi = solve(scene, result)
     if seconds is not None:
         gi.stats = {"direct": seconds, **gi.stats}
-    if refine is None:
+    if tol is None:
         return gi
     return refine_levels(gi, tol, depth, direct_pass, solve)
 
 
+@dataclass
+class _Rows:
+    """Receiver rows of the solve's own meshes: one per object vertex, objects in order
+    (what ``_patches`` reads of a ``SampleResult``)."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    object_vertices: list[np.ndarray]
+
+
+def emitter_mesh(objects: tuple, lights: tuple, tolerance: float, direct_pass) -> tuple:
+    """The sub-patches of ``objects``' triangles and their direct light.
+
+    Every edge is split once and the split scene's direct light sampled
+    (``direct_pass(scene)``); then only the edges whose midpoint's direct irradiance
+    (summed over the channels) departs from the mean of its ends' by more than
+    ``tolerance`` x the mean direct irradiance stay split (``split_edges``: crack-free;
+    ``tolerance`` 0: all).  Returns (the split objects, their interpolation matrices
+    (N_m, N), their direct irradiance per vertex (N_m, 3))."""
+    import scipy.sparse as sp
+
+    from .refine import split_edges
+    from .scene.model import Scene as SceneT
+
+    full = [split_edges(o, np.ones(np.asarray(o.triangles).shape, dtype=bool))
+            for o in objects]
+    res = direct_pass(SceneT(tuple(f[0] for f in full), lights, None, None))
+    e_rows = np.asarray(res.irradiance).sum(axis=1)
+    scale = tolerance * max(float(e_rows.sum(axis=1).mean()), 1e-300)
+    out, maps, direct = [], [], []
+    for k, o in enumerate(objects):
+        e_full = e_rows[res.object_vertices[k]]
+        n = len(o.positions)
+        pairs_full = full[k][1]  # (M, 2) sorted end pairs, in np.unique's order
+
+        def midpoint(pairs, n=n, pairs_full=pairs_full):
+            key = pairs.min(axis=1).astype(np.int64) * n + pairs.max(axis=1)
+            ref = pairs_full[:, 0].astype(np.int64) * n + pairs_full[:, 1]
+            return n + np.searchsorted(ref, key)
+
+        tri = np.asarray(o.triangles)
+        ends = np.stack([tri, np.roll(tri, -1, axis=1)], axis=-1)  # (M, 3, 2)
+        mid = midpoint(ends.reshape(-1, 2)).reshape(tri.shape)
+        departure = np.abs(e_full[mid] - 0.5 * (e_full[tri] + e_full[np.roll(tri, -1, axis=1)]))
+        marked = departure.sum(axis=-1) > scale if tolerance > 0 else np.ones(tri.shape, bool)
+        o_m, parents = split_edges(o, marked)
+        m = len(parents)
+        Q = sp.vstack([sp.identity(n, format="csr"), sp.csr_matrix(
+            (np.full(2 * m, 0.5), parents.reshape(-1), np.arange(0, 2 * m + 1, 2)),
+            shape=(m, n))]).tocsr()
+        out.append(o_m)
+        maps.append(Q)
+        direct.append(np.concatenate([e_full[:n], e_full[midpoint(parents)]]))
+    return tuple(out), maps, direct
+
+
+def element_objects(scene: Scene, elements: float | str | None) -> tuple:
+    """``scene``'s objects with every edge longer than ``elements`` split (auto:
+    ``ELEMENT_RATIO`` x the median edge; None: as they are)."""
+    from .refine import median_edge, split_longer
+
+    edge = (ELEMENT_RATIO * median_edge(scene.objects)) if elements == "auto" else elements
+    if edge is None:
+        return scene.objects
+    return tuple(split_longer(o, float(edge))[0] for o in scene.objects)
+
+
 def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
-           max_bounces: int, backend: str, light_albedo: float, chunk: int) -> GIResult:
+           max_bounces: int, backend: str, light_albedo: float, chunk: int,
+           elements: float | str | None = None, emitter_split: float | str | None = None,
+           direct_pass=None, client=None) -> GIResult:
     """The form factors and the bounces of ``global_illumination`` on ``result``'s
-    direct light (arguments there)."""
+    direct light (arguments there).
+
+    With hidden elements or emitter sub-patches the hemicubes draw the sub-patches
+    (``emitter_mesh``), each lit by the direct light sampled at its corners plus the
+    indirect light interpolated linearly from the receivers (the scene's vertices, then
+    the lights', then the hidden element vertices), and the receivers gather; the output
+    rows are ``result``'s and the lights'."""
     import scipy.sparse as sp
 
     stats = {}
     t = time.perf_counter()
     n = max_bounces if bounces == "auto" else int(bounces)
-    if n:
-        F, patches, light_rows, positions, normals = form_factors(
-            scene, result, resolution, backend, light_albedo, chunk)
-    else:  # direct light only: nothing to gather
+    n_obj = len(result.positions)
+    objects = element_objects(scene, elements) if n else scene.objects
+    split = emitter_split
+    if split == "auto":
+        split = (EMITTER_TOLERANCE if sum(len(o.triangles) for o in objects)
+                 <= EMITTER_AUTO_MAX else None)
+    fine = n > 0 and (split is not None or objects is not scene.objects)
+    Pr = None
+    if not fine:
         patches, light_rows, positions, normals = _patches(scene, result, light_albedo)
-        F = sp.csr_matrix((len(positions), len(patches.corners)))
+        receivers = np.arange(len(positions))
+        E_m = np.zeros((len(positions), 3))
+        E_m[:n_obj] = np.asarray(result.irradiance).sum(axis=1)
+    else:
+        own = [len(o.positions) for o in scene.objects]
+        n_elem = [len(o.positions) for o in objects]
+        if split is None:
+            res_e = direct_pass(dataclasses.replace(scene, objects=objects))
+            e_rows = np.asarray(res_e.irradiance).sum(axis=1)
+            objs_m = objects
+            maps = [sp.identity(k, format="csr") for k in n_elem]
+            e_dir = [e_rows[r] for r in res_e.object_vertices]
+        else:
+            objs_m, maps, e_dir = emitter_mesh(objects, scene.lights, float(split),
+                                               direct_pass)
+        stats["sub-patch direct"] = time.perf_counter() - t
+        sizes = [len(o.positions) for o in objs_m]
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+        rows_m = _Rows(np.concatenate([o.positions for o in objs_m]),
+                       np.concatenate([o.normals for o in objs_m]),
+                       [offsets[k] + np.arange(sizes[k]) for k in range(len(objs_m))])
+        patches, light_rows, positions, normals = _patches(
+            dataclasses.replace(scene, objects=objs_m), rows_m, light_albedo)
+        V_m, n_obj_m = len(positions), int(offsets[-1])
+        light_m = np.arange(n_obj_m, V_m)
+        E_m = np.zeros((V_m, 3))
+        E_m[:n_obj_m] = np.concatenate(e_dir)
+        # Receivers: one row per row of ``result`` (its vertices), the lights' vertices,
+        # the hidden element vertices.
+        out_rows = np.full(n_obj, -1, np.int64)
+        for k in range(len(scene.objects)):
+            out_rows[result.object_vertices[k]] = offsets[k] + np.arange(own[k])
+        hidden = np.concatenate([offsets[k] + np.arange(own[k], n_elem[k])
+                                 for k in range(len(objs_m))])
+        receivers = np.concatenate([out_rows, light_m, hidden])
+        where = np.full(V_m, -1, np.int64)
+        where[receivers] = np.arange(len(receivers))
+        for k in range(len(scene.objects)):  # a vertex sharing its row with another's
+            v = offsets[k] + np.arange(own[k])
+            where[v] = where[out_rows[result.object_vertices[k]]]
+        # Pr: (V_m, receivers) every row of the sub-patch mesh as a mean of receivers.
+        ii, jj, ww = [light_m], [where[light_m]], [np.ones(len(light_m))]
+        for k in range(len(objs_m)):
+            P = maps[k].tocoo()
+            ii.append(offsets[k] + P.row)
+            jj.append(where[offsets[k] + P.col])
+            ww.append(P.data)
+        Pr = sp.csr_matrix((np.concatenate(ww), (np.concatenate(ii), np.concatenate(jj))),
+                           shape=(V_m, len(receivers)))
+    if n:
+        eyes, near = hemicube_eyes(positions, normals, patches)
+        setup = GatherSetup(patches, resolution, backend, 1024, scene_far(scene))
+        if client is None:
+            ip, ix, d = gather(setup, eyes[receivers], near[receivers], normals[receivers],
+                               chunk)
+            F = sp.csr_matrix((d, ix, ip), shape=(len(receivers), len(patches.corners)))
+            apply = F.dot
+        else:
+            from .distributed import gather_distributed
+
+            forms = gather_distributed(client, setup, eyes[receivers], near[receivers],
+                                       normals[receivers], chunk)
+            apply = forms.dot
+    else:  # direct light only: nothing to gather
+        F = sp.csr_matrix((len(receivers), len(patches.corners)))
+        apply = F.dot
     stats["form factors"] = time.perf_counter() - t
     t = time.perf_counter()
-    V = len(positions)
-    E_d = np.zeros((V, 3))
-    E_d[:len(result.positions)] = np.asarray(result.irradiance).sum(axis=1)
+    E_d = E_m[receivers]
     E = E_d
     changes: list[float] = []
-    # Each reflection: B = rho E_t / pi per patch, gathered as pi F B.
+    # Each reflection: B = rho E_t / pi per patch (E_t the mean of its corners), gathered
+    # as pi F B; a sub-patch's corners: their direct light plus the receivers' indirect
+    # light interpolated.
     gain = patches.albedo / 3.0
+    c0, c1, c2 = patches.corners.T
     for _ in range(n):
-        radiance = gain * (E[patches.corners[:, 0]] + E[patches.corners[:, 1]]
-                           + E[patches.corners[:, 2]])
-        new = E_d + F @ radiance
+        E_c = E if Pr is None else E_m + Pr @ (E - E_d)
+        radiance = gain * (E_c[c0] + E_c[c1] + E_c[c2])
+        new = E_d + apply(radiance)
         changes.append(float(np.abs(new - E).sum() / max(np.abs(new).sum(), 1e-300)))
         E = new
         if bounces == "auto" and changes[-1] < tolerance:
             break
     stats["bounces"] = time.perf_counter() - t
-    return GIResult(positions, normals, E_d, E - E_d, E, result, scene, light_rows, F,
-                    patches, len(changes), changes, stats)
+    if n and client is not None:  # the form factors come home once, for the result
+        F = forms.collect()
+        forms.release()
+    if not fine:
+        return GIResult(positions, normals, E_d, E - E_d, E, result, scene, light_rows, F,
+                        patches, len(changes), changes, stats)
+    # The output rows: ``result``'s (its direct light) and the lights'.
+    V = n_obj + len(light_m)
+    out_d = np.zeros((V, 3))
+    out_d[:n_obj] = np.asarray(result.irradiance).sum(axis=1)
+    indirect = E[:V] - E_d[:V]
+    lrows = [r - n_obj_m + n_obj for r in light_rows]
+    out_pos = np.concatenate([result.positions, positions[light_m]])
+    out_nrm = np.concatenate([result.normals, normals[light_m]])
+    stats["receivers"] = len(receivers)
+    stats["sub-patches"] = len(patches.corners)
+    return GIResult(out_pos, out_nrm, out_d, indirect, out_d + indirect, result, scene,
+                    lrows, F, patches, len(changes), changes, stats)

@@ -134,3 +134,53 @@ def refine_levels(gi: GIResult, tol: float, depth: int, direct_pass, solve) -> G
     out.stats = {"coarse": sum(gi.stats.values()), "refine direct": seconds, **out.stats,
                  "refine vertices": counts}
     return out
+
+
+def split_with_map(obj: Object, marked: np.ndarray) -> tuple:
+    """``split_edges(obj, marked)`` with its interpolation: returns (the object, the
+    scipy CSR (N', N) matrix whose row i gives new vertex i as a weighted mean of
+    ``obj``'s N vertices: the identity on the first N, (1/2, 1/2) on each midpoint)."""
+    import scipy.sparse as sp
+
+    n = len(obj.positions)
+    out, parents = split_edges(obj, marked)
+    m = len(parents)
+    mid = sp.csr_matrix((np.full(2 * m, 0.5), parents.reshape(-1),
+                         np.arange(0, 2 * m + 1, 2)), shape=(m, n))
+    return out, sp.vstack([sp.identity(n, format="csr"), mid]).tocsr()
+
+
+def split_longer(obj: Object, max_edge: float) -> tuple:
+    """``obj`` with every edge longer than ``max_edge`` (world units) split, again and
+    again until none is (``split_edges``: crack-free), and its interpolation matrix
+    (``split_with_map``, composed over the rounds: (N', N))."""
+    import scipy.sparse as sp
+
+    P = sp.identity(len(obj.positions), format="csr")
+    while True:
+        pos, tri = np.asarray(obj.positions), np.asarray(obj.triangles)
+        marked = np.linalg.norm(pos[tri] - pos[np.roll(tri, -1, axis=1)], axis=2) > max_edge
+        if not marked.any():
+            return obj, P
+        obj, Q = split_with_map(obj, marked)
+        P = (Q @ P).tocsr()
+
+
+def split_levels(obj: Object, levels: int) -> tuple:
+    """``obj`` with every triangle split into 4, ``levels`` times, and its interpolation
+    matrix (N', N) (``split_with_map``)."""
+    import scipy.sparse as sp
+
+    P = sp.identity(len(obj.positions), format="csr")
+    for _ in range(levels):
+        obj, Q = split_with_map(obj, np.ones(np.asarray(obj.triangles).shape, dtype=bool))
+        P = (Q @ P).tocsr()
+    return obj, P
+
+
+def median_edge(objects: tuple) -> float:
+    """The median edge length of the triangles of ``objects`` (world units)."""
+    lengths = [np.linalg.norm(np.asarray(o.positions)[np.asarray(o.triangles)]
+                              - np.asarray(o.positions)[np.roll(o.triangles, -1, axis=1)],
+                              axis=2).reshape(-1) for o in objects]
+    return float(np.median(np.concatenate(lengths))) if lengths else 0.0
