@@ -506,8 +506,10 @@ class DistributedForms:
     whole matrix's product: each row's sum runs over its own entries in order),
     ``collect()`` the whole scipy CSR matrix."""
 
-    def __init__(self, client: object, futures: list, shape: tuple[int, int]) -> None:
+    def __init__(self, client: object, futures: list, shape: tuple[int, int],
+                 shared: object = None) -> None:
         self.client, self.futures, self.shape = client, futures, shape
+        self.shared = shared  # the scattered setup the chunks depend on
 
     def dot(self, radiance: np.ndarray) -> np.ndarray:
         """F @ ``radiance`` ((T, 3) patch radiance, broadcast to the workers)."""
@@ -525,8 +527,8 @@ class DistributedForms:
         return sp.vstack(parts, format="csr") if parts else sp.csr_matrix(self.shape)
 
     def release(self) -> None:
-        """Drop the chunks from the workers."""
-        self.client.cancel(self.futures)
+        """Drop the chunks (and the setup they were made from) from the workers."""
+        self.client.cancel([*self.futures, *([] if self.shared is None else [self.shared])])
 
 
 def gather_distributed(client: object, setup: object, eyes: np.ndarray, near: np.ndarray,
@@ -548,8 +550,7 @@ def gather_distributed(client: object, setup: object, eyes: np.ndarray, near: np
     for f in futures:
         if f.status == "error":
             f.result()  # a task's exception is raised here, with its message
-    client.cancel([shared])
-    return DistributedForms(client, futures, (V, len(setup.patches.corners)))
+    return DistributedForms(client, futures, (V, len(setup.patches.corners)), shared)
 
 
 def connect(client: object) -> tuple:
