@@ -63,6 +63,12 @@ EYE_NEAR = 0.005
 ELEMENT_RATIO = 2.0
 EMITTER_TOLERANCE = 0.0
 EMITTER_AUTO_MAX = 65536
+# gather_at="auto": above GATHER_AUTO_MIN object rows only about GATHER_AUTO of them
+# gather (gather_subset), the others' indirect light interpolated from their
+# GATHER_NEIGHBOURS nearest gathering rows.
+GATHER_AUTO_MIN = 16384
+GATHER_AUTO = 2048
+GATHER_NEIGHBOURS = 6
 
 
 def hemicube_frusta(point: np.ndarray, normal: np.ndarray, near: float, far: float,
@@ -205,12 +211,14 @@ class _Cluster:
     inside: np.ndarray | None  # a closed mesh's bounds: only an eye in them sees a back
 
 
-def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:
+def _clusters(ctx, patches: Patches, size: int,
+              sets: list[np.ndarray] | None = None) -> list[_Cluster]:
     """The patches as meshes of ``ctx`` in clusters of at most ``size`` triangles, one
     mesh per cluster.  A triangle's back side is a reversed copy (drawn with back faces
     culled): black for a one-sided mesh (it hides what lies behind it and reflects
     nothing there), the triangle's own id for a two-sided one.  A closed mesh shows its
-    back only to an eye inside it (a vertex under a box standing on the floor)."""
+    back only to an eye inside it (a vertex under a box standing on the floor).  ``sets``:
+    the clusters' patch indices (each of one mesh) instead of median splits."""
     out = []
     pos = patches.positions
     centroids = pos.mean(axis=1)
@@ -219,7 +227,9 @@ def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:
         whole = pos[tri].reshape(-1, 3)
         inside = (np.array([whole.min(axis=0), whole.max(axis=0)])
                   if patches.closed[tri[0]] else None)
-        for idx in _split(centroids, tri, size):
+        mine = (_split(centroids, tri, size) if sets is None else
+                [i for i in sets if patches.mesh[i[0]] == k])
+        for idx in mine:
             p = pos[idx].reshape(-1, 3)
             ids = np.repeat(idx + 1, 3)
             front = ctx.mesh(p, np.arange(len(p)).reshape(-1, 3))
@@ -352,6 +362,8 @@ class GatherSetup:
 _GATHER_CACHE: dict = {}
 
 
+
+
 def _gather_state(setup: GatherSetup) -> tuple:
     """(context, clusters, bounds, planes, weights, viewports, scissors) for ``setup``,
     kept for the last setup seen (a worker gathers many chunks of one setup)."""
@@ -433,7 +445,8 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
                         refine: float | tuple[float, int] | None = None,
                         elements: float | str | None = "auto",
                         emitter_split: float | str | None = "auto",
-                        client: object = None) -> GIResult:
+                        client: object = None,
+                        gather_at: int | str | None = "auto") -> GIResult:
     """Direct light plus diffuse interreflection at every vertex of ``scene``.
 
     ``result``: the direct pass (a ``SampleResult`` of every vertex: global mode), else
@@ -476,7 +489,11 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
     samples the sub-patches' direct light anew).  ``client``: a
     ``dask.distributed.Client`` or "local": the hemicubes run on its workers in chunks of
     receivers (bit-identical to the single process;
-    ``softocc.distributed.gather_distributed``).  Returns a ``GIResult``
+    ``softocc.distributed.gather_distributed``).  ``gather_at`` (an integer, "auto":
+    ``GATHER_AUTO`` above ``GATHER_AUTO_MIN`` object rows, else None: every row): only
+    about that many rows gather (``gather_subset``: one per lattice cell), every other
+    row's indirect light is interpolated from its nearest gathering rows (a hemicube on
+    a 200k-triangle terrain costs ~30 ms; docs/gi.md).  Returns a ``GIResult``
     (units there)."""
     from .sampling import sample
 
@@ -504,6 +521,10 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
             and not isinstance(emitter_split, bool) and emitter_split >= 0):
         raise ValueError(f"emitter_split must be a tolerance >= 0, 'auto' or None, got "
                          f"{emitter_split!r}")
+    if gather_at not in ("auto", None) and (isinstance(gather_at, bool) or not isinstance(
+            gather_at, (int, np.integer)) or gather_at < 1):
+        raise ValueError(f"gather_at must be a positive integer, 'auto' or None, got "
+                         f"{gather_at!r}")
     check_resolution(resolution)
     if result is not None:  # its direct light is the given one: no sub-patches sampled
         elements = None if elements == "auto" else elements
@@ -522,7 +543,8 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
 
     def solve(scn, res) -> GIResult:
         return _solve(scn, res, resolution, bounces, tolerance, max_bounces, backend,
-                      light_albedo, chunk, elements, emitter_split, direct_pass, client)
+                      light_albedo, chunk, elements, emitter_split, direct_pass, client,
+                      gather_at)
 
     made = False
     if client is not None:
@@ -618,6 +640,61 @@ def emitter_mesh(objects: tuple, lights: tuple, tolerance: float, direct_pass) -
     return tuple(out), maps, direct
 
 
+def gather_subset(positions: np.ndarray, normals: np.ndarray, scene: Scene,
+                  most: int) -> tuple:
+    """About ``most`` of the rows ``positions`` / ``normals`` (V, 3) that gather, and the
+    scipy CSR (V, S) interpolation of every row's indirect light from them.
+
+    The subset: one row per cell of a cubic lattice of side h = sqrt(A / most) (A the
+    objects' area), per normal octant (a box's faces and a thin wall's two sides keep
+    their own), the row nearest the mean of the cell's rows (ties to the lower index).
+    A row's indirect light is the weighted mean of its GATHER_NEIGHBOURS nearest subset
+    rows, weights max(n . n_s, 0) ^ 4 / (d^2 + (h / 4)^2) (the nearest one's alone where
+    every weight is 0)."""
+    import scipy.sparse as sp
+    from scipy.spatial import cKDTree
+
+    area = 0.0
+    for o in scene.objects:
+        p = np.asarray(o.positions)[np.asarray(o.triangles)]
+        area += float(np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]),
+                                     axis=1).sum() / 2)
+    h = np.sqrt(area / most)
+    lo = positions.min(axis=0)
+    cell = np.floor((positions - lo) / h).astype(np.int64)
+    octant = (normals > 0) @ np.array([1, 2, 4])
+    key = np.concatenate([cell, octant[:, None]], axis=1)
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    G = group.max() + 1
+    count = np.bincount(group, minlength=G)
+    mean = np.stack([np.bincount(group, positions[:, c], minlength=G) for c in range(3)], 1)
+    mean /= count[:, None]
+    d = np.linalg.norm(positions - mean[group], axis=1)
+    order = np.lexsort((np.arange(len(d)), d, group))  # by cell, then distance, index
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = group[order[1:]] != group[order[:-1]]
+    subset = np.sort(order[first])
+    k = min(GATHER_NEIGHBOURS, len(subset))
+    dist, idx = cKDTree(positions[subset]).query(positions, k=k)
+    dist, idx = dist.reshape(len(positions), k), idx.reshape(len(positions), k)
+    facing = np.maximum(np.einsum("vc,vkc->vk", normals, normals[subset][idx]), 0.0) ** 4
+    w = facing / (dist * dist + (h / 4) ** 2)
+    none = w.sum(axis=1) <= 0
+    w[none, 0] = 1.0
+    w /= w.sum(axis=1, keepdims=True)
+    own = np.full(len(positions), -1)
+    own[subset] = np.arange(len(subset))
+    w[subset] = 0.0  # a subset row keeps its own gathered light
+    w[subset, 0] = 1.0
+    idx[subset, 0] = own[subset]
+    rows = np.repeat(np.arange(len(positions)), k)
+    P = sp.csr_matrix((w.reshape(-1), (rows, idx.reshape(-1))),
+                      shape=(len(positions), len(subset)))
+    P.eliminate_zeros()
+    return subset, P
+
+
 def element_objects(scene: Scene, elements: float | str | None) -> tuple:
     """``scene``'s objects with every edge longer than ``elements`` split (auto:
     ``ELEMENT_RATIO`` x the median edge; None: as they are)."""
@@ -632,7 +709,7 @@ def element_objects(scene: Scene, elements: float | str | None) -> tuple:
 def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
            max_bounces: int, backend: str, light_albedo: float, chunk: int,
            elements: float | str | None = None, emitter_split: float | str | None = None,
-           direct_pass=None, client=None) -> GIResult:
+           direct_pass=None, client=None, gather_at: int | str | None = None) -> GIResult:
     """The form factors and the bounces of ``global_illumination`` on ``result``'s
     direct light (arguments there).
 
@@ -652,13 +729,21 @@ def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
     if split == "auto":
         split = (EMITTER_TOLERANCE if sum(len(o.triangles) for o in objects)
                  <= EMITTER_AUTO_MAX else None)
-    fine = n > 0 and (split is not None or objects is not scene.objects)
+    changed = [len(a.positions) for a in objects] != [len(b.positions) for b in scene.objects]
+    fine = n > 0 and (split is not None or changed)
     Pr = None
     if not fine:
         patches, light_rows, positions, normals = _patches(scene, result, light_albedo)
         receivers = np.arange(len(positions))
         E_m = np.zeros((len(positions), 3))
         E_m[:n_obj] = np.asarray(result.irradiance).sum(axis=1)
+        most = (GATHER_AUTO if n_obj > GATHER_AUTO_MIN else None) if gather_at == "auto" \
+            else gather_at
+        if n and most is not None and most < n_obj:
+            subset, Pr = gather_subset(positions[:n_obj], normals[:n_obj], scene, int(most))
+            receivers = np.concatenate([subset, np.arange(n_obj, len(positions))])
+            Pr = sp.block_diag([Pr, sp.identity(len(positions) - n_obj)], format="csr")
+            stats["receivers"] = len(receivers)
     else:
         own = [len(o.positions) for o in scene.objects]
         n_elem = [len(o.positions) for o in objects]
@@ -705,13 +790,14 @@ def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
             ww.append(P.data)
         Pr = sp.csr_matrix((np.concatenate(ww), (np.concatenate(ii), np.concatenate(jj))),
                            shape=(V_m, len(receivers)))
+    columns = len(patches.corners)
     if n:
         eyes, near = hemicube_eyes(positions, normals, patches)
         setup = GatherSetup(patches, resolution, backend, 1024, scene_far(scene))
         if client is None:
             ip, ix, d = gather(setup, eyes[receivers], near[receivers], normals[receivers],
                                chunk)
-            F = sp.csr_matrix((d, ix, ip), shape=(len(receivers), len(patches.corners)))
+            F = sp.csr_matrix((d, ix, ip), shape=(len(receivers), columns))
             apply = F.dot
         else:
             from .distributed import gather_distributed
@@ -720,7 +806,7 @@ def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
                                        normals[receivers], chunk)
             apply = forms.dot
     else:  # direct light only: nothing to gather
-        F = sp.csr_matrix((len(receivers), len(patches.corners)))
+        F = sp.csr_matrix((len(receivers), columns))
         apply = F.dot
     stats["form factors"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -744,9 +830,13 @@ def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
     if n and client is not None:  # the form factors come home once, for the result
         F = forms.collect()
         forms.release()
-    if not fine:
+    if not fine and Pr is None:
         return GIResult(positions, normals, E_d, E - E_d, E, result, scene, light_rows, F,
                         patches, len(changes), changes, stats)
+    if not fine:  # every row's indirect light interpolated from the gathering subset
+        indirect = Pr @ (E - E_d)
+        return GIResult(positions, normals, E_m, indirect, E_m + indirect, result, scene,
+                        light_rows, F, patches, len(changes), changes, stats)
     # The output rows: ``result``'s (its direct light) and the lights'.
     V = n_obj + len(light_m)
     out_d = np.zeros((V, 3))

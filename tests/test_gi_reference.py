@@ -40,11 +40,31 @@ def test_cornell_box_against_mitsuba():
     # The reference's own noise is far below the error measured.
     assert ref["stderr"].mean() / np.abs(total).mean() < 4e-3
     err = nmae(gi.total[rows], total)
-    assert err < 0.03, err  # measured 2.4e-2: see the refined test below
-    # every surface, the ceiling (no direct light at all) included
+    # measured 7.7e-3 (2.4e-2 on the scene's own triangles as patches: the hidden
+    # elements and sub-patches, docs/gi.md)
+    assert err < 1e-2, err
+    # every surface, the ceiling (no direct light at all) included: measured 5e-3 ...
+    # 1.5e-2 on the walls, 2.8e-2 and 3.8e-2 at the boxes' 24 corner vertices each
     for k, o in enumerate(scn.objects):
         r = np.flatnonzero(np.isin(rows, gi.result.object_vertices[k]))
-        assert nmae(gi.total[rows[r]], total[r]) < 0.08, o.name
+        assert nmae(gi.total[rows[r]], total[r]) < (0.05 if "box" in o.name else 0.02), o.name
+
+
+@pytest.mark.parametrize("bounces", [1, 8])
+def test_cornell_box_against_mitsuba_at_1_and_8_bounces(bounces):
+    # The issue's convergence check: references made at 1 and 8 bounces
+    # (docs/gi_reference_cornell_b{1,8}.npz, 16,384 paths a vertex).
+    path = ROOT / "docs" / f"gi_reference_cornell_b{bounces}.npz"
+    if not path.exists():
+        pytest.skip(f"{path.name} not made yet (tools/gi_reference.py --bounces {bounces})")
+    ref = np.load(path)
+    assert int(ref["bounces"]) == bounces
+    scn = load_scene(ROOT / "scenes" / "cornell.toml")
+    gi = global_illumination(scn, resolution=32, bounces=bounces)
+    rows = matched_rows(gi, ref)
+    total = ref["direct"] + ref["indirect"]
+    assert ref["stderr"].mean() / np.abs(total).mean() < 5e-3
+    assert nmae(gi.total[rows], total) < {1: 9e-3, 8: 1.1e-2}[bounces]  # measured: docs/gi.md
 
 
 def test_room_against_mitsuba():
@@ -56,7 +76,7 @@ def test_room_against_mitsuba():
     rows = matched_rows(gi, ref)
     total = ref["direct"] + ref["indirect"]
     assert nmae(gi.direct[rows], ref["direct"]) < 3e-3  # measured 1.3e-3
-    assert nmae(gi.total[rows], total) < 0.05  # measured 3.9e-2: coarse patches (docs/gi.md)
+    assert nmae(gi.total[rows], total) < 0.025  # measured 1.9e-2 (3.9e-2 on its own patches)
 
 
 @pytest.mark.slow
@@ -66,7 +86,8 @@ def test_cornell_box_refined_meets_the_target():
     # 0.1, the error at the original vertices falls below 1e-2 (measured 7.0e-3).
     ref = np.load(REF)
     scn = load_scene(ROOT / "scenes" / "cornell.toml")
-    gi = global_illumination(scn, resolution=32, bounces=int(ref["bounces"]), max_edge=0.1)
+    gi = global_illumination(scn, resolution=32, bounces=int(ref["bounces"]), max_edge=0.1,
+                             elements=None, emitter_split=None)
     assert len(gi.positions) > 4 * len(ref["positions"])
     rows = matched_rows(gi, ref)  # the original vertices are vertices of the refined mesh
     assert nmae(gi.total[rows], ref["direct"] + ref["indirect"]) < 1e-2

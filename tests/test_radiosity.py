@@ -8,6 +8,7 @@ import pytest
 
 from softocc import load_scene
 from softocc.radiosity import (
+    element_objects,
     form_factors,
     global_illumination,
     hemicube_frusta,
@@ -388,3 +389,48 @@ def test_cli_refine_writes_the_refined_mesh(tmp_path, capsys):
     assert "refined 105 -> " in capsys.readouterr().out
     assert len(trimesh.load(ply, process=False).vertices) > 81 + 24  # floor and plate
     assert main(["render", str(toml), "--refine", "-1", "--quiet"]) == 2
+
+
+def vertex_areas(scn, gi) -> np.ndarray:
+    """A third of the area of each of its triangles per output row (the scene's own
+    triangles: sub-patches and hidden elements are the solve's, not the output's)."""
+    area = np.zeros(len(gi.positions))
+    for k, o in enumerate(scn.objects):
+        p = np.asarray(o.positions)[np.asarray(o.triangles)]
+        a = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) / 2
+        np.add.at(area, gi.result.object_vertices[k][np.asarray(o.triangles)].reshape(-1),
+                  np.repeat(a / 3, 3))
+    return area
+
+
+def test_sub_patches_and_hidden_elements_conserve_energy():
+    # The same closed-room limit E_direct / (1 - a) through the solve's own meshes: every
+    # patch split into four sub-patches lit by their sampled direct light and the
+    # interpolated indirect light, and the long edges split into hidden receivers.
+    a = 0.5
+    scn = closed_room(albedo=a, light_size=0.2, subdivisions=4)
+    gi = global_illumination(scn, resolution=32, bounces="auto", tolerance=1e-6,
+                             light_albedo=a, elements=0.6, emitter_split=0,
+                             direct={"resolution": 16})
+    elements = element_objects(scn, 0.6)
+    assert sum(len(o.triangles) for o in elements) > sum(len(o.triangles) for o in scn.objects)
+    assert gi.stats["sub-patches"] == 4 * sum(len(o.triangles) for o in elements) + 2
+    assert gi.stats["receivers"] > len(gi.positions)  # the hidden element vertices
+    assert gi.form_factors.shape == (gi.stats["receivers"], gi.stats["sub-patches"])
+    area = vertex_areas(scn, gi)[:len(gi.result.positions)]
+    rows = np.arange(len(area))
+    mean = lambda e: (area[:, None] * e[rows]).sum(axis=0) / area.sum()  # noqa: E731
+    # measured +0.24 % (-0.78 % on the scene's own 1 m patches, without the solve's meshes)
+    np.testing.assert_allclose(mean(gi.total), mean(gi.direct) / (1 - a), rtol=0.005)
+    # Sums of form factors stay 1 at every receiver of the closed room, hidden ones too,
+    # but for the ceiling above the light (its black back).
+    sums = np.asarray(gi.form_factors.sum(axis=1)).ravel()
+    assert np.median(sums) > 0.99 and (sums < 1.01).all()
+
+
+def test_the_solve_meshes_options_are_checked():
+    scn = closed_room()
+    for kw in ({"elements": -1.0}, {"elements": "fine"}, {"emitter_split": -0.1},
+               {"emitter_split": True}):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            global_illumination(scn, **kw)

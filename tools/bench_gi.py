@@ -1,14 +1,16 @@
 """Global illumination figures: time and error of ``softocc.global_illumination``.
 
 Prints, on this machine: the direct pass, form factors and bounces of the Cornell box and
-of ``scenes/room.toml`` at hemicube R = 8 ... 64 and their total-irradiance error against
-the stored Mitsuba references (``docs/gi_reference_{cornell,room}.npz``, made by
-``tools/gi_reference.py``); Jacobi against progressive refinement (Southwell shooting) per
-second of solving; with ``--refine CACHE`` the image error of refined against uniformly
-subdivided meshes and the chart docs/gi.png; ``scenes/large.toml`` with 3 bounces
-(``--large``).
+of ``scenes/room.toml`` at hemicube R = 8 ... 64 and 1, 3, 8 bounces, with the defaults
+(hidden elements, sub-patches) and on the scenes' own triangles as patches, and their
+total-irradiance error against the stored Mitsuba references
+(``docs/gi_reference_{cornell,room}.npz`` at 3 bounces, ``..._b1`` / ``..._b8`` at 1 and
+8, made by ``tools/gi_reference.py``); Jacobi against progressive refinement (Southwell
+shooting) per second of solving; ``--chart`` the chart docs/gi.png; with ``--refine
+CACHE`` also the image error of refined against uniformly subdivided meshes (in the
+chart); ``scenes/large.toml`` with 3 bounces (``--large``).
 
-    python tools/bench_gi.py [--refine /tmp/gi_dense.npy] [--large]
+    python tools/bench_gi.py [--chart] [--refine /tmp/gi_dense.npy] [--large]
 """
 
 from __future__ import annotations
@@ -95,8 +97,13 @@ def chart(rows: dict, refined: list | None, path: Path) -> None:
     ax = axes[0, 0]
     for (name, pts), color in zip(rows.items(), ("tab:blue", "tab:orange"), strict=False):
         R, _, sec, err = (np.array(c) for c in zip(*pts, strict=True))
-        ax.plot(sec, err, "o-", color=color, label=f"{name}, 3 bounces")
-        for r, x, y in zip(R, sec, err, strict=True):
+        B = np.array([p[1] for p in pts])
+        for b, marker in ((1, "v"), (3, "o"), (8, "^")):
+            m = B == b
+            if m.any():
+                ax.plot(sec[m], err[m], marker + "-", color=color,
+                        label=f"{name}, {b} bounce{'s' if b > 1 else ''}")
+        for r, x, y in zip(R[B == 3], sec[B == 3], err[B == 3], strict=True):
             ax.annotate(f"R={r}", (x, y), textcoords="offset points", xytext=(4, 4),
                         fontsize=8)
     ax.axhline(1e-2, color="k", ls="--", lw=1, label="target 1e-2")
@@ -119,6 +126,12 @@ def chart(rows: dict, refined: list | None, path: Path) -> None:
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def reference_path(stem: str, bounces: int) -> Path:
+    """The stored Mitsuba reference of scene ``stem`` at ``bounces`` (3: no suffix)."""
+    tail = "" if bounces == 3 else f"_b{bounces}"
+    return ROOT / "docs" / f"gi_reference_{stem}{tail}.npz"
 
 
 def reference_error(gi, path: Path) -> float | None:
@@ -219,6 +232,8 @@ def main() -> int:
     ap.add_argument("--refine", type=Path, metavar="CACHE", default=None,
                     help="also the refinement study (its dense reference image cached in "
                          "CACHE, .npy: minutes to make) and docs/gi.png")
+    ap.add_argument("--chart", action="store_true", help="write docs/gi.png (error vs "
+                    "time) without the refinement study")
     args = ap.parse_args()
     scn = softocc.load_scene(ROOT / "scenes" / "cornell.toml")
     global_illumination(scn, 8, 1)  # compile / load the kernels
@@ -229,22 +244,25 @@ def main() -> int:
         direct = sample(s_scn, mode="global", estimator="weighted_ratio")
         print(f"{name}: {len(direct.positions)} object vertices; direct pass (global, hq "
               f"R=32 weighted_ratio) {time.perf_counter() - t:.3f} s")
-        print("| R | bounces | form factors s | bounces s | total beyond direct s | nMAE |")
-        print("|---:|---:|---:|---:|---:|---:|")
-        ref = ROOT / "docs" / f"gi_reference_{stem}.npz"
+        print("| patches | R | bounces | form factors s | bounces s | total beyond direct s "
+              "| nMAE |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
         rows[name] = []
-        for R in (8, 16, 32, 64):
-            for b in (1, 3, 8):
-                gi = global_illumination(s_scn, R, b, result=direct)
-                err = reference_error(gi, ref)
-                s = gi.stats
-                sec = s["form factors"] + s["bounces"]
-                print(f"| {R} | {b} | {s['form factors']:.3f} | {s['bounces']:.4f} | "
-                      f"{sec:.3f} | {'-' if err is None else f'{err:.2e}'} |")
-                if err is not None:
-                    rows[name].append((R, b, sec, err))
-                if stem == "cornell" and R == 32 and b == 3:
-                    keep = gi
+        runs = [("own", 32, 3)] + [("split", R, b) for R in (8, 16, 32, 64) for b in (1, 3, 8)]
+        for kind, R, b in runs:
+            # "own": the scene's triangles as patches (on the direct pass above);
+            # "split": the defaults, hidden elements and sub-patches (their own direct pass)
+            gi = (global_illumination(s_scn, R, b, result=direct) if kind == "own" else
+                  global_illumination(s_scn, R, b))
+            err = reference_error(gi, reference_path(stem, b))
+            s = gi.stats
+            sec = s["form factors"] + s["bounces"]
+            print(f"| {kind} | {R} | {b} | {s['form factors']:.3f} | {s['bounces']:.4f} | "
+                  f"{sec:.3f} | {'-' if err is None else f'{err:.2e}'} |", flush=True)
+            if err is not None and kind == "split":
+                rows[name].append((R, b, sec, err))
+            if stem == "cornell" and kind == "own":
+                keep = gi
     for edge in (0.3, 0.1):
         t = time.perf_counter()
         gi = global_illumination(scn, 32, 3, max_edge=edge)
@@ -258,6 +276,8 @@ def main() -> int:
     print("|---|---:|---:|")
     for name, dt, err in solvers(keep):
         print(f"| {name} | {dt:.4f} | {err:.2e} |")
+    if args.chart and not args.refine:
+        chart(rows, None, ROOT / "docs" / "gi.png")
     if args.refine:
         print("| mesh | object vertices | s | image nMAE |")
         print("|---|---:|---:|---:|")
@@ -269,7 +289,8 @@ def main() -> int:
         big = softocc.load_scene(ROOT / "scenes" / "large.toml")
         t = time.perf_counter()
         gi = global_illumination(big, 32, 3)
-        print(f"large.toml: {len(gi.positions)} vertices, {len(gi.patches.corners)} patches: "
+        print(f"large.toml: {len(gi.positions)} vertices, {len(gi.patches.corners)} patches, "
+              f"{gi.stats.get('receivers', len(gi.positions))} gathering: "
               f"{time.perf_counter() - t:.1f} s ({gi.stats}), nnz {gi.form_factors.nnz}")
     return 0
 

@@ -148,7 +148,8 @@ def indirect(mscene, points: np.ndarray, normals: np.ndarray, bounces: int,
 def reference_points(gi, pull: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """Points and normals at which to trace for a GIResult's rows: each vertex moved
     ``pull`` of the way to its hemicube's eye (off the edges and the surface, far closer
-    than the hemicube's own offset)."""
+    than the hemicube's own offset).  ``gi`` must be solved on the scene's own triangles
+    (``elements=None, emitter_split=None``: its patches' corners are its rows)."""
     from softocc.radiosity import hemicube_eyes
 
     eyes, _ = hemicube_eyes(gi.positions, gi.normals, gi.patches)
@@ -205,7 +206,9 @@ def main() -> int:
     got, want = lambert_check()
     print(f"unoccluded light: Mitsuba {got:.5f}, Lambert {want:.5f} ({got / want - 1:+.2e})")
     scn = softocc.load_scene(args.scene)
-    gi = global_illumination(scn, 32, args.bounces)
+    # The points: the vertices pulled towards their hemicube eyes on the scene's own
+    # triangles (the solve's sub-patches do not move them).
+    gi = global_illumination(scn, 32, args.bounces, elements=None, emitter_split=None)
     pts, nrm = reference_points(gi)
     ms = mitsuba_scene(scn)
     t = time.perf_counter()
@@ -218,8 +221,12 @@ def main() -> int:
         np.savez_compressed(args.out, positions=gi.positions, normals=gi.normals,
                             direct=e_d, indirect=e_i, stderr=se, bounces=args.bounces)
     print("direct nMAE", np.abs(gi.direct - e_d).mean() / np.abs(e_d).mean())
-    print("total nMAE", np.abs(gi.total - ref).mean() / np.abs(ref).mean(),
-          "reference noise (mean standard error / mean)", se.mean() / np.abs(ref).mean())
+    print("reference noise (mean standard error / mean)", se.mean() / np.abs(ref).mean())
+    print("total nMAE, the scene's own patches", np.abs(gi.total - ref).mean()
+          / np.abs(ref).mean())
+    gi = global_illumination(scn, 32, args.bounces)
+    print("total nMAE, hidden elements and sub-patches (the default)",
+          np.abs(gi.total - ref).mean() / np.abs(ref).mean())
     return 0
 
 
