@@ -646,8 +646,9 @@ def gather_subset(positions: np.ndarray, normals: np.ndarray, scene: Scene,
     scipy CSR (V, S) interpolation of every row's indirect light from them.
 
     The subset: one row per cell of a cubic lattice of side h = sqrt(A / most) (A the
-    objects' area), per normal octant (a box's faces and a thin wall's two sides keep
-    their own), the row nearest the mean of the cell's rows (ties to the lower index).
+    objects' area) and per signed dominant axis of the normal (a box's faces and a thin
+    wall's two sides keep their own), the row nearest the mean of the cell's rows (ties
+    to the lower index).
     A row's indirect light is the weighted mean of its GATHER_NEIGHBOURS nearest subset
     rows, weights max(n . n_s, 0) ^ 4 / (d^2 + (h / 4)^2) (the nearest one's alone where
     every weight is 0)."""
@@ -662,8 +663,9 @@ def gather_subset(positions: np.ndarray, normals: np.ndarray, scene: Scene,
     h = np.sqrt(area / most)
     lo = positions.min(axis=0)
     cell = np.floor((positions - lo) / h).astype(np.int64)
-    octant = (normals > 0) @ np.array([1, 2, 4])
-    key = np.concatenate([cell, octant[:, None]], axis=1)
+    axis = np.argmax(np.abs(normals), axis=1)
+    side = 2 * axis + (normals[np.arange(len(normals)), axis] > 0)  # the dominant axis, signed
+    key = np.concatenate([cell, side[:, None]], axis=1)
     _, group = np.unique(key, axis=0, return_inverse=True)
     group = group.reshape(-1)
     G = group.max() + 1

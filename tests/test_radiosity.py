@@ -434,3 +434,25 @@ def test_the_solve_meshes_options_are_checked():
                {"emitter_split": True}):
         with pytest.raises(ValueError, match=next(iter(kw))):
             global_illumination(scn, **kw)
+
+
+def test_gather_at_a_subset_interpolates_the_rest():
+    # Only about 120 of the room's 294 rows gather (154: the lattice's cells and normal
+    # axes); the others' indirect light is interpolated from their nearest gathering rows
+    # that face their way.
+    scn = closed_room(albedo=0.6, light_size=0.5, subdivisions=6)
+    r = room_result(scn, 16)
+    full = global_illumination(scn, resolution=16, bounces=3, result=r)
+    part = global_illumination(scn, resolution=16, bounces=3, result=r, gather_at=120)
+    n = len(r.positions)
+    assert 100 < part.stats["receivers"] - 4 < 0.6 * n  # + the light's 4 vertices
+    assert part.form_factors.shape[0] == part.stats["receivers"]
+    assert np.array_equal(part.direct, full.direct)
+    err = np.abs(part.total - full.total).mean() / np.abs(full.total).mean()
+    # measured 2.3e-2 of the total, 4.0e-2 of the indirect light (57 % of the total here;
+    # 200 gathering: 8.4e-3 and 1.5e-2)
+    assert 0 < err < 0.03, err
+    ind = np.abs(part.indirect - full.indirect).mean() / np.abs(full.indirect).mean()
+    assert ind < 0.05, ind
+    with pytest.raises(ValueError, match="gather_at"):
+        global_illumination(scn, gather_at=0, result=r)
