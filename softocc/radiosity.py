@@ -39,6 +39,7 @@ from .geometry import (
     perspective,
 )
 from .pipeline.items import MAX_ITEM, item_colors
+from .refine import refine_levels, subdivide
 
 if TYPE_CHECKING:  # annotations only: no import at run time
     from .result import SampleResult
@@ -51,6 +52,23 @@ if TYPE_CHECKING:  # annotations only: no import at run time
 EYE_INTO_FACE = 0.05
 EYE_ABOVE = 0.01
 EYE_NEAR = 0.005
+
+# The solve's own meshes (global_illumination's ``elements`` and ``emitter_split``):
+# elements="auto" splits, for the solve only, every edge longer than ELEMENT_RATIO x the
+# median edge length of the scene's triangles (a box of 12 triangles amid 0.125 wall
+# quads); emitter_split="auto" splits every patch into four sub-patches (tolerance
+# EMITTER_TOLERANCE = 0: the sub-patches carry the linear variation of the indirect light
+# too, which no midpoint test of the direct light sees) while the scene has at most
+# EMITTER_AUTO_MAX object triangles.
+ELEMENT_RATIO = 2.0
+EMITTER_TOLERANCE = 0.0
+EMITTER_AUTO_MAX = 65536
+# gather_at="auto": above GATHER_AUTO_MIN object rows only about GATHER_AUTO of them
+# gather (gather_subset), the others' indirect light interpolated from their
+# GATHER_NEIGHBOURS nearest gathering rows.
+GATHER_AUTO_MIN = 16384
+GATHER_AUTO = 2048
+GATHER_NEIGHBOURS = 6
 
 
 def hemicube_frusta(point: np.ndarray, normal: np.ndarray, near: float, far: float,
@@ -166,76 +184,6 @@ def triangle_albedo(obj: Object, samples: int = 6) -> np.ndarray:
     return linear.mean(axis=1)
 
 
-def subdivide(obj: Object, max_edge: float) -> Object:
-    """``obj`` with every triangle split into 4 at its edges' midpoints (crack-free: the
-    midpoint of an edge is shared by both of its triangles; normals and uvs interpolated)
-    as many times as its longest edge needs to be at most ``max_edge`` (world units)."""
-    pos, tri = np.asarray(obj.positions), np.asarray(obj.triangles)
-    longest = np.linalg.norm(pos[tri] - pos[np.roll(tri, 1, axis=1)], axis=2).max()
-    levels = max(0, int(np.ceil(np.log2(longest / max_edge)))) if longest > max_edge else 0
-    for _ in range(levels):
-        obj, _ = split_edges(obj, np.ones(tri.shape, dtype=bool))
-        tri = np.asarray(obj.triangles)
-    return obj
-
-
-def split_edges(obj: Object, marked: np.ndarray) -> tuple:
-    """``obj`` with the edges ``marked`` split at their midpoints, crack-free.
-
-    ``marked`` (M, 3) bool: edge i of triangle t runs from its corner i to corner i + 1.
-    Edges are matched by their end positions, so an edge marked in one triangle is split
-    in its neighbour too, also where the two hold separate vertices (a box's faces, split
-    normals).  A triangle with two split edges gets its third split too (repeated until
-    none is left: only 1-to-2 and 1-to-4 splits, no slivers of a 1-to-3 split); one split
-    edge halves the triangle through its opposite corner, three split it into four.  Each
-    midpoint is a new vertex per end-vertex pair (position shared, normal and uv
-    interpolated from that pair), so no edge ends in the middle of another: no
-    T-junctions.  Returns (the object: its first N vertices are ``obj``'s, in order, the
-    new ones after them; (N_new, 2) the two vertices each new one lies between)."""
-    pos, tri = np.asarray(obj.positions), np.asarray(obj.triangles)
-    nrm = np.asarray(obj.normals)
-    uv = None if obj.uvs is None else np.asarray(obj.uvs)
-    a, b = tri, np.roll(tri, -1, axis=1)  # edge i: corner i -> corner i + 1
-    # Edges by their ends' positions (not indices): one id per geometric edge.
-    _, where = np.unique(pos, axis=0, return_inverse=True)
-    where = where.reshape(-1)
-    ends = np.sort(np.stack([where[a], where[b]], axis=-1).reshape(-1, 2), axis=1)
-    _, edge = np.unique(ends, axis=0, return_inverse=True)
-    edge = edge.reshape(tri.shape)
-    split = np.zeros(edge.max() + 1, dtype=bool)
-    split[edge[np.asarray(marked, dtype=bool)]] = True
-    while True:
-        two = split[edge].sum(axis=1) == 2
-        if not two.any():
-            break
-        split[edge[two]] = True
-    m = split[edge]  # (M, 3)
-    # The midpoints: one vertex per (sorted) pair of end vertices.
-    pairs = np.sort(np.stack([a[m], b[m]], axis=1), axis=1)
-    uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
-    mid = np.full(tri.shape, -1, dtype=np.int64)
-    mid[m] = len(pos) + inv.reshape(-1)
-    n = nrm[uniq].sum(axis=1)
-    new_pos = np.concatenate([pos, pos[uniq].mean(axis=1)])
-    new_nrm = np.concatenate([nrm, n / np.linalg.norm(n, axis=1, keepdims=True)])
-    new_uv = None if uv is None else np.concatenate([uv, uv[uniq].mean(axis=1)])
-    count = m.sum(axis=1)
-    out = [tri[count == 0]]
-    one = np.flatnonzero(count == 1)
-    i = np.argmax(m[one], axis=1)  # the split edge: corners i, i + 1; i + 2 opposite
-    c0, c1, c2 = (tri[one, (i + s) % 3] for s in range(3))
-    h = mid[one, i]
-    out += [np.stack([c0, h, c2], axis=1), np.stack([h, c1, c2], axis=1)]
-    full = count == 3
-    t0, t1, t2 = tri[full].T
-    ab, bc, ca = mid[full].T
-    out += [np.stack(t, axis=1) for t in
-            ((t0, ab, ca), (ab, t1, bc), (ca, bc, t2), (ab, bc, ca))]
-    triangles = np.concatenate(out).astype(np.int32)
-    return (dataclasses.replace(obj, positions=new_pos, triangles=triangles,
-                                normals=new_nrm, uvs=new_uv), uniq)
-
-
 def _split(centroids: np.ndarray, idx: np.ndarray, size: int) -> list[np.ndarray]:
     """Sets of at most ``size`` of the triangles ``idx``, by median splits of their
     ``centroids`` (indexed by triangle) along the longest axis."""
@@ -263,12 +211,14 @@ class _Cluster:
     inside: np.ndarray | None  # a closed mesh's bounds: only an eye in them sees a back
 
 
-def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:
+def _clusters(ctx, patches: Patches, size: int,
+              sets: list[np.ndarray] | None = None) -> list[_Cluster]:
     """The patches as meshes of ``ctx`` in clusters of at most ``size`` triangles, one
     mesh per cluster.  A triangle's back side is a reversed copy (drawn with back faces
     culled): black for a one-sided mesh (it hides what lies behind it and reflects
     nothing there), the triangle's own id for a two-sided one.  A closed mesh shows its
-    back only to an eye inside it (a vertex under a box standing on the floor)."""
+    back only to an eye inside it (a vertex under a box standing on the floor).  ``sets``:
+    the clusters' patch indices (each of one mesh) instead of median splits."""
     out = []
     pos = patches.positions
     centroids = pos.mean(axis=1)
@@ -277,7 +227,9 @@ def _clusters(ctx, patches: Patches, size: int) -> list[_Cluster]:
         whole = pos[tri].reshape(-1, 3)
         inside = (np.array([whole.min(axis=0), whole.max(axis=0)])
                   if patches.closed[tri[0]] else None)
-        for idx in _split(centroids, tri, size):
+        mine = (_split(centroids, tri, size) if sets is None else
+                [i for i in sets if patches.mesh[i[0]] == k])
+        for idx in mine:
             p = pos[idx].reshape(-1, 3)
             ids = np.repeat(idx + 1, 3)
             front = ctx.mesh(p, np.arange(len(p)).reshape(-1, 3))
@@ -360,32 +312,87 @@ def hemicube_eyes(positions: np.ndarray, normals: np.ndarray,
 
 
 def form_factors(scene: Scene, result: SampleResult, resolution: int = 32, backend: str = "soft",
-                 light_albedo: float = 0.8, chunk: int = 1024, cluster: int = 1024) -> tuple:
+                 light_albedo: float = 0.8, chunk: int = 1024, cluster: int = 1024,
+                 rows: np.ndarray | None = None) -> tuple:
     """The sparse hemicube form factors from every receiver row (``result``'s rows, then
-    the lights' vertices) to every patch, from hemicubes of ``resolution`` (even) pixels
-    a side, ``chunk`` hemicubes per batch.  Returns (F as a scipy CSR (V, T) matrix,
-    Patches, light rows, positions, normals)."""
+    the lights' vertices; or only the rows ``rows``) to every patch, from hemicubes of
+    ``resolution`` (even) pixels a side, ``chunk`` hemicubes per batch.  Returns (F as a
+    scipy CSR (V, T) matrix, V the receivers, Patches, light rows, positions, normals)."""
     import scipy.sparse as sp
 
-    from . import create_context
-
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) \
-            or resolution < 2 or resolution % 2:
-        raise ValueError(f"the hemicube resolution must be an even integer >= 2, got "
-                         f"{resolution!r}")
+    check_resolution(resolution)
     patches, light_rows, positions, normals = _patches(scene, result, light_albedo)
     T = len(patches.corners)
     if T > MAX_ITEM:
         raise ValueError(f"{T} patches do not fit a 24-bit item id")
-    V = len(positions)
-    R = resolution
+    sel = np.arange(len(positions)) if rows is None else np.asarray(rows, np.int64)
+    eyes, near = hemicube_eyes(positions, normals, patches)
+    setup = GatherSetup(patches, resolution, backend, cluster, scene_far(scene))
+    indptr, indices, data = gather(setup, eyes[sel], near[sel], normals[sel], chunk)
+    F = sp.csr_matrix((data, indices, indptr), shape=(len(sel), T))
+    return F, patches, light_rows, positions, normals
+
+
+def check_resolution(resolution: object) -> None:
+    """Raise ValueError unless ``resolution`` is a hemicube side: an even integer >= 2."""
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) \
+            or resolution < 2 or resolution % 2:
+        raise ValueError(f"the hemicube resolution must be an even integer >= 2, got "
+                         f"{resolution!r}")
+
+
+def scene_far(scene: Scene) -> float:
+    """The hemicubes' far plane: twice the diagonal of ``scene``'s bounds."""
+    return 2.0 * float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
+
+
+@dataclass
+class GatherSetup:
+    """What every hemicube of a gather shares: the patches, the hemicube side
+    ``resolution``, the backend, the largest cluster of patches drawn as one mesh, and the
+    far plane.  Picklable (a Dask worker builds its own context from it)."""
+
+    patches: Patches
+    resolution: int
+    backend: str
+    cluster: int
+    far: float
+
+
+_GATHER_CACHE: dict = {}
+
+
+
+
+def _gather_state(setup: GatherSetup) -> tuple:
+    """(context, clusters, bounds, planes, weights, viewports, scissors) for ``setup``,
+    kept for the last setup seen (a worker gathers many chunks of one setup)."""
+    from . import create_context
+
+    key = id(setup)
+    got = _GATHER_CACHE.get("state")
+    if got is not None and got[0] == key and got[1] is setup:
+        return got[2]
+    R = setup.resolution
     weights, viewports, scissors = hemicube_layout(R)
-    ctx = create_context(R, 3 * R, backend=backend)
-    clusters = _clusters(ctx, patches, cluster)
+    ctx = create_context(R, 3 * R, backend=setup.backend)
+    clusters = _clusters(ctx, setup.patches, setup.cluster)
     bounds = np.array([c.bounds for c in clusters])
     planes = [c.plane for c in clusters]
-    eyes, near = hemicube_eyes(positions, normals, patches)
-    far = 2.0 * float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
+    state = (ctx, clusters, bounds, planes, weights, viewports, scissors)
+    _GATHER_CACHE["state"] = (key, setup, state)
+    return state
+
+
+def gather(setup: GatherSetup, eyes: np.ndarray, near: np.ndarray, normals: np.ndarray,
+           chunk: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hemicube form factors of the receivers at ``eyes`` (V, 3) with near planes
+    ``near`` (V,) and unit ``normals`` (V, 3), ``chunk`` hemicubes per batch: CSR arrays
+    (indptr (V + 1,) int64, patch indices int64, form factors float32).  Each receiver's
+    row depends on its own inputs only: the same bits for any split of the receivers."""
+    ctx, clusters, bounds, planes, weights, viewports, scissors = _gather_state(setup)
+    V = len(eyes)
+    far = setup.far
     axes = cube_axes(normals)  # (V, 5, 3)
     ups = np.stack([axes[:, 1]] + [normals] * 4, axis=1)
     indptr, indices, data = [np.zeros(1, np.int64)], [], []
@@ -425,9 +432,9 @@ def form_factors(scene: Scene, result: SampleResult, resolution: int = 32, backe
         indptr.append(indptr[-1][-1] + h.offsets[1:])
         indices.append(h.ids - 1)
         data.append(h.weights)
-    F = sp.csr_matrix((np.concatenate(data), np.concatenate(indices),
-                       np.concatenate(indptr)), shape=(V, T))
-    return F, patches, light_rows, positions, normals
+    return (np.concatenate(indptr), np.concatenate(indices).astype(np.int64),
+            np.concatenate(data)) if indices else (indptr[0], np.zeros(0, np.int64),
+                                                   np.zeros(0, np.float32))
 
 
 def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str = 3,
@@ -435,7 +442,11 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
                         result=None, backend: str = "soft",
                         light_albedo: float = 0.8, chunk: int = 1024,
                         direct: dict | None = None, max_edge: float | None = None,
-                        refine: float | tuple[float, int] | None = None) -> GIResult:
+                        refine: float | tuple[float, int] | None = None,
+                        elements: float | str | None = "auto",
+                        emitter_split: float | str | None = "auto",
+                        client: object = None,
+                        gather_at: int | str | None = "auto") -> GIResult:
     """Direct light plus diffuse interreflection at every vertex of ``scene``.
 
     ``result``: the direct pass (a ``SampleResult`` of every vertex: global mode), else
@@ -460,8 +471,30 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
     crack-free), and the new vertices are sampled (with ``direct``'s settings: with a
     ``result``, give those it was made with).  The refined scene is
     ``GIResult.scene`` (its rows are the result's: export it with its vertex colours);
-    ``stats["refine vertices"]`` the object vertices after each level.  Returns a
-    ``GIResult`` (units there)."""
+    ``stats["refine vertices"]`` the object vertices after each level.
+
+    The solve's own meshes, not output: ``elements`` (world units, "auto" or None) splits
+    every edge longer than it (auto: ``ELEMENT_RATIO`` x the median edge) into hidden
+    receivers that gather like the vertices but are not returned, so a large face (a box
+    of two triangles a side) reflects the light across it rather than the mean of its
+    corners; ``emitter_split`` (a tolerance >= 0, "auto": ``EMITTER_TOLERANCE`` up to
+    ``EMITTER_AUTO_MAX`` object triangles, else None; None: no sub-patches) splits the
+    patches' edges whose midpoint's direct light departs from the mean of their ends' by
+    more than it x the mean direct irradiance (0: every edge, each patch into four;
+    ``emitter_mesh``: a direct pass on the split scene, with ``direct``'s settings), and
+    the hemicubes see the sub-patches, each lit by the direct light sampled at its
+    corners and the receivers' indirect light interpolated linearly, so the dark strip of
+    a wall beside a concave edge is not lit by its patch's mean.  Both "auto"s are off
+    when ``result`` is given (its direct light is then the one used; an explicit value
+    samples the sub-patches' direct light anew).  ``client``: a
+    ``dask.distributed.Client`` or "local": the hemicubes run on its workers in chunks of
+    receivers (bit-identical to the single process;
+    ``softocc.distributed.gather_distributed``).  ``gather_at`` (an integer, "auto":
+    ``GATHER_AUTO`` above ``GATHER_AUTO_MIN`` object rows, else None: every row): only
+    about that many rows gather (``gather_subset``: one per lattice cell), every other
+    row's indirect light is interpolated from its nearest gathering rows (a hemicube on
+    a 200k-triangle terrain costs ~30 ms; docs/gi.md).  Returns a ``GIResult``
+    (units there)."""
     from .sampling import sample
 
     if bounces != "auto" and (isinstance(bounces, bool) or not isinstance(
@@ -478,6 +511,24 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
                 depth, bool) or not isinstance(depth, (int, np.integer)) or depth < 0:
             raise ValueError(f"refine must be a tolerance > 0 or (tolerance, depth >= 0), "
                              f"got {refine!r}")
+    if elements not in ("auto", None) and not (
+            isinstance(elements, (int, float, np.floating)) and not isinstance(elements, bool)
+            and elements > 0):
+        raise ValueError(f"elements must be an edge length > 0, 'auto' or None, got "
+                         f"{elements!r}")
+    if emitter_split not in ("auto", None) and not (
+            isinstance(emitter_split, (int, float, np.floating))
+            and not isinstance(emitter_split, bool) and emitter_split >= 0):
+        raise ValueError(f"emitter_split must be a tolerance >= 0, 'auto' or None, got "
+                         f"{emitter_split!r}")
+    if gather_at not in ("auto", None) and (isinstance(gather_at, bool) or not isinstance(
+            gather_at, (int, np.integer)) or gather_at < 1):
+        raise ValueError(f"gather_at must be a positive integer, 'auto' or None, got "
+                         f"{gather_at!r}")
+    check_resolution(resolution)
+    if result is not None:  # its direct light is the given one: no sub-patches sampled
+        elements = None if elements == "auto" else elements
+        emitter_split = None if emitter_split == "auto" else emitter_split
     if result is not None and max_edge is not None:
         raise ValueError("max_edge changes the scene first: its direct pass cannot be given")
     if max_edge is not None:
@@ -492,8 +543,28 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
 
     def solve(scn, res) -> GIResult:
         return _solve(scn, res, resolution, bounces, tolerance, max_bounces, backend,
-                      light_albedo, chunk)
+                      light_albedo, chunk, elements, emitter_split, direct_pass, client,
+                      gather_at)
 
+    made = False
+    if client is not None:
+        from .distributed import connect
+
+        client, made = connect(client)
+    try:
+        return _global_illumination(scene, result, direct_pass, solve, tol if refine
+                                    is not None else None, depth if refine is not None
+                                    else 0)
+    finally:
+        if made:
+            from .distributed import close
+
+            close(client)
+
+
+def _global_illumination(scene, result, direct_pass, solve, tol, depth) -> GIResult:
+    """``global_illumination`` once its arguments are checked (``tol`` None: no
+    refinement)."""
     t = time.perf_counter()
     seconds = None
     if result is None:
@@ -508,95 +579,275 @@ def global_illumination(scene: Scene, resolution: int = 32, bounces: int | str =
     gi = solve(scene, result)
     if seconds is not None:
         gi.stats = {"direct": seconds, **gi.stats}
-    if refine is None:
+    if tol is None:
         return gi
-    return _refine_levels(gi, tol, depth, direct_pass, solve)
+    return refine_levels(gi, tol, depth, direct_pass, solve)
 
 
-def _refine_levels(gi: GIResult, tol: float, depth: int, direct_pass, solve) -> GIResult:
-    """``gi`` refined where the light changes (see ``global_illumination``'s ``refine``):
-    ``direct_pass(scene)`` samples a refined scene's direct light, ``solve(scene,
-    result)`` gathers its interreflection once, on the last level's mesh.
+@dataclass
+class _Rows:
+    """Receiver rows of the solve's own meshes: one per object vertex, objects in order
+    (what ``_patches`` reads of a ``SampleResult``)."""
 
-    Between levels only the direct light is sampled: the total at a new vertex is its
-    sampled direct light plus the mean of the indirect light at the two vertices it lies
-    between (interreflected light varies slowly; the gather runs once, at the end).  The
-    direct pass samples every vertex of each level, the old ones too: ``sample`` draws the
-    refined meshes as occluders (their split edges rasterize at other, rounded
-    midpoints), so an old vertex's counts are not bit for bit those it had, and the pass
-    is a few per cent of the gather.  The hemicubes too run for every vertex: each sees
-    the patches that were split."""
-    from .scene.model import Scene
+    positions: np.ndarray
+    normals: np.ndarray
+    object_vertices: list[np.ndarray]
 
-    t = time.perf_counter()
-    scene, result = gi.scene, gi.result
-    rows = result.object_vertices
-    scale = tol * max(gi.total[:len(result.positions)].sum(axis=1).mean(), 1e-300)
-    indirect = [gi.indirect[r] for r in rows]  # per object vertex, (N_k, 3)
-    direct = [gi.direct[r].sum(axis=1) for r in rows]
-    counts = [len(result.positions)]
-    for _ in range(depth):
-        objects, split = [], False
-        for k, o in enumerate(scene.objects):
-            tri = np.asarray(o.triangles)
-            e = direct[k] + indirect[k].sum(axis=1)
-            a, b = tri, np.roll(tri, -1, axis=1)
-            marked = np.maximum(np.abs(direct[k][a] - direct[k][b]),
-                                np.abs(e[a] - e[b])) > scale
-            if marked.any():
-                o, parents = split_edges(o, marked)
-                indirect[k] = np.concatenate([indirect[k], indirect[k][parents].mean(axis=1)])
-                split = True
-            objects.append(o)
-        if not split:
-            break
-        scene = Scene(tuple(objects), scene.lights, scene.camera, scene.source)
-        result = direct_pass(scene)
-        e_d = np.asarray(result.irradiance).sum(axis=(1, 2))
-        direct = [e_d[r] for r in result.object_vertices]
-        counts.append(len(result.positions))
-    if len(counts) == 1:
-        gi.stats["refine vertices"] = counts
-        return gi
-    seconds = time.perf_counter() - t
-    out = solve(scene, result)
-    out.stats = {"coarse": sum(gi.stats.values()), "refine direct": seconds, **out.stats,
-                 "refine vertices": counts}
-    return out
+
+def emitter_mesh(objects: tuple, lights: tuple, tolerance: float, direct_pass) -> tuple:
+    """The sub-patches of ``objects``' triangles and their direct light.
+
+    Every edge is split once and the split scene's direct light sampled
+    (``direct_pass(scene)``); then only the edges whose midpoint's direct irradiance
+    (summed over the channels) departs from the mean of its ends' by more than
+    ``tolerance`` x the mean direct irradiance stay split (``split_edges``: crack-free;
+    ``tolerance`` 0: all).  Returns (the split objects, their interpolation matrices
+    (N_m, N), their direct irradiance per vertex (N_m, 3))."""
+    import scipy.sparse as sp
+
+    from .refine import split_edges
+    from .scene.model import Scene as SceneT
+
+    full = [split_edges(o, np.ones(np.asarray(o.triangles).shape, dtype=bool))
+            for o in objects]
+    res = direct_pass(SceneT(tuple(f[0] for f in full), lights, None, None))
+    e_rows = np.asarray(res.irradiance).sum(axis=1)
+    scale = tolerance * max(float(e_rows.sum(axis=1).mean()), 1e-300)
+    out, maps, direct = [], [], []
+    for k, o in enumerate(objects):
+        e_full = e_rows[res.object_vertices[k]]
+        n = len(o.positions)
+        pairs_full = full[k][1]  # (M, 2) sorted end pairs, in np.unique's order
+
+        def midpoint(pairs, n=n, pairs_full=pairs_full):
+            key = pairs.min(axis=1).astype(np.int64) * n + pairs.max(axis=1)
+            ref = pairs_full[:, 0].astype(np.int64) * n + pairs_full[:, 1]
+            return n + np.searchsorted(ref, key)
+
+        tri = np.asarray(o.triangles)
+        ends = np.stack([tri, np.roll(tri, -1, axis=1)], axis=-1)  # (M, 3, 2)
+        mid = midpoint(ends.reshape(-1, 2)).reshape(tri.shape)
+        departure = np.abs(e_full[mid] - 0.5 * (e_full[tri] + e_full[np.roll(tri, -1, axis=1)]))
+        marked = departure.sum(axis=-1) > scale if tolerance > 0 else np.ones(tri.shape, bool)
+        o_m, parents = split_edges(o, marked)
+        m = len(parents)
+        Q = sp.vstack([sp.identity(n, format="csr"), sp.csr_matrix(
+            (np.full(2 * m, 0.5), parents.reshape(-1), np.arange(0, 2 * m + 1, 2)),
+            shape=(m, n))]).tocsr()
+        out.append(o_m)
+        maps.append(Q)
+        direct.append(np.concatenate([e_full[:n], e_full[midpoint(parents)]]))
+    return tuple(out), maps, direct
+
+
+def gather_subset(positions: np.ndarray, normals: np.ndarray, scene: Scene,
+                  most: int) -> tuple:
+    """About ``most`` of the rows ``positions`` / ``normals`` (V, 3) that gather, and the
+    scipy CSR (V, S) interpolation of every row's indirect light from them.
+
+    The subset: one row per cell of a cubic lattice of side h = sqrt(A / most) (A the
+    objects' area) and per signed dominant axis of the normal (a box's faces and a thin
+    wall's two sides keep their own), the row nearest the mean of the cell's rows (ties
+    to the lower index).
+    A row's indirect light is the weighted mean of its GATHER_NEIGHBOURS nearest subset
+    rows, weights max(n . n_s, 0) ^ 4 / (d^2 + (h / 4)^2) (the nearest one's alone where
+    every weight is 0)."""
+    import scipy.sparse as sp
+    from scipy.spatial import cKDTree
+
+    area = 0.0
+    for o in scene.objects:
+        p = np.asarray(o.positions)[np.asarray(o.triangles)]
+        area += float(np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]),
+                                     axis=1).sum() / 2)
+    h = np.sqrt(area / most)
+    lo = positions.min(axis=0)
+    cell = np.floor((positions - lo) / h).astype(np.int64)
+    axis = np.argmax(np.abs(normals), axis=1)
+    side = 2 * axis + (normals[np.arange(len(normals)), axis] > 0)  # the dominant axis, signed
+    key = np.concatenate([cell, side[:, None]], axis=1)
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    G = group.max() + 1
+    count = np.bincount(group, minlength=G)
+    mean = np.stack([np.bincount(group, positions[:, c], minlength=G) for c in range(3)], 1)
+    mean /= count[:, None]
+    d = np.linalg.norm(positions - mean[group], axis=1)
+    order = np.lexsort((np.arange(len(d)), d, group))  # by cell, then distance, index
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = group[order[1:]] != group[order[:-1]]
+    subset = np.sort(order[first])
+    k = min(GATHER_NEIGHBOURS, len(subset))
+    dist, idx = cKDTree(positions[subset]).query(positions, k=k)
+    dist, idx = dist.reshape(len(positions), k), idx.reshape(len(positions), k)
+    facing = np.maximum(np.einsum("vc,vkc->vk", normals, normals[subset][idx]), 0.0) ** 4
+    w = facing / (dist * dist + (h / 4) ** 2)
+    none = w.sum(axis=1) <= 0
+    w[none, 0] = 1.0
+    w /= w.sum(axis=1, keepdims=True)
+    own = np.full(len(positions), -1)
+    own[subset] = np.arange(len(subset))
+    w[subset] = 0.0  # a subset row keeps its own gathered light
+    w[subset, 0] = 1.0
+    idx[subset, 0] = own[subset]
+    rows = np.repeat(np.arange(len(positions)), k)
+    P = sp.csr_matrix((w.reshape(-1), (rows, idx.reshape(-1))),
+                      shape=(len(positions), len(subset)))
+    P.eliminate_zeros()
+    return subset, P
+
+
+def element_objects(scene: Scene, elements: float | str | None) -> tuple:
+    """``scene``'s objects with every edge longer than ``elements`` split (auto:
+    ``ELEMENT_RATIO`` x the median edge; None: as they are)."""
+    from .refine import median_edge, split_longer
+
+    edge = (ELEMENT_RATIO * median_edge(scene.objects)) if elements == "auto" else elements
+    if edge is None:
+        return scene.objects
+    return tuple(split_longer(o, float(edge))[0] for o in scene.objects)
 
 
 def _solve(scene, result, resolution: int, bounces: int | str, tolerance: float,
-           max_bounces: int, backend: str, light_albedo: float, chunk: int) -> GIResult:
+           max_bounces: int, backend: str, light_albedo: float, chunk: int,
+           elements: float | str | None = None, emitter_split: float | str | None = None,
+           direct_pass=None, client=None, gather_at: int | str | None = None) -> GIResult:
     """The form factors and the bounces of ``global_illumination`` on ``result``'s
-    direct light (arguments there)."""
+    direct light (arguments there).
+
+    With hidden elements or emitter sub-patches the hemicubes draw the sub-patches
+    (``emitter_mesh``), each lit by the direct light sampled at its corners plus the
+    indirect light interpolated linearly from the receivers (the scene's vertices, then
+    the lights', then the hidden element vertices), and the receivers gather; the output
+    rows are ``result``'s and the lights'."""
     import scipy.sparse as sp
 
     stats = {}
     t = time.perf_counter()
     n = max_bounces if bounces == "auto" else int(bounces)
-    if n:
-        F, patches, light_rows, positions, normals = form_factors(
-            scene, result, resolution, backend, light_albedo, chunk)
-    else:  # direct light only: nothing to gather
+    n_obj = len(result.positions)
+    objects = element_objects(scene, elements) if n else scene.objects
+    split = emitter_split
+    if split == "auto":
+        split = (EMITTER_TOLERANCE if sum(len(o.triangles) for o in objects)
+                 <= EMITTER_AUTO_MAX else None)
+    changed = [len(a.positions) for a in objects] != [len(b.positions) for b in scene.objects]
+    fine = n > 0 and (split is not None or changed)
+    Pr = None
+    if not fine:
         patches, light_rows, positions, normals = _patches(scene, result, light_albedo)
-        F = sp.csr_matrix((len(positions), len(patches.corners)))
+        receivers = np.arange(len(positions))
+        E_m = np.zeros((len(positions), 3))
+        E_m[:n_obj] = np.asarray(result.irradiance).sum(axis=1)
+        most = (GATHER_AUTO if n_obj > GATHER_AUTO_MIN else None) if gather_at == "auto" \
+            else gather_at
+        if n and most is not None and most < n_obj:
+            subset, Pr = gather_subset(positions[:n_obj], normals[:n_obj], scene, int(most))
+            receivers = np.concatenate([subset, np.arange(n_obj, len(positions))])
+            Pr = sp.block_diag([Pr, sp.identity(len(positions) - n_obj)], format="csr")
+            stats["receivers"] = len(receivers)
+    else:
+        own = [len(o.positions) for o in scene.objects]
+        n_elem = [len(o.positions) for o in objects]
+        if split is None:
+            res_e = direct_pass(dataclasses.replace(scene, objects=objects))
+            e_rows = np.asarray(res_e.irradiance).sum(axis=1)
+            objs_m = objects
+            maps = [sp.identity(k, format="csr") for k in n_elem]
+            e_dir = [e_rows[r] for r in res_e.object_vertices]
+        else:
+            objs_m, maps, e_dir = emitter_mesh(objects, scene.lights, float(split),
+                                               direct_pass)
+        stats["sub-patch direct"] = time.perf_counter() - t
+        sizes = [len(o.positions) for o in objs_m]
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+        rows_m = _Rows(np.concatenate([o.positions for o in objs_m]),
+                       np.concatenate([o.normals for o in objs_m]),
+                       [offsets[k] + np.arange(sizes[k]) for k in range(len(objs_m))])
+        patches, light_rows, positions, normals = _patches(
+            dataclasses.replace(scene, objects=objs_m), rows_m, light_albedo)
+        V_m, n_obj_m = len(positions), int(offsets[-1])
+        light_m = np.arange(n_obj_m, V_m)
+        E_m = np.zeros((V_m, 3))
+        E_m[:n_obj_m] = np.concatenate(e_dir)
+        # Receivers: one row per row of ``result`` (its vertices), the lights' vertices,
+        # the hidden element vertices.
+        out_rows = np.full(n_obj, -1, np.int64)
+        for k in range(len(scene.objects)):
+            out_rows[result.object_vertices[k]] = offsets[k] + np.arange(own[k])
+        hidden = np.concatenate([offsets[k] + np.arange(own[k], n_elem[k])
+                                 for k in range(len(objs_m))])
+        receivers = np.concatenate([out_rows, light_m, hidden])
+        where = np.full(V_m, -1, np.int64)
+        where[receivers] = np.arange(len(receivers))
+        for k in range(len(scene.objects)):  # a vertex sharing its row with another's
+            v = offsets[k] + np.arange(own[k])
+            where[v] = where[out_rows[result.object_vertices[k]]]
+        # Pr: (V_m, receivers) every row of the sub-patch mesh as a mean of receivers.
+        ii, jj, ww = [light_m], [where[light_m]], [np.ones(len(light_m))]
+        for k in range(len(objs_m)):
+            P = maps[k].tocoo()
+            ii.append(offsets[k] + P.row)
+            jj.append(where[offsets[k] + P.col])
+            ww.append(P.data)
+        Pr = sp.csr_matrix((np.concatenate(ww), (np.concatenate(ii), np.concatenate(jj))),
+                           shape=(V_m, len(receivers)))
+    columns = len(patches.corners)
+    if n:
+        eyes, near = hemicube_eyes(positions, normals, patches)
+        setup = GatherSetup(patches, resolution, backend, 1024, scene_far(scene))
+        if client is None:
+            ip, ix, d = gather(setup, eyes[receivers], near[receivers], normals[receivers],
+                               chunk)
+            F = sp.csr_matrix((d, ix, ip), shape=(len(receivers), columns))
+            apply = F.dot
+        else:
+            from .distributed import gather_distributed
+
+            forms = gather_distributed(client, setup, eyes[receivers], near[receivers],
+                                       normals[receivers], chunk)
+            apply = forms.dot
+    else:  # direct light only: nothing to gather
+        F = sp.csr_matrix((len(receivers), columns))
+        apply = F.dot
     stats["form factors"] = time.perf_counter() - t
     t = time.perf_counter()
-    V = len(positions)
-    E_d = np.zeros((V, 3))
-    E_d[:len(result.positions)] = np.asarray(result.irradiance).sum(axis=1)
+    E_d = E_m[receivers]
     E = E_d
     changes: list[float] = []
-    # Each reflection: B = rho E_t / pi per patch, gathered as pi F B.
+    # Each reflection: B = rho E_t / pi per patch (E_t the mean of its corners), gathered
+    # as pi F B; a sub-patch's corners: their direct light plus the receivers' indirect
+    # light interpolated.
     gain = patches.albedo / 3.0
+    c0, c1, c2 = patches.corners.T
     for _ in range(n):
-        radiance = gain * (E[patches.corners[:, 0]] + E[patches.corners[:, 1]]
-                           + E[patches.corners[:, 2]])
-        new = E_d + F @ radiance
+        E_c = E if Pr is None else E_m + Pr @ (E - E_d)
+        radiance = gain * (E_c[c0] + E_c[c1] + E_c[c2])
+        new = E_d + apply(radiance)
         changes.append(float(np.abs(new - E).sum() / max(np.abs(new).sum(), 1e-300)))
         E = new
         if bounces == "auto" and changes[-1] < tolerance:
             break
     stats["bounces"] = time.perf_counter() - t
-    return GIResult(positions, normals, E_d, E - E_d, E, result, scene, light_rows, F,
-                    patches, len(changes), changes, stats)
+    if n and client is not None:  # the form factors come home once, for the result
+        F = forms.collect()
+        forms.release()
+    if not fine and Pr is None:
+        return GIResult(positions, normals, E_d, E - E_d, E, result, scene, light_rows, F,
+                        patches, len(changes), changes, stats)
+    if not fine:  # every row's indirect light interpolated from the gathering subset
+        indirect = Pr @ (E - E_d)
+        return GIResult(positions, normals, E_m, indirect, E_m + indirect, result, scene,
+                        light_rows, F, patches, len(changes), changes, stats)
+    # The output rows: ``result``'s (its direct light) and the lights'.
+    V = n_obj + len(light_m)
+    out_d = np.zeros((V, 3))
+    out_d[:n_obj] = np.asarray(result.irradiance).sum(axis=1)
+    indirect = E[:V] - E_d[:V]
+    lrows = [r - n_obj_m + n_obj for r in light_rows]
+    out_pos = np.concatenate([result.positions, positions[light_m]])
+    out_nrm = np.concatenate([result.normals, normals[light_m]])
+    stats["receivers"] = len(receivers)
+    stats["sub-patches"] = len(patches.corners)
+    return GIResult(out_pos, out_nrm, out_d, indirect, out_d + indirect, result, scene,
+                    lrows, F, patches, len(changes), changes, stats)
