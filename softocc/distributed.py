@@ -1,9 +1,9 @@
 """Stages 5-7 on a Dask cluster: ``softocc.sample(scene, ..., client=...)``.
 
 Stages 1-4 and the per-row set-up (lit sides, unshadowed irradiance) run on the caller.
-What every row shares (lights, occluder clusters, settings: ``sampling.Stage57``) is
+What every row shares (lights, occluder clusters, settings: ``stages.run.Stage57``) is
 scattered to every worker once; the S sampled receiver rows are cut into contiguous
-chunks, one task each, and every task runs ``sampling.run_rows`` on its rows alone.  A
+chunks, one task each, and every task runs ``stages.run.run_rows`` on its rows alone.  A
 row's results depend on its own inputs only, so the assembled result is bit-identical to
 the single-process one at any worker count and chunk size; ``resolution="auto"``, whose
 levels come from every job's pilot in a pass, first maps a task over the chunks that draws
@@ -36,7 +36,7 @@ import numpy as np
 
 from . import kernel_cache
 from .auto import auto_pass_levels
-from .sampling import (
+from .stages.run import (
     LINE_FORMAT,
     PROGRESS_INTERVAL,
     Rows,
@@ -280,7 +280,7 @@ def _open_store(store: Path, key: str, bounds: list) -> tuple[list, list[Path]]:
 
 def run(client: object, stage: Stage57, rows: Rows, progress: bool = False,
         store: str | Path | None = None) -> RowsResult:
-    """``sampling.run_rows`` over every row of ``rows``, chunk by chunk on the Dask
+    """``stages.run.run_rows`` over every row of ``rows``, chunk by chunk on the Dask
     cluster of ``client`` (a Client, a scheduler address or "local"); the merged result
     is the single-process one, bit for bit.  ``progress``: vertices done across the
     workers on stderr, and a summary per worker at the end.  ``store``: a directory the
@@ -431,7 +431,7 @@ def _print_summary(s: dict) -> None:
 
 class _Bar:
     """Vertices done across the workers: a tqdm bar on a terminal, else a line every
-    PROGRESS_INTERVAL seconds (as ``sampling._Progress``)."""
+    PROGRESS_INTERVAL seconds (as ``stages.run._Progress``)."""
 
     def __init__(self, desc: str, total: int, done: int) -> None:
         from tqdm import tqdm

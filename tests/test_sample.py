@@ -219,7 +219,7 @@ def test_progress_lines_with_total_and_eta_when_not_a_terminal(capsys, monkeypat
     """stderr is no terminal under capsys: plain lines (no carriage return) with the
     jobs done of the total and an ETA; the last line has every job, auto's jobs decided
     without drawing included."""
-    import softocc.sampling as sampling
+    import softocc.stages.run as sampling
 
     monkeypatch.setattr(sampling, "PROGRESS_INTERVAL", 0.0)
     scn = small_scene(with_camera=False)
