@@ -234,36 +234,27 @@ class _Runner:
         """Run pass ``p`` and store group g's result of jobs ``jobs`` in column ``cols``
         of the receivers' rows, for each (g, jobs, cols) of ``assign``.  ``least`` (J,):
         the smallest R resolution="auto" may give each job."""
-        J = len(p.vertex)
-        G = len(p.groups)
+        J = len(p)
+        G = p.n_groups
         if self.bar is not None:
             self.bar.add(J)
-        # Half the eye's offset: the receiver's own plane is culled, the eye is above.
-        planes = vx.receiver_planes(p, self.rec, self.corners, self.rec.near * 0.05)
-        # Jobs with a light not wholly above the receiver's plane hide the part below it.
-        quads, straddle = vx.horizon_quads(p.mvps, self.rec.normals[p.vertex],
-                                           ~planes[:, :3].any(axis=1))
         found = (np.zeros((J, G), np.int64), np.zeros((J, G), np.int64), np.zeros((J, G)),
                  np.zeros((J, G)))
-        hz = (quads, straddle)
         if self.resolution == "auto":
-            # No occluder reaches the frustum: visibility 1 without drawing anything.
-            inside = (boxes_in_frusta(p.mvps, self.occ_bounds, planes)
-                      if len(self.occ_bounds) else np.zeros((J, 0), dtype=bool))
-            free = ~inside.any(axis=1)
             if self.levels is not None:
                 # The second round of a split run: the pilots are the first round's.
                 res0, found, res = self.levels.pop(0)
                 found = tuple(np.array(a) for a in found)
             else:
+                # No occluder reaches the frustum: visibility 1 without drawing anything.
+                free = ~self._reached(p)
                 self.run["queries known without drawing"] += 2 * G * int(free.sum())
                 if self.tick is not None:
                     self.tick(int(free.sum()))  # done already
                 res0 = np.where(free, 0, AUTO_PILOT)
                 if least is not None:
                     res0 = np.where(free, 0, np.maximum(res0, least))
-                self._draw(p, res0, np.flatnonzero(~free), planes, hz, inside, found,
-                           self.tick)
+                self._draw(p, res0, np.flatnonzero(~free), found, self.tick)
                 pilot = (res0, found, *self._auto_pilot(p, free, found))
                 if self.pilots is not None:
                     self.pilots.append(pilot)
@@ -271,35 +262,47 @@ class _Runner:
                 (res,), stats = auto_pass_levels([pilot], self.tolerance, self.estimator)
                 for k, v in stats.items():
                     self.run["auto"][k] += v
-            self._draw(p, res, np.flatnonzero(res != res0), planes, hz, inside, found, None)
+            self._draw(p, res, np.flatnonzero(res != res0), found, None)
             per = self.run["jobs per resolution"]
             for R in np.unique(res[res > 0]):
                 per[int(R)] = per.get(int(R), 0) + int((res == R).sum())
         else:
             res = np.full(J, self.resolution)
-            # run_pass culls chunk by chunk
-            self._draw(p, res, np.arange(J), planes, hz, None, found, self.tick)
+            self._draw(p, res, np.arange(J), found, self.tick)
         occ, unocc, w_occ, w_unocc = found
         for g, jobs, cols in assign:
             out.put(sv[p.vertex[jobs]], cols, occ[jobs, g], unocc[jobs, g], w_occ[jobs, g],
                     w_unocc[jobs, g], res[jobs])
             out.known[sv[p.vertex[jobs]], cols] = res[jobs] == 0
 
-    def _draw(self, p: vx.Pass, res: np.ndarray, jobs: np.ndarray, planes: np.ndarray,
-              hz: tuple, inside: np.ndarray | None, found: tuple, tick) -> None:  # noqa: ANN001
+    def _reached(self, p: vx.Pass) -> np.ndarray:
+        """(J,) bool: some occluder cluster meets the job's frustum above its receiver
+        plane (the cull ``run_pass`` makes), chunk by chunk."""
+        J = len(p)
+        out = np.zeros(J, dtype=bool)
+        if not len(self.occ_bounds):
+            return out
+        rec = self.rec
+        for j0 in range(0, J, self.chunk):
+            j1 = min(J, j0 + self.chunk)
+            v = p.vertex[j0:j1]
+            planes = vx.receiver_planes(rec.normals[v], rec.points[v], rec.near[v] * 0.05,
+                                        p.members(slice(j0, j1)), self.corners)
+            out[j0:j1] = boxes_in_frusta(p.frusta(slice(j0, j1)), self.occ_bounds,
+                                         planes).any(axis=1)
+        return out
+
+    def _draw(self, p: vx.Pass, res: np.ndarray, jobs: np.ndarray, found: tuple,
+              tick) -> None:  # noqa: ANN001
         """Run the jobs ``jobs`` of pass ``p``, each at its R ``res[job]``, and write their
-        counts and weighted sums into the (J, G) arrays ``found``; ``hz``: the horizon's
-        (quads, straddle) of every job of ``p``; ``tick``: the progress callback or None."""
-        quads, straddle = hz
+        counts and weighted sums into the (J, G) arrays ``found``; ``tick``: the progress
+        callback or None."""
         for R in np.unique(res[jobs]):
             sel = jobs[res[jobs] == R]
             ctx, occ_meshes, light_meshes, horizon = self.context(int(R))
-            sub = p.subset(sel)
-            r = vx.run_pass(ctx, sub, occ_meshes, self.occ_bounds, light_meshes, self.chunk,
-                            tick, self.rec.normals[sub.vertex]
-                            if self.weighted else None, planes[sel],
-                            self.origin, (horizon, quads[sel], straddle[sel]),
-                            None if inside is None else inside[sel], self.cones)
+            r = vx.run_pass(ctx, p.subset(sel), occ_meshes, self.occ_bounds, light_meshes,
+                            self.chunk, tick, self.weighted, self.rec, self.corners,
+                            self.origin, horizon, self.cones)
             found[0][sel], found[1][sel] = r.occluded, r.unoccluded
             if r.w_occluded is not None:
                 found[2][sel], found[3][sel] = r.w_occluded, r.w_unoccluded
@@ -314,14 +317,16 @@ class _Runner:
         occ, unocc, w_occ, w_unocc = found
         J, G = occ.shape
         e = np.zeros((J, G))  # the unshadowed irradiance each job's groups cover
-        for g, group in enumerate(p.groups):
-            for light, _, on in group:
-                e[:, g] += on * self.e_un[p.vertex, light]
+        for j0 in range(0, J, self.chunk):
+            j1 = min(J, j0 + self.chunk)
+            v = p.vertex[j0:j1]
+            for g, group in enumerate(p.members(slice(j0, j1))):
+                for light, _, on in group:
+                    e[j0:j1, g] += on * self.e_un[v, light]
         a, b = (w_occ, w_unocc) if self.weighted else (occ, unocc)
         frac = np.where(free[:, None], 1.0, a / np.where(b > 0, b, 1.0))
         penumbra = auto_penumbra(e, a, b, unocc, self.estimator).any(axis=1)
         return e.sum(axis=1), penumbra, e * frac
-
 
 
 # Seconds between the progress lines written when stderr is not a terminal.

@@ -16,7 +16,9 @@ that no camera contains falling back to ``hq``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -29,6 +31,7 @@ from ..geometry import (
     look_at,
     perspective,
 )
+from .jobs import receiver_planes
 
 CULL_FOR_SIDE = ("back", "front")  # side 0: the vertex sees the light's front faces
 
@@ -48,21 +51,65 @@ class Receivers:
 @dataclass
 class Pass:
     """One batch of jobs: per job a frustum and which (light, side) draws it counts in
-    which query group; filled by the approach, run by ``run_pass``."""
+    which query group; filled by the approach, run by ``run_pass`` chunk by chunk.
 
-    mvps: np.ndarray  # (J, 4, 4) float64
+    Nothing per job is stored but the receiver index: ``frusta`` and ``members`` build a
+    chunk's matrices and group masks on demand (from the approach's per-job arrays), so a
+    pass's memory is O(jobs) integers, not jobs x (4 x 4 matrices + masks per light)."""
+
     vertex: np.ndarray  # (J,) receiver index
-    groups: list[list[tuple[int, int, np.ndarray]]] = field(default_factory=list)
-    # groups[g] = [(light index, side, enabled (J,) bool), ...]: one query pair per group
+    n_groups: int
+    build_frusta: Callable[[np.ndarray], np.ndarray]
+    # (base job indices (n,)) -> (n, 4, 4) float64 world -> clip
+    build_members: Callable[[np.ndarray], list[list[tuple[int, int, np.ndarray]]]]
+    # (base job indices (n,)) -> groups[g] = [(light index, side, enabled (n,) bool), ...]:
+    # one query pair per group
+    jobs: np.ndarray  # (J,) the base job index of each job (a subset keeps its origin's)
     along_normal: float | None = None
     # lq: every frustum looks along its receiver's normal with this tan(fov / 2), so one
     # weight image (``normal_weights``) serves every job
 
+    def __len__(self) -> int:
+        return len(self.vertex)
+
+    def frusta(self, sel: slice | np.ndarray = slice(None)) -> np.ndarray:
+        """(n, 4, 4) float64 world -> clip matrices of the jobs ``sel``."""
+        return self.build_frusta(self.jobs[sel])
+
+    def members(self, sel: slice | np.ndarray = slice(None)) -> list:
+        """The query groups of the jobs ``sel``: per group [(light, side, (n,) bool)]."""
+        return self.build_members(self.jobs[sel])
+
+    @property
+    def mvps(self) -> np.ndarray:
+        """Every job's matrix (J, 4, 4) at once (for tests and small passes)."""
+        return self.frusta()
+
+    @property
+    def groups(self) -> list:
+        """Every job's group masks at once (for tests and small passes)."""
+        return self.members()
+
     def subset(self, sel: np.ndarray) -> Pass:
         """The pass of the jobs ``sel`` (a (J,) bool mask or job indices), in order."""
-        return Pass(self.mvps[sel], self.vertex[sel],
-                    [[(li, s, np.ascontiguousarray(m[sel])) for li, s, m in g]
-                     for g in self.groups], self.along_normal)
+        return Pass(self.vertex[sel], self.n_groups, self.build_frusta, self.build_members,
+                    self.jobs[sel], self.along_normal)
+
+
+def _stored_frusta(mvps: np.ndarray, jobs: np.ndarray) -> np.ndarray:
+    return mvps[jobs]
+
+
+def _stored_members(groups: list, jobs: np.ndarray) -> list:
+    return [[(li, s, np.ascontiguousarray(m[jobs])) for li, s, m in g] for g in groups]
+
+
+def stored_pass(mvps: np.ndarray, vertex: np.ndarray, groups: list,
+                along_normal: float | None = None) -> Pass:
+    """A pass of given per-job matrices ``mvps`` (J, 4, 4) float64 and query ``groups``
+    (per group [(light, side, (J,) bool)]) for receivers ``vertex`` (J,)."""
+    return Pass(np.asarray(vertex), len(groups), partial(_stored_frusta, mvps),
+                partial(_stored_members, groups), np.arange(len(vertex)), along_normal)
 
 
 @dataclass
@@ -93,16 +140,17 @@ def light_cones(lights: list) -> np.ndarray:
     return out
 
 
-def job_cones(p: Pass, cones: np.ndarray) -> dict[int, np.ndarray]:
-    """Per query group with a spot, the cone (J, 4) of each job's light (``light_cones``
-    rows; -2 cosine where none): a job's weight image is the spot's when the spot is the
-    only light it counts in that group.  A group mixing a spot with other lights in one
-    job (``lq``) has no one cone per pixel and keeps the plain weights there."""
+def job_cones(groups: list, n: int, cones: np.ndarray) -> dict[int, np.ndarray]:
+    """Per query group with a spot, the cone (n, 4) of each of the ``n`` jobs' light
+    (``light_cones`` rows; -2 cosine where none) for ``groups`` (``Pass.members``): a
+    job's weight image is the spot's when the spot is the only light it counts in that
+    group.  A group mixing a spot with other lights in one job (``lq``) has no one cone
+    per pixel and keeps the plain weights there."""
     out = {}
-    for g, group in enumerate(p.groups):
-        c = np.zeros((len(p.vertex), 4))
+    for g, group in enumerate(groups):
+        c = np.zeros((n, 4))
         c[:, 3] = -2.0
-        count = np.zeros(len(p.vertex), dtype=np.int64)
+        count = np.zeros(n, dtype=np.int64)
         for light, side, on in group:
             count += on
             if cones[light, side, 3] > -1.0:
@@ -121,42 +169,48 @@ def normal_weights(half_tan: float, R: int) -> np.ndarray:
     return form_factor_weights(perspective(half_tan, 1.0, 2.0)[None], view_normal, R)[0]
 
 
-def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,
-             chunk: int = 8192, progress=None,
-             normals: np.ndarray | None = None, planes: np.ndarray | None = None,
-             origin: np.ndarray | None = None, horizon: tuple | None = None,
-             inside: np.ndarray | None = None, cones: np.ndarray | None = None) -> PassResult:
+def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list,  # noqa: ANN001 - a context
+             chunk: int = 8192, progress=None, weighted: bool = False,  # noqa: ANN001
+             rec: Receivers | None = None, light_corners: np.ndarray | None = None,
+             origin: np.ndarray | None = None, horizon=None,  # noqa: ANN001 - a mesh
+             cones: np.ndarray | None = None) -> PassResult:
     """Run a pass's jobs in batches of ``chunk`` on ``ctx`` (meshes made on it); returns
-    the counts per job and query group.  With receiver ``normals`` (J, 3) the light
-    queries are weighted by ``form_factor_weights`` (the R x R viewport is ctx's size;
-    one ``normal_weights`` image for every job of a pass with ``along_normal``).
-    ``planes`` (J, 4): per job a world plane (``receiver_planes``) whose negative side
-    holds nothing that can occlude the job's lights; occluders wholly there are skipped.
-    ``origin`` (3,): the world point the meshes' positions are relative to (``p.mvps`` map
-    world coordinates; the draws get ``mvp @ translate(origin)``, made in float64, so a
-    scene far from the world origin keeps float32 precision).  ``horizon`` = (mesh,
-    (J, 4, 4) clip-space matrices, (J,) bool) of ``horizon_quads``: drawn into depth
-    before both light queries of the jobs marked, it hides the part of a light below the
-    receiver's plane from both counts alike (that part gives no irradiance; without it
-    only the occluded count would lose it, behind the receiver's own surface).
-    ``inside`` (J, K) bool: the occluder cull (``boxes_in_frusta`` with ``planes``) when
-    the caller has it already.  ``cones`` (L, 2, 4): ``light_cones`` of the lights, which
-    a weighted query's weights carry."""
-    J = len(p.vertex)
-    G = len(p.groups)
+    the counts per job and query group.  Each chunk's matrices, group masks, receiver
+    planes, horizon quads and occluder cull are built for that chunk alone (memory
+    O(chunk)); every job's results depend on its own inputs only, so the chunking never
+    changes a bit.
+
+    ``weighted``: the light queries are weighted by ``form_factor_weights`` of the
+    receivers' normals (the R x R viewport is ctx's size; one ``normal_weights`` image for
+    every job of a pass with ``along_normal``).  ``rec``: the receivers ``p.vertex`` index
+    (needed with ``weighted``, ``light_corners`` or ``horizon``).  ``light_corners``
+    (L, 8, 3): with them each job gets its receiver plane (``jobs.receiver_planes``,
+    raised by 5 % of the eye's offset: the receiver's own plane is culled, the eye is
+    above it) and occluders wholly below it are skipped.  ``origin`` (3,): the world point
+    the meshes' positions are relative to (the frusta map world coordinates; the draws get
+    ``mvp @ translate(origin)``, made in float64, so a scene far from the world origin
+    keeps float32 precision).  ``horizon``: the ``HORIZON`` mesh on ctx: drawn into depth
+    by ``horizon_quads`` before both light queries of the jobs whose lights are not wholly
+    above the receiver's plane, it hides the part of a light below that plane from both
+    counts alike (that part gives no irradiance; without it only the occluded count would
+    lose it, behind the receiver's own surface).  ``cones`` (L, 2, 4): ``light_cones`` of
+    the lights, which a weighted query's weights carry."""
+    J = len(p)
+    G = p.n_groups
     occluded = np.zeros((J, G), dtype=np.int64)
     unoccluded = np.zeros((J, G), dtype=np.int64)
-    weighted = normals is not None
     w_occ = np.zeros((J, G)) if weighted else None
     w_unocc = np.zeros((J, G)) if weighted else None
     shared = (normal_weights(p.along_normal, ctx.width)
               if weighted and p.along_normal is not None else None)
-    group_cones = (job_cones(p, cones) if weighted and cones is not None
-                   and (cones[..., 3] > -1.0).any() else None)
-    if weighted and (shared is None or group_cones):
-        # Weight images are J x R x R floats, one more per group with a spot: keep a
+    spots = weighted and cones is not None and bool((cones[..., 3] > -1.0).any())
+    if weighted and (shared is None or spots):
+        # Weight images are n x R x R floats, one more per group with a spot: keep a
         # chunk's to about 16 MB.
-        images = (shared is None) + (0 if group_cones is None else len(group_cones))
+        empty = p.members(np.zeros(0, dtype=np.int64))
+        spot_groups = sum(any(cones[li, si, 3] > -1.0 for li, si, _ in g)
+                          for g in empty) if spots else 0
+        images = max(1, (shared is None) + spot_groups)
         chunk = max(16, min(chunk, 2 ** 22 // (ctx.width * ctx.height * images)))
     drawn = 0
     known = 0
@@ -165,51 +219,51 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         to_world[:3, 3] = origin
     for j0 in range(0, J, chunk):
         j1 = min(J, j0 + chunk)
-        local = p.mvps[j0:j1] @ to_world
-        mvps = local.astype(np.float32)
-        wts = [None] * G
-        if weighted:
-            plain = (shared if shared is not None
-                     else form_factor_weights(p.mvps[j0:j1], normals[j0:j1], ctx.width))
-            wts = [plain] * G
-            for g, c in (group_cones or {}).items():
-                if (c[j0:j1, 3] > -1.0).any():
-                    wts[g] = form_factor_weights(p.mvps[j0:j1], normals[j0:j1], ctx.width,
-                                                 c[j0:j1])
-        if inside is not None:
-            enabled = inside[j0:j1]
-        elif len(occluders):
-            enabled = boxes_in_frusta(p.mvps[j0:j1], occ_bounds,
-                                      None if planes is None else planes[j0:j1])
+        n = j1 - j0
+        v = p.vertex[j0:j1]
+        world = p.frusta(slice(j0, j1))
+        groups = p.members(slice(j0, j1))
+        mvps = (world @ to_world).astype(np.float32)
+        planes = None
+        if light_corners is not None:
+            planes = receiver_planes(rec.normals[v], rec.points[v], rec.near[v] * 0.05,
+                                     groups, light_corners)
+        wts = (_weight_images(ctx.width, world, rec.normals[v], shared, groups,
+                              cones if spots else None) if weighted else [None] * G)
+        if len(occluders):
+            enabled = boxes_in_frusta(world, occ_bounds, planes)
         else:
-            enabled = np.zeros((j1 - j0, 0), dtype=bool)
+            enabled = np.zeros((n, 0), dtype=bool)
         # A job whose frustum no occluder enters needs no second query: the occluded count
         # is the unoccluded one (the same light, the same cleared depth).
         occluded_job = enabled.any(axis=1)
-        b = ctx.batch(j1 - j0)
+        b = ctx.batch(n)
         b.color_mask = (False, False, False, False)
         b.depth_test = True
         b.depth_func = "<"
         b.cull_face = None
         b.depth_mask = True
         b.clear(depth=1.0)
-        if horizon is not None and horizon[2][j0:j1].any():
-            mesh, quads, on = horizon
-            b.draw(mesh, mvp=quads[j0:j1].astype(np.float32),
-                   enabled=np.ascontiguousarray(on[j0:j1]))
+        if horizon is not None:
+            # Jobs with a light not wholly above the receiver's plane hide the part below.
+            wanted = (~planes[:, :3].any(axis=1) if planes is not None
+                      else np.ones(n, dtype=bool))
+            quads, on = horizon_quads(world, rec.normals[v], wanted)
+            if on.any():
+                b.draw(horizon, mvp=quads.astype(np.float32), enabled=on)
         b.depth_mask = False
-        qu = [_count_lights(b, grp, j0, j1, mvps, lights, None, w)
-              for grp, w in zip(p.groups, wts, strict=True)]
+        qu = [_count_lights(b, grp, mvps, lights, None, w)
+              for grp, w in zip(groups, wts, strict=True)]
         b.cull_face = None
         b.depth_mask = True
-        for k, mesh in enumerate(occluders):
-            on = enabled[:, k]
-            if on.any():
-                b.draw(mesh, mvp=mvps, enabled=np.ascontiguousarray(on))
-                drawn += int(on.sum())
+        # Each cluster's jobs contiguous; only the clusters some job sees are recorded.
+        by_cluster = np.ascontiguousarray(enabled.T)
+        for k in np.flatnonzero(by_cluster.any(axis=1)):
+            b.draw(occluders[k], mvp=mvps, enabled=by_cluster[k])
+        drawn += int(np.count_nonzero(by_cluster))
         b.depth_mask = False
-        qo = [_count_lights(b, grp, j0, j1, mvps, lights, occluded_job, w)
-              for grp, w in zip(p.groups, wts, strict=True)]
+        qo = [_count_lights(b, grp, mvps, lights, occluded_job, w)
+              for grp, w in zip(groups, wts, strict=True)]
         b.run()
         for g in range(G):
             unoccluded[j0:j1, g] = qu[g].result
@@ -219,10 +273,26 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
                 w_occ[j0:j1, g] = np.where(occluded_job, qo[g].weighted, qu[g].weighted)
         known += int((~occluded_job).sum()) * G
         if progress is not None:
-            progress(j1 - j0)
+            progress(n)
     return PassResult(occluded, unoccluded, w_occ, w_unocc,
                       {"jobs": J, "queries": 2 * J * G - known,
                        "queries known without drawing": known, "occluder_draws": drawn})
+
+
+def _weight_images(R: int, world: np.ndarray, normals: np.ndarray,
+                   shared: np.ndarray | None, groups: list,
+                   cones: np.ndarray | None) -> list:
+    """The weight image(s) of a chunk's queries, one entry per group: ``shared`` (R, R)
+    when every job looks along its normal, else each job's ``form_factor_weights``
+    (n, R, R) of its frustum ``world`` (n, 4, 4) and receiver ``normals`` (n, 3); a group
+    with a spot gets its jobs' spot-cone images instead.  (Kept in one place: the
+    weights' closed form may move into the batched pass itself.)"""
+    plain = shared if shared is not None else form_factor_weights(world, normals, R)
+    wts = [plain] * len(groups)
+    if cones is not None:
+        for g, c in job_cones(groups, len(normals), cones).items():
+            wts[g] = form_factor_weights(world, normals, R, c)
+    return wts
 
 
 # The unit half-square below the line y = 0: ``horizon_quads`` maps it, per job, onto the
@@ -273,34 +343,12 @@ def horizon_quads(mvps: np.ndarray, normals: np.ndarray,
     return quads, on
 
 
-def receiver_planes(p: Pass, rec: Receivers, light_corners: np.ndarray,
-                    margin: np.ndarray) -> np.ndarray:
-    """Per job (J, 4) the receiver's tangent plane, raised by ``margin`` (V,) along the
-    normal (below the frustum's eye), when every light the job counts lies wholly above
-    it; else a plane that keeps everything.  Why: a segment from the eye to a point of the
-    light then stays above the plane, so geometry on or below it (the receiver's own flat
-    surroundings, the far side of a convex receiver) cannot occlude the light."""
-    J = len(p.vertex)
-    n = rec.normals[p.vertex]
-    d = -np.einsum("jk,jk->j", n, rec.points[p.vertex]) - margin[p.vertex]
-    above = np.ones(J, dtype=bool)
-    for group in p.groups:
-        for light, _, on in group:
-            lowest = (np.einsum("jk,ck->jc", n, light_corners[light]).min(axis=1) + d)
-            above &= ~on | (lowest > 0)
-    planes = np.zeros((J, 4))
-    planes[:, 3] = 1.0
-    planes[above, :3] = n[above]
-    planes[above, 3] = d[above]
-    return planes
-
-
-def _count_lights(b, group, j0: int, j1: int, mvps: np.ndarray, lights: list,
-                  only: np.ndarray | None, weights: np.ndarray | None):
+def _count_lights(b, group: list, mvps: np.ndarray, lights: list,  # noqa: ANN001 - a batch
+                  only: np.ndarray | None, weights: np.ndarray | None):  # noqa: ANN202
     q = b.query("samples_passed", weights=weights)
     with q:
         for light, side, enabled in group:
-            on = enabled[j0:j1] if only is None else enabled[j0:j1] & only
+            on = enabled if only is None else enabled & only
             on = np.ascontiguousarray(on)
             if on.any():
                 b.cull_face = CULL_FOR_SIDE[side]
@@ -311,14 +359,28 @@ def _count_lights(b, group, j0: int, j1: int, mvps: np.ndarray, lights: list,
 def hq_pass(rec: Receivers, sides: np.ndarray, light_corners: np.ndarray,
             light_centers: np.ndarray, max_half_tan: float) -> tuple[Pass, np.ndarray, np.ndarray]:
     """The high quality approach: a job per (vertex, light) with sides[v, l] >= 0 (V, L).
-    Returns (pass, vertex (J,), light (J,)); each job counts its own light in one group."""
+    Returns (pass, vertex (J,), light (J,)); each job counts its own light in one group.
+    The frusta are fitted chunk by chunk when the pass runs (``Pass.frusta``)."""
     v, light = np.nonzero(sides >= 0)
-    mvps, _, _ = fit_frusta(rec.eyes[v], light_centers[light], light_corners[light],
-                            rec.near[v], max_half_tan)
     side_of_job = sides[v, light]
-    group = [(lo, s, (light == lo) & (side_of_job == s))
-             for lo in range(sides.shape[1]) for s in (0, 1)]
-    return Pass(mvps, v, [group]), v, light
+    frusta = partial(_hq_frusta, rec.eyes, rec.near, v, light, light_centers, light_corners,
+                     float(max_half_tan))
+    members = partial(_hq_members, light, side_of_job, sides.shape[1])
+    return Pass(v, 1, frusta, members, np.arange(len(v))), v, light
+
+
+def _hq_frusta(eyes: np.ndarray, near: np.ndarray, vertex: np.ndarray, light: np.ndarray,
+               centers: np.ndarray, corners: np.ndarray, max_half_tan: float,
+               jobs: np.ndarray) -> np.ndarray:
+    v, lo = vertex[jobs], light[jobs]
+    return fit_frusta(eyes[v], centers[lo], corners[lo], near[v], max_half_tan)[0]
+
+
+def _hq_members(light: np.ndarray, side: np.ndarray, L: int, jobs: np.ndarray) -> list:
+    # One row per (light, side), in that order: each job's own light and side.
+    code = light[jobs] * 2 + side[jobs]
+    masks = code[None, :] == np.arange(2 * L)[:, None]
+    return [[(lo, s, masks[2 * lo + s]) for lo in range(L) for s in (0, 1)]]
 
 
 def lq_pass(rec: Receivers, sides: np.ndarray, far: np.ndarray, c_deg: float) -> Pass:
@@ -330,7 +392,7 @@ def lq_pass(rec: Receivers, sides: np.ndarray, far: np.ndarray, c_deg: float) ->
     mvps = perspective(np.full(len(v), half_tan), rec.near[v], far[v]) @ view
     group = [(lo, s, np.ascontiguousarray(sides[v, lo] == s))
              for lo in range(sides.shape[1]) for s in (0, 1)]
-    return Pass(mvps, v, [group], float(half_tan))
+    return stored_pass(mvps, v, [group], float(half_tan))
 
 
 def lq5_assign(rec: Receivers, sides: np.ndarray, light_corners: np.ndarray,
@@ -371,7 +433,7 @@ def lq5_pass(rec: Receivers, sides: np.ndarray, camera: np.ndarray,
     v, c = np.nonzero(used)
     groups = [[(lo, s, np.ascontiguousarray((camera[v, lo] == c) & (sides[v, lo] == s)))
                for s in (0, 1)] for lo in range(L)]
-    return Pass(cam_mvps[v, c], v, groups), c
+    return stored_pass(cam_mvps[v, c], v, groups), c
 
 
 def light_boxes(lights: list) -> tuple[np.ndarray, np.ndarray]:

@@ -107,8 +107,7 @@ def test_receiver_plane_cull_changes_no_count() -> None:
     occ = [ctx.mesh(o.positions, o.triangles) for o in scn.objects]
     bounds = np.array([o.bounds for o in scn.objects])
     lights = [ctx.mesh(light.positions, light.triangles)]
-    planes = vx.receiver_planes(p, rec, corners, rec.near * 0.05)
-    culled = vx.run_pass(ctx, p, occ, bounds, lights, planes=planes)
+    culled = vx.run_pass(ctx, p, occ, bounds, lights, rec=rec, light_corners=corners)
     full = vx.run_pass(ctx, p, occ, bounds, lights)
     np.testing.assert_array_equal(culled.occluded, full.occluded)
     np.testing.assert_array_equal(culled.unoccluded, full.unoccluded)
