@@ -27,8 +27,22 @@ LQ_AUTO_MAX = 1024
 
 
 def _warn(message: str) -> None:
-    # The warning points at the caller of sample() / render() (_warn, check_*, sample).
-    warnings.warn(message, UserWarning, stacklevel=4)
+    # The warning points at the first caller outside softocc (the caller of sample() /
+    # render()), however deep in the stages the check ran.
+    warnings.warn(message, UserWarning, stacklevel=_outside_level())
+
+
+def _outside_level() -> int:
+    """The ``stacklevel`` of ``warnings.warn`` called in ``_warn`` that names the first
+    frame outside the softocc package."""
+    import sys
+    from pathlib import Path
+
+    package = str(Path(__file__).resolve().parent)
+    frame, level = sys._getframe(2), 2  # _warn's caller is level 2
+    while frame is not None and frame.f_code.co_filename.startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def lq_footprint(mvps: np.ndarray, points: np.ndarray, normals: np.ndarray,

@@ -174,12 +174,16 @@ def box_corners(bounds: np.ndarray) -> np.ndarray:
     return np.stack([b[..., idx[:, a], a] for a in range(3)], axis=-1)
 
 def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray,
-                    planes: np.ndarray | None = None) -> np.ndarray:
+                    planes: np.ndarray | None = None, tree: tuple | None = None) -> np.ndarray:
     """(J, K) bool: whether box k (``bounds`` (K, 2, 3)) may intersect frustum j (``mvps``
     (J, 4, 4)).  Conservative: False only when the whole box lies outside one clip plane
     (the plane test of the box's nearest corner, in compiled code: thousands of frusta
     against hundreds of clusters).  ``planes`` (J, 4) adds one world plane per frustum,
-    a x + b y + c z + d >= 0 kept (0, 0, 0, 1 keeps everything)."""
+    a x + b y + c z + d >= 0 kept (0, 0, 0, 1 keeps everything).  ``tree``: the boxes'
+    ``box_tree``: each frustum then tests only the boxes of the nodes it meets (log K
+    node tests where it sees a few of K boxes instead of K), with the same result: a node
+    is skipped only when it lies outside a plane by more than rounding, so every box in
+    it is outside by the exact test too."""
     mvps = np.ascontiguousarray(mvps, dtype=np.float64)
     b = np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3)
     centre = np.ascontiguousarray((b[:, 0] + b[:, 1]) / 2)
@@ -188,34 +192,135 @@ def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray,
         planes = np.zeros((len(mvps), 4))
         planes[:, 3] = 1.0
     out = np.empty((len(mvps), len(b)), dtype=np.bool_)
-    _boxes_in_frusta(mvps, np.ascontiguousarray(planes, dtype=np.float64), centre, half, out)
+    planes = np.ascontiguousarray(planes, dtype=np.float64)
+    if tree is None or len(b) == 0:
+        _boxes_in_frusta(mvps, planes, centre, half, out)
+    else:
+        node_centre, node_half, child, start, end, order = tree
+        _boxes_in_frusta_tree(mvps, planes, centre, half, node_centre, node_half, child,
+                              start, end, order, out)
     return out
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def _boxes_in_frusta(mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
                      half: np.ndarray, out: np.ndarray) -> None:
     for j in nb.prange(mvps.shape[0]):
-        m = mvps[j]
         for k in range(centre.shape[0]):
-            inside = True
-            # The six clip planes are row 3 +- rows 0, 1, 2 of the matrix; the 7th is
-            # the job's own world plane.
-            for p in range(7):
-                if p < 6:
-                    sign = 1.0 if p % 2 == 0 else -1.0
-                    r = p // 2
-                    d = m[3, 3] + sign * m[r, 3]
-                else:
-                    d = planes[j, 3]
-                e = 0.0
-                for a in range(3):
-                    n = m[3, a] + sign * m[r, a] if p < 6 else planes[j, a]
-                    d += n * centre[k, a]
-                    e += abs(n) * half[k, a]
-                if d + e < 0.0:
-                    inside = False
-                    break
-            out[j, k] = inside
+            out[j, k] = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _box_outside(m: np.ndarray, plane: np.ndarray, centre: np.ndarray, half: np.ndarray,
+                 margin: float) -> bool:
+    """Whether the box (``centre``, ``half`` (3,)) lies wholly outside one of the six clip
+    planes of ``m`` (4, 4) or the world ``plane`` (4,).  ``margin`` > 0: only when it lies
+    outside by more than ``margin`` x the plane's terms' magnitudes (a node of a box
+    hierarchy is then outside by more than any rounding of a box inside it)."""
+    # The six clip planes are row 3 +- rows 0, 1, 2 of the matrix; the 7th is the job's
+    # own world plane.
+    for p in range(7):
+        if p < 6:
+            sign = 1.0 if p % 2 == 0 else -1.0
+            r = p // 2
+            d = m[3, 3] + sign * m[r, 3]
+        else:
+            d = plane[3]
+        size = abs(d)
+        e = 0.0
+        for a in range(3):
+            n = m[3, a] + sign * m[r, a] if p < 6 else plane[a]
+            d += n * centre[a]
+            e += abs(n) * half[a]
+            size += abs(n) * (abs(centre[a]) + half[a])
+        # margin 0: the exact test, d + e < 0, whatever the magnitudes (an infinite box).
+        if d + e < (-margin * size if margin > 0.0 else 0.0):
+            return True
+    return False
+
+def box_tree(bounds: np.ndarray, leaf: int = 4) -> tuple[np.ndarray, ...]:
+    """A bounding-box hierarchy over boxes ``bounds`` (K, 2, 3) for ``boxes_in_frusta``:
+    median splits of the box centres along the longest axis, down to ``leaf`` boxes.
+    Returns (node centre (N, 3), node half size (N, 3), first child (N,) int64 (-1 at a
+    leaf), start and end (N,) int64 of each node's range in ``order``, order (K,) int64:
+    box indices).  A node's box is exactly the union of its boxes' (min and max)."""
+    b = np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3)
+    K = len(b)
+    cap = max(1, 2 * K)
+    lo, hi = np.empty((cap, 3)), np.empty((cap, 3))
+    child = np.full(cap, -1, dtype=np.int64)
+    start, end = np.zeros(cap, np.int64), np.zeros(cap, np.int64)
+    order = np.arange(K, dtype=np.int64)
+    n = _box_tree(np.ascontiguousarray(b), int(leaf), lo, hi, child, start, end, order)
+    return ((lo[:n] + hi[:n]) / 2, (hi[:n] - lo[:n]) / 2, child[:n], start[:n], end[:n],
+            order)
+
+@nb.njit(cache=True, error_model="numpy")
+def _box_tree(b: np.ndarray, leaf: int, lo: np.ndarray, hi: np.ndarray, child: np.ndarray,
+              start: np.ndarray, end: np.ndarray, order: np.ndarray) -> int:
+    K = b.shape[0]
+    if K == 0:
+        return 0
+    start[0], end[0] = 0, K
+    n = 1
+    stack = [0]
+    while len(stack):
+        node = stack.pop()
+        s, e = start[node], end[node]
+        for a in range(3):
+            lo[node, a] = np.inf
+            hi[node, a] = -np.inf
+        for i in range(s, e):
+            k = order[i]
+            for a in range(3):
+                lo[node, a] = min(lo[node, a], b[k, 0, a])
+                hi[node, a] = max(hi[node, a], b[k, 1, a])
+        if e - s <= leaf:
+            continue
+        c = np.empty(e - s)
+        axis, spread = 0, -1.0
+        for a in range(3):
+            cmin, cmax = np.inf, -np.inf
+            for i in range(s, e):
+                x = b[order[i], 0, a] + b[order[i], 1, a]
+                cmin, cmax = min(cmin, x), max(cmax, x)
+            if cmax - cmin > spread:
+                axis, spread = a, cmax - cmin
+        for i in range(s, e):
+            c[i - s] = b[order[i], 0, axis] + b[order[i], 1, axis]
+        sorted_ = order[s:e][np.argsort(c, kind="mergesort")]
+        order[s:e] = sorted_
+        mid = s + (e - s) // 2
+        child[node] = n
+        start[n], end[n], start[n + 1], end[n + 1] = s, mid, mid, e
+        stack.append(n + 1)
+        stack.append(n)
+        n += 2
+    return n
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _boxes_in_frusta_tree(mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
+                          half: np.ndarray, node_centre: np.ndarray, node_half: np.ndarray,
+                          child: np.ndarray, start: np.ndarray, end: np.ndarray,
+                          order: np.ndarray, out: np.ndarray) -> None:
+    for j in nb.prange(mvps.shape[0]):
+        for k in range(centre.shape[0]):
+            out[j, k] = False
+        stack = np.empty(64, dtype=np.int64)
+        top = 1
+        stack[0] = 0
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            if _box_outside(mvps[j], planes[j], node_centre[node], node_half[node], 1e-9):
+                continue
+            c = child[node]
+            if c < 0:
+                for i in range(start[node], end[node]):
+                    k = order[i]
+                    out[j, k] = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
+            else:
+                stack[top] = c + 1
+                stack[top + 1] = c
+                top += 2
 
 def clusters(positions: np.ndarray, triangles: np.ndarray,
              max_triangles: int = 1024) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -60,12 +61,91 @@ def unique_receivers(objects: list, faces: list[np.ndarray]) -> tuple[np.ndarray
     return uniq[:, :3], uniq[:, 3:], sampled, per_object
 
 
+@dataclass(frozen=True)
+class SampleOptions:
+    """Every setting of ``sample()``, validated once when made (``ValueError`` naming the
+    bad one); the keywords of ``sample()`` build one.  Fields as ``sample()`` documents
+    them; ``mode`` None is the scene's default (resolved by ``for_scene``)."""
+
+    method: str = "hq"
+    resolution: int | str = 32
+    backend: str = "soft"
+    mode: str | None = None
+    occluders: str = "all"
+    c_deg: float = 10.0
+    progress: bool = False
+    chunk: int = 8192
+    cluster: int = 1024
+    reuse: tuple | None = None
+    estimator: str = "ratio"
+    tolerance: float = 1e-3
+    receivers: tuple[str, ...] | None = None
+    client: object = None
+    store: str | Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.receivers is not None and not isinstance(self.receivers, tuple):
+            object.__setattr__(self, "receivers", tuple(self.receivers))
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}; expected one of {METHODS}")
+        if self.occluders not in ("all", "receivers"):
+            raise ValueError(f"occluders must be 'all' or 'receivers', got {self.occluders!r}")
+        r = self.resolution
+        if r != "auto" and (isinstance(r, bool) or not isinstance(r, (int, np.integer))
+                            or not 1 <= r <= 4096):
+            raise ValueError(f"resolution must be an integer in [1, 4096] or 'auto', got "
+                             f"{r!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {self.estimator!r}; expected one of "
+                             f"{ESTIMATORS}")
+        t = self.tolerance
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.floating)) or not 0 < t < 1:
+            raise ValueError(f"tolerance must be a relative error in (0, 1), got {t!r}")
+        if self.mode is not None and self.mode not in ("perspective", "global"):
+            raise ValueError(f"mode must be 'perspective' or 'global', got {self.mode!r}")
+        c = self.cluster
+        if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
+            raise ValueError(f"cluster must be a positive integer, got {c!r}")
+        if not 0.0 < self.c_deg < 90.0:
+            raise ValueError(f"c_deg must lie in (0, 90) degrees, got {self.c_deg}")
+        if self.reuse is not None and (self.method != "hq" or self.occluders != "all"
+                                       or r == "auto"):
+            raise ValueError("reuse (minimal recomputation) works with method='hq', "
+                             "occluders='all' and a fixed resolution only")
+        if self.client is None and self.store is not None:
+            raise ValueError("store (chunked results on disk) needs a client")
+        if self.client is not None and self.reuse is not None:
+            raise ValueError("reuse (minimal recomputation) runs in one process: no client")
+
+    def for_scene(self, scene) -> SampleOptions:  # noqa: ANN001 - softocc.scene.Scene
+        """These options with ``mode`` resolved for ``scene`` and the checks that need the
+        scene made: a camera for perspective mode, one radiance for lq's weighted
+        estimator."""
+        mode = self.mode or scene.mode
+        if mode == "perspective" and scene.camera is None:
+            raise ValueError("perspective mode needs a camera in the scene")
+        if self.method == "lq" and self.estimator == "weighted" and len({
+                (lt.intensity, *np.asarray(lt.color, dtype=float).tolist())
+                for lt in scene.lights}) > 1:
+            raise ValueError("estimator='weighted' with method='lq' needs lights of one "
+                             "radiance and color: lq counts every light in one query")
+        return replace(self, mode=mode)
+
+    @property
+    def weighted(self) -> bool:
+        """Whether the queries are weighted: every estimator but "ratio", and lq always
+        (its one query mixes lights seen anywhere in its 170-degree view, so its counts
+        weigh a pixel at the rim ~1/cos^3 more per steradian than one on the axis)."""
+        return self.estimator != "ratio" or self.method == "lq"
+
+
 def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str = "soft",  # noqa: ANN001 - softocc.scene.Scene
            mode: str | None = None, occluders: str = "all", c_deg: float = 10.0,
            progress: bool = False, chunk: int = 8192, cluster: int = 1024,
            reuse: tuple | None = None, estimator: str = "ratio",
            tolerance: float = 1e-3, receivers: list[str] | None = None,
-           client: object = None, store: str | Path | None = None) -> SampleResult:
+           client: object = None, store: str | Path | None = None,
+           options: SampleOptions | None = None) -> SampleResult:
     """Run stages 1-7 on ``scene`` and return the per-vertex ``SampleResult``.
 
     ``method``: "hq", "lq" or "lq5"; ``resolution``: the side R of each query's R x R
@@ -113,123 +193,144 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     each chunk's results to (one .npz per chunk), which a rerun with the same scene and
     settings resumes, skipping the chunks already there.
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
-    if occluders not in ("all", "receivers"):
-        raise ValueError(f"occluders must be 'all' or 'receivers', got {occluders!r}")
-    if resolution != "auto" and (
-            isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer))
-            or not 1 <= resolution <= 4096):
-        raise ValueError(f"resolution must be an integer in [1, 4096] or 'auto', got "
-                         f"{resolution!r}")
-    if estimator not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {estimator!r}; expected one of {ESTIMATORS}")
-    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.floating)) \
-            or not 0 < tolerance < 1:
-        raise ValueError(f"tolerance must be a relative error in (0, 1), got {tolerance!r}")
-    mode = mode or scene.mode
-    if mode not in ("perspective", "global"):
-        raise ValueError(f"mode must be 'perspective' or 'global', got {mode!r}")
-    if mode == "perspective" and scene.camera is None:
-        raise ValueError("perspective mode needs a camera in the scene")
-    if isinstance(cluster, bool) or not isinstance(cluster, (int, np.integer)) or cluster < 1:
-        raise ValueError(f"cluster must be a positive integer, got {cluster!r}")
-    if not 0.0 < c_deg < 90.0:
-        raise ValueError(f"c_deg must lie in (0, 90) degrees, got {c_deg}")
-    if reuse is not None and (method != "hq" or occluders != "all" or resolution == "auto"):
-        raise ValueError("reuse (minimal recomputation) works with method='hq', "
-                         "occluders='all' and a fixed resolution only")
-    if method == "lq" and estimator == "weighted" and len({
-            (lt.intensity, *np.asarray(lt.color, dtype=float).tolist())
-            for lt in scene.lights}) > 1:
-        raise ValueError("estimator='weighted' with method='lq' needs lights of one radiance "
-                         "and color: lq counts every light in one query")
-    if client is None and store is not None:
-        raise ValueError("store (chunked results on disk) needs a client")
-    if client is not None:
-        if reuse is not None:
-            raise ValueError("reuse (minimal recomputation) runs in one process: no client")
+    if options is None:
+        options = SampleOptions(method, resolution, backend, mode, occluders, c_deg, progress,
+                                chunk, cluster, reuse, estimator, tolerance,
+                                None if receivers is None else tuple(receivers), client, store)
+    opts = options.for_scene(scene)
+    if opts.client is not None:
         from . import distributed
 
-        distributed.check(client)  # an unreachable scheduler fails before stages 1-4
-
-    objects, lights = list(scene.objects), list(scene.lights)
-    K, L = len(objects), len(lights)
+        distributed.check(opts.client)  # an unreachable scheduler fails before stages 1-4
+    st = _Scene(scene, opts)
     stats: dict = {}
-    bounds = np.array([o.bounds for o in objects]).reshape(K, 2, 3)
-    scale = float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
-    cam = scene.camera if mode == "perspective" else None
-    depth = (cam.far - cam.near) if cam is not None else 2.0 * scale
+    visible, view_pass, light_on = view_stages(st, opts, stats)
+    receivers_obj, occluder_obj, culled_by = light_stage_3(st, opts, visible, view_pass,
+                                                           light_on, stats)
+    points, normals, sampled, per_object = back_faces(st, opts, receivers_obj, stats)
+    t = _clock()
+    shared, rows = build_jobs(st, opts, points, normals, sampled, light_on, occluder_obj)
+    setup = time.perf_counter() - t[0]
+    part = run_queries(st, opts, shared, rows)
+    t_result = time.perf_counter()
+    result = results(st, opts, points, normals, sampled, per_object, culled_by, light_on,
+                     rows, part, stats)
+    stats["5-7 per vertex"] |= _lap(t)
+    stats["5-7 per vertex"]["setup seconds"] = setup
+    stats["5-7 per vertex"]["result seconds"] = time.perf_counter() - t_result
+    return result
 
-    # Stages 1 and 2: what the camera sees (perspective only).
+
+class _Scene:
+    """What the stages read of the scene: its objects and lights (lists), their bounds
+    (K, 2, 3), the scene's diagonal ``scale``, the camera (None in global mode) and the
+    light frusta's ``depth`` (world units)."""
+
+    def __init__(self, scene, opts: SampleOptions) -> None:  # noqa: ANN001
+        self.scene = scene
+        self.objects, self.lights = list(scene.objects), list(scene.lights)
+        K = len(self.objects)
+        self.bounds = np.array([o.bounds for o in self.objects]).reshape(K, 2, 3)
+        self.scale = float(np.linalg.norm(np.subtract(*scene.bounds[::-1])))
+        self.cam = scene.camera if opts.mode == "perspective" else None
+        self.depth = (self.cam.far - self.cam.near) if self.cam is not None else 2.0 * self.scale
+
+
+def view_stages(st: _Scene, opts: SampleOptions,
+                stats: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stages 1 and 2 (perspective only): (visible (K,) bool after both, visible after
+    stage 1 alone (K,), light_on (L,) bool: the lights whose influence the camera sees).
+    Every object and light is kept in global mode."""
+    K, L = len(st.objects), len(st.lights)
     visible = np.ones(K, dtype=bool)
     light_on = np.ones(L, dtype=bool)
-    if cam is not None:
-        diagnostics.check_camera(scene)
-        t = _clock()
-        visible = view.view_cull(cam, bounds)
-        view_pass = visible.copy()
-        cam_mvp = view.camera_matrix(cam)
-        for i, light in enumerate(lights):
-            sides = light_stage.light_sides(light)
-            if sides and light_stage.enters_stage3(light):
-                light_on[i] = any(view.points_in_frustum(cam_mvp, light_stage.frustum_corners(
-                    light_stage.light_frustum(light, n, depth, c_deg))) for n in sides)
-        stats["1 view frustum"] = {"objects in": K, "objects out": int(visible.sum()),
-                                   "lights in": L, "lights out": int(light_on.sum()),
-                                   **_lap(t)}
-        t = _clock()
-        before = visible.copy()
-        visible = view.view_occlusion(cam, objects, visible, backend)
-        stats["2 view occlusion"] = {"objects in": int(before.sum()),
-                                     "objects out": int(visible.sum()),
-                                     "queries": int(before.sum()),
-                                     **_lap(t)}
-
-    # Stage 3: light frusta (every mode).
+    view_pass = visible
+    cam = st.cam
+    if cam is None:
+        return visible, view_pass, light_on
+    diagnostics.check_camera(st.scene)
     t = _clock()
-    active = [light for light, on in zip(lights, light_on, strict=True) if on]
-    in_light = light_stage.light_cull(active, bounds, depth, c_deg) if active \
-        else np.zeros(K, dtype=bool)
+    visible = view.view_cull(cam, st.bounds)
+    view_pass = visible.copy()
+    cam_mvp = view.camera_matrix(cam)
+    for i, light in enumerate(st.lights):
+        sides = light_stage.light_sides(light)
+        if sides and light_stage.enters_stage3(light):
+            light_on[i] = any(view.points_in_frustum(cam_mvp, light_stage.frustum_corners(
+                light_stage.light_frustum(light, n, st.depth, opts.c_deg))) for n in sides)
+    stats["1 view frustum"] = {"objects in": K, "objects out": int(visible.sum()),
+                               "lights in": L, "lights out": int(light_on.sum()), **_lap(t)}
+    t = _clock()
+    before = visible.copy()
+    visible = view.view_occlusion(cam, st.objects, visible, opts.backend)
+    stats["2 view occlusion"] = {"objects in": int(before.sum()),
+                                 "objects out": int(visible.sum()),
+                                 "queries": int(before.sum()), **_lap(t)}
+    return visible, view_pass, light_on
+
+
+def light_stage_3(st: _Scene, opts: SampleOptions, visible: np.ndarray,
+                  view_pass: np.ndarray, light_on: np.ndarray,
+                  stats: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 3, light frusta (every mode): (receiver objects (K,) bool, occluder objects
+    (K,) bool, culled_by (K,) int64: the stage that removed each object, 0 if kept), the
+    receivers narrowed to ``opts.receivers`` when named."""
+    K = len(st.objects)
+    t = _clock()
+    active = [light for light, on in zip(st.lights, light_on, strict=True) if on]
+    in_light = (light_stage.light_cull(active, st.bounds, st.depth, opts.c_deg) if active
+                else np.zeros(K, dtype=bool))
     receivers_obj = visible & in_light
     culled_by = np.zeros(K, dtype=np.int64)
-    if cam is not None:
+    if st.cam is not None:
         culled_by[~view_pass] = 1
         culled_by[view_pass & ~visible] = 2
     culled_by[(culled_by == 0) & ~in_light] = 3
-    occluder_obj = in_light if occluders == "all" else receivers_obj
+    occluder_obj = in_light if opts.occluders == "all" else receivers_obj
     stats["3 light frustum"] = {"objects in": int(visible.sum()),
                                 "objects out": int(receivers_obj.sum()),
-                                "occluders": int(occluder_obj.sum()),
-                                **_lap(t)}
-
-    if receivers is not None:
-        names = [o.name for o in objects]
-        unknown = sorted(set(receivers) - set(names))
+                                "occluders": int(occluder_obj.sum()), **_lap(t)}
+    if opts.receivers is not None:
+        names = [o.name for o in st.objects]
+        unknown = sorted(set(opts.receivers) - set(names))
         if unknown:
             raise ValueError(f"receivers names no object of the scene: {unknown}")
-        receivers_obj = receivers_obj & np.isin(names, list(receivers))
+        receivers_obj = receivers_obj & np.isin(names, list(opts.receivers))
+    return receivers_obj, occluder_obj, culled_by
 
-    # Stage 4: back faces of the receivers (perspective only).
+
+def back_faces(st: _Scene, opts: SampleOptions, receivers_obj: np.ndarray,
+               stats: dict) -> tuple[np.ndarray, ...]:
+    """Stage 4, back faces of the receivers (perspective only), and the unique receiver
+    vertices: ``unique_receivers``' (points, normals, sampled, object rows)."""
     t = _clock()
     faces = []
-    for k, o in enumerate(objects):
+    cam = st.cam
+    for k, o in enumerate(st.objects):
         if not receivers_obj[k]:
             faces.append(np.zeros(len(o.triangles), dtype=bool))
         elif cam is not None and not getattr(o, "two_sided", False):
             faces.append(view.backface_cull(np.asarray(cam.eye), o.positions, o.triangles))
         else:
             faces.append(np.ones(len(o.triangles), dtype=bool))
-    points, normals, sampled, per_object = unique_receivers(objects, faces)
-    n_faces = int(sum(len(o.triangles) for k, o in enumerate(objects) if receivers_obj[k]))
+    points, normals, sampled, per_object = unique_receivers(st.objects, faces)
+    n_faces = int(sum(len(o.triangles) for k, o in enumerate(st.objects) if receivers_obj[k]))
     stats["4 back faces"] = {"faces in": n_faces, "faces out": int(sum(f.sum() for f in faces)),
-                             "vertices out": int(sampled.sum()),
-                             "skipped": cam is None, **_lap(t)}
+                             "vertices out": int(sampled.sum()), "skipped": cam is None,
+                             **_lap(t)}
+    return points, normals, sampled, per_object
 
-    # Stages 5-7: per-vertex light tests, frusta, occluder culling, occlusion queries.
-    t = _clock()
-    V = len(points)
+
+def build_jobs(st: _Scene, opts: SampleOptions, points: np.ndarray, normals: np.ndarray,
+               sampled: np.ndarray, light_on: np.ndarray,
+               occluder_obj: np.ndarray) -> tuple[Stage57, Rows]:
+    """Stage 5's inputs: per sampled vertex the light tests and the analytic unshadowed
+    irradiance (``Rows``), and what every row shares (``Stage57``: settings, lights,
+    occluder clusters and their hierarchy)."""
+    lights, objects = st.lights, st.objects
+    L = len(lights)
     sv = np.flatnonzero(sampled)
+    scale = st.scale
     rec = vx.Receivers(points[sv], normals[sv], points[sv] + normals[sv] * (1e-5 * scale),
                        np.full(len(sv), 1e-4 * scale))
     sides = np.full((len(sv), L), -1)
@@ -253,46 +354,69 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
         if light.kind == "spot":
             # No point of the spot's light reaches the vertex within its cone: no query.
             sides[e_un[:, i] == 0, i] = -1
-    colors = np.array([np.asarray(lt.color, dtype=np.float64) for lt in lights]).reshape(L, 3)
-    ncol = 1 if method == "lq" else L
-    # lq's one query mixes lights seen anywhere in its 170-degree view, so its counts weigh
-    # a pixel at the rim ~1/cos^3 more per steradian than one on the axis: its result is
-    # always the weighted queries' (solid angle x receiver cosine) fraction.
-    weighted = estimator != "ratio" or method == "lq"
+    colors = _colors(lights)
     # Occluders as clusters: a frustum skips the parts of a large mesh it cannot see.
     # Meshes relative to the scene's centre (float64 before the float32 cast): a scene far
     # from the world origin keeps its precision.
-    origin = np.asarray(scene.bounds, dtype=np.float64).mean(axis=0)
+    origin = np.asarray(st.scene.bounds, dtype=np.float64).mean(axis=0)
     occ_parts, occ_bounds = [], []
     for k, o in enumerate(objects):
         if occluder_obj[k]:
-            for i, (pos, tri, bb) in enumerate(clusters(o.positions, o.triangles, cluster)):
+            for i, (pos, tri, bb) in enumerate(clusters(o.positions, o.triangles,
+                                                        opts.cluster)):
                 occ_parts.append((pos - origin, tri, f"{o.name}#{i}"))
                 occ_bounds.append(bb)
     occ_bounds = np.array(occ_bounds).reshape(-1, 2, 3)
     corners, centers = vx.light_boxes(lights) if L else (np.zeros((0, 8, 3)), np.zeros((0, 3)))
     far = None
-    if method != "hq":
+    if opts.method != "hq":
         far = np.zeros(len(sv))
         for i in range(L):
             far = np.maximum(far, np.linalg.norm(corners[i][None] - rec.eyes[:, None],
                                                  axis=2).max(axis=1) * 2.0)
         far = np.maximum(far, 2 * rec.near)
-    shared = Stage57(method, resolution, estimator, tolerance, chunk, backend, c_deg, weighted,
-                     lights, occ_parts, occ_bounds, corners, centers, origin,
-                     vx.light_cones(lights), colors.mean(axis=1))
-    rows = Rows(rec, sides, e_un, far)
-    if client is not None:
-        part = distributed.run(client, shared, rows, progress=progress, store=store)
-    else:
-        bar = _Progress(f"sampling ({method})") if progress else None
-        keep_old = None if reuse is None else (
-            lambda pts, nrm, jl, mvps: _reusable(reuse, scene, method, resolution, mode,
-                                                 occluders, c_deg, estimator, pts, nrm, jl,
-                                                 mvps))
-        part = run_rows(shared, rows, bar, reuse=keep_old)
-        if bar is not None:
-            bar.close()
+    shared = Stage57(opts.method, opts.resolution, opts.estimator, opts.tolerance, opts.chunk,
+                     opts.backend, opts.c_deg, opts.weighted, lights, occ_parts, occ_bounds,
+                     corners, centers, origin, vx.light_cones(lights), colors.mean(axis=1))
+    return shared, Rows(rec, sides, e_un, far)
+
+
+def run_queries(st: _Scene, opts: SampleOptions, shared: Stage57, rows: Rows) -> RowsResult:
+    """Stages 5-7's queries over every row: here (``run_rows``), or on the Dask cluster
+    of ``opts.client`` (``softocc.distributed``), with the minimal recomputation of
+    ``opts.reuse``."""
+    if opts.client is not None:
+        from . import distributed
+
+        return distributed.run(opts.client, shared, rows, progress=opts.progress,
+                               store=opts.store)
+    bar = _Progress(f"sampling ({opts.method})") if opts.progress else None
+    reuse = opts.reuse
+    keep_old = None if reuse is None else (
+        lambda pts, nrm, jl, mvps: _reusable(reuse, st.scene, opts.method, opts.resolution,
+                                             opts.mode, opts.occluders, opts.c_deg,
+                                             opts.estimator, pts, nrm, jl, mvps))
+    part = run_rows(shared, rows, bar, reuse=keep_old)
+    if bar is not None:
+        bar.close()
+    return part
+
+
+def results(st: _Scene, opts: SampleOptions, points: np.ndarray, normals: np.ndarray,
+            sampled: np.ndarray, per_object: list, culled_by: np.ndarray,
+            light_on: np.ndarray, rows: Rows, part: RowsResult, stats: dict) -> SampleResult:
+    """The counts scattered into every receiver row, the estimators' visibility and
+    irradiance, the diagnostics' warnings and the "5-7 per vertex" stats: the
+    ``SampleResult``."""
+    method, estimator, resolution = opts.method, opts.estimator, opts.resolution
+    lights = st.lights
+    L = len(lights)
+    V = len(points)
+    sv = np.flatnonzero(sampled)
+    sides, e_un = rows.sides, rows.e_un
+    ncol = 1 if method == "lq" else L
+    weighted = opts.weighted
+    colors = _colors(lights)
     out = _Counts(V, ncol, weighted)
     out.put(sv, slice(None), part.counts, part.unoccluded, part.w_occluded,
             part.w_unoccluded, part.resolution)
@@ -300,27 +424,32 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     if part.lq is not None:
         vertex, pixels, in_view, lit = part.lq
         diagnostics.check_lq(pixels, in_view, lit, e_un[vertex], part.resolution[vertex, 0],
-                             part.known[vertex, 0], resolution, c_deg)
+                             part.known[vertex, 0], resolution, opts.c_deg)
     auto = part.run.get("auto")
     if auto is not None and auto["modelled error"] > auto["budget"] * (1 + 1e-9):
-        reach = auto["modelled error"] / max(auto["budget"] / tolerance, 1e-300)
+        reach = auto["modelled error"] / max(auto["budget"] / opts.tolerance, 1e-300)
         # (lq's ratio estimator is weighted: no footprint bias.)
         why = ("the ratio estimator's footprint bias, which no resolution removes; "
                "estimator='weighted_ratio' converges"
                if estimator == "ratio" and method != "lq" else
                f"what R = {AUTO_LEVELS[-1]} reaches")
-        warnings.warn(f"tolerance {tolerance:g} is below the error modelled for this scene "
-                      f"at best ({reach:.2g}): {why}", stacklevel=2)
+        warnings.warn(f"tolerance {opts.tolerance:g} is below the error modelled for this "
+                      f"scene at best ({reach:.2g}): {why}",
+                      stacklevel=diagnostics._outside_level())
     counts, unocc = out.counts, out.unoccluded
     lit_pairs = int((sides >= 0).sum())
+    run = {"reused": 0, "jobs per resolution": {}, "auto": None, "distributed": None,
+           **part.run}
+    if resolution != "auto":
+        run["jobs per resolution"] = {int(resolution): run["jobs"]} if run["jobs"] else {}
     stats["5-7 per vertex"] = {"vertices in": int(len(sv)),
                                "vertex-light pairs lit": lit_pairs,
                                "vertex-light pairs unlit":
                                    int(light_on.sum()) * len(sv) - lit_pairs,
-                               **part.run, "fragments": int(counts.sum() + unocc.sum()),
-                               "occluders": occluders, "c_deg": c_deg,
+                               **run, "fragments": int(counts.sum() + unocc.sum()),
+                               "occluders": opts.occluders, "c_deg": opts.c_deg,
                                "resolution": resolution, "estimator": estimator,
-                               "backend": backend, **_lap(t)}
+                               "backend": opts.backend}
 
     # Visibility and irradiance; a pair known without drawing (no occluder in its frustum,
     # resolution="auto") is fully visible.
@@ -335,7 +464,7 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     base = unshadowed.sum(axis=1, keepdims=True) if method == "lq" else unshadowed
     if estimator == "weighted":
         # L * (cosine-weighted solid angle of the visible light pixels) per light; lq's
-        # one query mixes the lights, which therefore share one radiance (checked above).
+        # one query mixes the lights, which therefore share one radiance (checked).
         radiance = (np.array([lt.intensity for lt in lights])[:, None] * colors)[:ncol]
         irradiance = np.where(known[:, :, None], base,
                               out.w_occluded[:, :, None] * radiance[None])
@@ -349,10 +478,14 @@ def sample(scene, method: str = "hq", resolution: int | str = 32, backend: str =
     diagnostics.check_all_zero(irradiance, culled_by, len(sv), lit_pairs)
     names = ["+".join(lt.name for lt in lights)] if method == "lq" else [lt.name for lt in lights]
     return SampleResult(points, normals, sampled, counts, unocc, visibility, irradiance,
-                        unshadowed, names, method, resolution, mode, per_object, culled_by,
-                        stats, estimator, out.resolution, out.w_occluded, out.w_unoccluded,
-                        known)
+                        unshadowed, names, method, resolution, opts.mode, per_object,
+                        culled_by, stats, estimator, out.resolution, out.w_occluded,
+                        out.w_unoccluded, known)
 
+
+def _colors(lights: list) -> np.ndarray:
+    """(L, 3) the lights' linear colours."""
+    return np.array([np.asarray(lt.color, dtype=np.float64) for lt in lights]).reshape(-1, 3)
 
 
 def _same_mesh(a, b) -> bool:  # noqa: ANN001 - scene objects or lights

@@ -29,7 +29,9 @@ STAGE_KEYS = {
                        "jobs", "queries", "estimator",
                        "queries known without drawing", "occluder_draws", "hq fallbacks",
                        "fragments", "occluders", "c_deg",
-                       "resolution", "backend", *TIMES},
+                       "resolution", "backend", "reused", "jobs per resolution", "auto",
+                       "distributed", "query seconds", "setup seconds", "result seconds",
+                       *TIMES},
 }
 
 
@@ -377,3 +379,47 @@ def test_receivers_samples_only_the_named_objects_and_the_others_still_shadow():
     assert (part.counts[floor_rows] < part.unoccluded[floor_rows]).any()  # occ shadows
     with pytest.raises(ValueError, match=r"receivers names no object of the scene: \['wall'\]"):
         sample(scn, receivers=["floor", "wall"])
+
+
+def test_sample_options_are_one_frozen_validated_record():
+    """The keywords build a SampleOptions; passing one gives the same bits; it is frozen and
+    a bad setting fails when it is made, before any stage runs."""
+    import dataclasses
+
+    from softocc.sampling import SampleOptions
+
+    scn = small_scene(with_camera=False)
+    opts = SampleOptions(method="lq5", resolution=10, estimator="weighted_ratio",
+                         receivers=["floor"])
+    assert opts.receivers == ("floor",) and opts.weighted
+    a = sample(scn, method="lq5", resolution=10, estimator="weighted_ratio",
+               receivers=["floor"])
+    b = sample(scn, options=opts)
+    for k in ("counts", "unoccluded", "irradiance", "visibility", "weighted"):
+        assert getattr(a, k).tobytes() == getattr(b, k).tobytes(), k
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opts.method = "hq"  # type: ignore[misc]
+    with pytest.raises(ValueError, match="resolution"):
+        SampleOptions(resolution=0)
+    with pytest.raises(ValueError, match="c_deg"):
+        SampleOptions(c_deg=90.0)
+    with pytest.raises(ValueError, match="perspective mode needs a camera"):
+        SampleOptions(mode="perspective").for_scene(scn)
+
+
+def test_stats_keys_are_the_same_for_every_method_and_resolution():
+    """"5-7 per vertex" has one set of keys whatever the method, estimator or resolution
+    (auto included); what does not apply is 0, {} or None."""
+    scn = small_scene(with_camera=False)
+    runs = [sample(scn, method=m, resolution=r, estimator=e)
+            for m in ("hq", "lq", "lq5") for r in (8, "auto") for e in ("ratio", "weighted_ratio")]
+    keys = STAGE_KEYS["5-7 per vertex"]
+    for r in runs:
+        s = r.stats["5-7 per vertex"]
+        assert set(s) == keys, (r.method, r.resolution)
+        assert sum(s["jobs per resolution"].values()) + s["queries known without drawing"] \
+            // 2 >= s["jobs"] > 0
+        assert (s["auto"] is None) == (r.resolution != "auto")
+        assert s["distributed"] is None and s["reused"] == 0
+        assert 0 <= s["query seconds"] <= s["seconds"]
+        assert s["setup seconds"] + s["query seconds"] + s["result seconds"] <= s["seconds"]

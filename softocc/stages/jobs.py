@@ -3,8 +3,8 @@
 The receiver planes of a chunk of jobs (``receiver_planes``) in one nopython kernel: per
 job, whether every light it counts lies wholly above the receiver's tangent plane, and
 then that plane.  The same arithmetic, in the same order, as the numpy formulation it
-replaces (n . corner summed x, y, z from 0; d = -(n . p) - margin), so the planes, and the
-clusters they cull, are the same bits.
+replaces (``np.einsum`` sums a 3-vector's products as (x + z) + y; d = -(n . p) - margin),
+so the planes, and the clusters they cull, are the same bits.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ def _receiver_planes(normals: np.ndarray, points: np.ndarray, margin: np.ndarray
     n_jobs = normals.shape[0]
     for j in range(n_jobs):
         nx, ny, nz = normals[j, 0], normals[j, 1], normals[j, 2]
-        d = -(nx * points[j, 0] + ny * points[j, 1] + nz * points[j, 2]) - margin[j]
+        d = -((nx * points[j, 0] + nz * points[j, 2]) + ny * points[j, 1]) - margin[j]
         above = True
         for m in range(masks.shape[0]):
             if not masks[m, j]:
@@ -30,7 +30,7 @@ def _receiver_planes(normals: np.ndarray, points: np.ndarray, margin: np.ndarray
             c = corners[mask_light[m]]
             lowest = np.inf
             for k in range(c.shape[0]):
-                lowest = min(lowest, nx * c[k, 0] + ny * c[k, 1] + nz * c[k, 2])
+                lowest = min(lowest, (nx * c[k, 0] + nz * c[k, 2]) + ny * c[k, 1])
             if not lowest + d > 0:
                 above = False
                 break

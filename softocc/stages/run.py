@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import diagnostics
 from ..auto import AUTO_PILOT, auto_pass_levels, auto_penumbra
-from ..geometry import boxes_in_frusta
+from ..geometry import box_tree, boxes_in_frusta
 from . import vertex as vx
 
 
@@ -44,6 +44,11 @@ class Stage57:
     origin: np.ndarray
     cones: np.ndarray
     color_mean: np.ndarray
+    occ_tree: tuple | None = None  # geometry.box_tree of occ_bounds: the per-job cull's
+
+    def __post_init__(self) -> None:
+        if self.occ_tree is None and len(self.occ_bounds):
+            self.occ_tree = box_tree(self.occ_bounds)
 
     @property
     def auto_model(self) -> str:
@@ -198,6 +203,7 @@ class _Runner:
 
         self.create_context, self.backend = create_context, shared.backend
         self.occ_parts, self.occ_bounds = shared.occ_parts, shared.occ_bounds
+        self.occ_tree = shared.occ_tree
         self.lights, self.chunk = shared.lights, shared.chunk
         self.bar, self.rec, self.e_un = bar, rec, e_un
         self.tick = None if bar is None else bar.update
@@ -210,7 +216,7 @@ class _Runner:
         self.pilots = [] if pilot_only else None
         self.contexts: dict[int, tuple] = {}
         self.run = {"jobs": 0, "queries": 0, "queries known without drawing": 0,
-                    "occluder_draws": 0, "hq fallbacks": 0}
+                    "occluder_draws": 0, "hq fallbacks": 0, "query seconds": 0.0}
         if levels is not None:  # the first round's counters (its pilots' draws)
             self.run |= {k: v for k, v in levels["run"].items() if not isinstance(v, dict)}
         if shared.resolution == "auto" and not pilot_only:
@@ -289,7 +295,7 @@ class _Runner:
             planes = vx.receiver_planes(rec.normals[v], rec.points[v], rec.near[v] * 0.05,
                                         p.members(slice(j0, j1)), self.corners)
             out[j0:j1] = boxes_in_frusta(p.frusta(slice(j0, j1)), self.occ_bounds,
-                                         planes).any(axis=1)
+                                         planes, self.occ_tree).any(axis=1)
         return out
 
     def _draw(self, p: vx.Pass, res: np.ndarray, jobs: np.ndarray, found: tuple,
@@ -302,11 +308,12 @@ class _Runner:
             ctx, occ_meshes, light_meshes, horizon = self.context(int(R))
             r = vx.run_pass(ctx, p.subset(sel), occ_meshes, self.occ_bounds, light_meshes,
                             self.chunk, tick, self.weighted, self.rec, self.corners,
-                            self.origin, horizon, self.cones)
+                            self.origin, horizon, self.cones, self.occ_tree)
             found[0][sel], found[1][sel] = r.occluded, r.unoccluded
             if r.w_occluded is not None:
                 found[2][sel], found[3][sel] = r.w_occluded, r.w_unoccluded
-            for key in ("jobs", "queries", "queries known without drawing", "occluder_draws"):
+            for key in ("jobs", "queries", "queries known without drawing", "occluder_draws",
+                        "query seconds"):
                 self.run[key] += r.stats[key]
 
     def _auto_pilot(self, p: vx.Pass, free: np.ndarray, found: tuple) -> tuple:

@@ -16,6 +16,7 @@ that no camera contains falling back to ``hq``.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -173,7 +174,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
              chunk: int = 8192, progress=None, weighted: bool = False,  # noqa: ANN001
              rec: Receivers | None = None, light_corners: np.ndarray | None = None,
              origin: np.ndarray | None = None, horizon=None,  # noqa: ANN001 - a mesh
-             cones: np.ndarray | None = None) -> PassResult:
+             cones: np.ndarray | None = None, tree: tuple | None = None) -> PassResult:
     """Run a pass's jobs in batches of ``chunk`` on ``ctx`` (meshes made on it); returns
     the counts per job and query group.  Each chunk's matrices, group masks, receiver
     planes, horizon quads and occluder cull are built for that chunk alone (memory
@@ -194,7 +195,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     above the receiver's plane, it hides the part of a light below that plane from both
     counts alike (that part gives no irradiance; without it only the occluded count would
     lose it, behind the receiver's own surface).  ``cones`` (L, 2, 4): ``light_cones`` of
-    the lights, which a weighted query's weights carry."""
+    the lights, which a weighted query's weights carry.  ``tree``: ``box_tree`` of
+    ``occ_bounds``, which makes the cull logarithmic in the clusters (same result)."""
     J = len(p)
     G = p.n_groups
     occluded = np.zeros((J, G), dtype=np.int64)
@@ -214,6 +216,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         chunk = max(16, min(chunk, 2 ** 22 // (ctx.width * ctx.height * images)))
     drawn = 0
     known = 0
+    ran = 0.0  # seconds in the batches' runs: the queries themselves
     to_world = np.eye(4)
     if origin is not None:
         to_world[:3, 3] = origin
@@ -231,7 +234,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         wts = (_weight_images(ctx.width, world, rec.normals[v], shared, groups,
                               cones if spots else None) if weighted else [None] * G)
         if len(occluders):
-            enabled = boxes_in_frusta(world, occ_bounds, planes)
+            enabled = boxes_in_frusta(world, occ_bounds, planes, tree)
         else:
             enabled = np.zeros((n, 0), dtype=bool)
         # A job whose frustum no occluder enters needs no second query: the occluded count
@@ -264,7 +267,9 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         b.depth_mask = False
         qo = [_count_lights(b, grp, mvps, lights, occluded_job, w)
               for grp, w in zip(groups, wts, strict=True)]
+        t = time.perf_counter()
         b.run()
+        ran += time.perf_counter() - t
         for g in range(G):
             unoccluded[j0:j1, g] = qu[g].result
             occluded[j0:j1, g] = np.where(occluded_job, qo[g].result, qu[g].result)
@@ -276,7 +281,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
             progress(n)
     return PassResult(occluded, unoccluded, w_occ, w_unocc,
                       {"jobs": J, "queries": 2 * J * G - known,
-                       "queries known without drawing": known, "occluder_draws": drawn})
+                       "queries known without drawing": known, "occluder_draws": drawn,
+                       "query seconds": ran})
 
 
 def _weight_images(R: int, world: np.ndarray, normals: np.ndarray,
