@@ -115,57 +115,74 @@ def _unit(x: float, y: float, z: float) -> tuple:
         return x / n, y / n, z / n
     return x, y, z
 
+# Below this much work (frusta, box tests, light triangles x points) a kernel runs on one
+# thread: a parallel region costs tens of microseconds to start on an idle machine and
+# milliseconds on a busy one, more than the work.  Results are the same bits either way
+# (every output element is computed alone).
+PARALLEL_MIN_FRUSTA = 16384
+PARALLEL_MIN_BOX_TESTS = 1 << 18
+
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def _fit_frusta(eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray, near: np.ndarray,
                 max_half_tan: float, mvp: np.ndarray, half_tan: np.ndarray,
                 clamped: np.ndarray) -> None:
-    for j in nb.prange(eyes.shape[0]):
-        ex, ey, ez = eyes[j, 0], eyes[j, 1], eyes[j, 2]
-        fx, fy, fz = _unit(targets[j, 0] - ex, targets[j, 1] - ey, targets[j, 2] - ez)
-        # robust_up: the world axis least aligned with f (first of ties), made orthogonal
-        ax, ay, az = abs(fx), abs(fy), abs(fz)
-        k = 0 if ax <= ay and ax <= az else (1 if ay <= az else 2)
-        a0, a1, a2 = (1.0, 0.0, 0.0) if k == 0 else ((0.0, 1.0, 0.0) if k == 1
-                                                    else (0.0, 0.0, 1.0))
-        sx, sy, sz = _unit(fy * a2 - fz * a1, fz * a0 - fx * a2, fx * a1 - fy * a0)
-        ux, uy, uz = sy * fz - sz * fy, sz * fx - sx * fz, sx * fy - sy * fx
-        # look_at: s = normalize(f x u), u = s x f; rows s, u, -f
-        sx, sy, sz = _unit(fy * uz - fz * uy, fz * ux - fx * uz, fx * uy - fy * ux)
-        ux, uy, uz = sy * fz - sz * fy, sz * fx - sx * fz, sx * fy - sy * fx
-        tx = -(sx * ex + sy * ey + sz * ez)
-        ty = -(ux * ex + uy * ey + uz * ez)
-        tz = fx * ex + fy * ey + fz * ez
-        n = near[j]
-        spread = 0.0
-        ok = True
-        far = -np.inf
-        for c in range(corners.shape[1]):
-            px, py, pz = corners[j, c, 0], corners[j, c, 1], corners[j, c, 2]
-            lx = sx * px + sy * py + sz * pz + tx
-            ly = ux * px + uy * py + uz * pz + ty
-            d = -(-fx * px - fy * py - fz * pz + tz)
-            far = max(far, d)
-            if d > n * 1.0001:
-                spread = max(spread, max(abs(lx), abs(ly)) / d)
-            else:
-                ok = False
-        t = spread * (1.0 + 1e-3) + 1e-9
-        cl = (not ok) or t > max_half_tan
-        if cl:
-            t = max_half_tan
-        # The far plane well behind the light: depth just in front of it is then resolved
-        # finely in float32 (a far plane at the light squeezes its depths against 1.0).
-        f = far * 2.0 + n
-        half_tan[j] = t
-        clamped[j] = cl
-        p00 = 1.0 / t
-        p22 = (f + n) / (n - f)
-        p23 = 2.0 * f * n / (n - f)
-        m = mvp[j]
-        m[0, 0], m[0, 1], m[0, 2], m[0, 3] = p00 * sx, p00 * sy, p00 * sz, p00 * tx
-        m[1, 0], m[1, 1], m[1, 2], m[1, 3] = p00 * ux, p00 * uy, p00 * uz, p00 * ty
-        m[2, 0], m[2, 1], m[2, 2], m[2, 3] = -p22 * fx, -p22 * fy, -p22 * fz, p22 * tz + p23
-        m[3, 0], m[3, 1], m[3, 2], m[3, 3] = fx, fy, fz, -tz
+    if eyes.shape[0] < PARALLEL_MIN_FRUSTA:
+        for j in range(eyes.shape[0]):
+            _fit_one(j, eyes, targets, corners, near, max_half_tan, mvp, half_tan, clamped)
+    else:
+        for j in nb.prange(eyes.shape[0]):
+            _fit_one(j, eyes, targets, corners, near, max_half_tan, mvp, half_tan, clamped)
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _fit_one(j: int, eyes: np.ndarray, targets: np.ndarray, corners: np.ndarray,
+             near: np.ndarray, max_half_tan: float, mvp: np.ndarray, half_tan: np.ndarray,
+             clamped: np.ndarray) -> None:
+    ex, ey, ez = eyes[j, 0], eyes[j, 1], eyes[j, 2]
+    fx, fy, fz = _unit(targets[j, 0] - ex, targets[j, 1] - ey, targets[j, 2] - ez)
+    # robust_up: the world axis least aligned with f (first of ties), made orthogonal
+    ax, ay, az = abs(fx), abs(fy), abs(fz)
+    k = 0 if ax <= ay and ax <= az else (1 if ay <= az else 2)
+    a0, a1, a2 = (1.0, 0.0, 0.0) if k == 0 else ((0.0, 1.0, 0.0) if k == 1
+                                                else (0.0, 0.0, 1.0))
+    sx, sy, sz = _unit(fy * a2 - fz * a1, fz * a0 - fx * a2, fx * a1 - fy * a0)
+    ux, uy, uz = sy * fz - sz * fy, sz * fx - sx * fz, sx * fy - sy * fx
+    # look_at: s = normalize(f x u), u = s x f; rows s, u, -f
+    sx, sy, sz = _unit(fy * uz - fz * uy, fz * ux - fx * uz, fx * uy - fy * ux)
+    ux, uy, uz = sy * fz - sz * fy, sz * fx - sx * fz, sx * fy - sy * fx
+    tx = -(sx * ex + sy * ey + sz * ez)
+    ty = -(ux * ex + uy * ey + uz * ez)
+    tz = fx * ex + fy * ey + fz * ez
+    n = near[j]
+    spread = 0.0
+    ok = True
+    far = -np.inf
+    for c in range(corners.shape[1]):
+        px, py, pz = corners[j, c, 0], corners[j, c, 1], corners[j, c, 2]
+        lx = sx * px + sy * py + sz * pz + tx
+        ly = ux * px + uy * py + uz * pz + ty
+        d = -(-fx * px - fy * py - fz * pz + tz)
+        far = max(far, d)
+        if d > n * 1.0001:
+            spread = max(spread, max(abs(lx), abs(ly)) / d)
+        else:
+            ok = False
+    t = spread * (1.0 + 1e-3) + 1e-9
+    cl = (not ok) or t > max_half_tan
+    if cl:
+        t = max_half_tan
+    # The far plane well behind the light: depth just in front of it is then resolved
+    # finely in float32 (a far plane at the light squeezes its depths against 1.0).
+    f = far * 2.0 + n
+    half_tan[j] = t
+    clamped[j] = cl
+    p00 = 1.0 / t
+    p22 = (f + n) / (n - f)
+    p23 = 2.0 * f * n / (n - f)
+    m = mvp[j]
+    m[0, 0], m[0, 1], m[0, 2], m[0, 3] = p00 * sx, p00 * sy, p00 * sz, p00 * tx
+    m[1, 0], m[1, 1], m[1, 2], m[1, 3] = p00 * ux, p00 * uy, p00 * uz, p00 * ty
+    m[2, 0], m[2, 1], m[2, 2], m[2, 3] = -p22 * fx, -p22 * fy, -p22 * fz, p22 * tz + p23
+    m[3, 0], m[3, 1], m[3, 2], m[3, 3] = fx, fy, fz, -tz
 
 def box_corners(bounds: np.ndarray) -> np.ndarray:
     """The 8 corners (..., 8, 3) of axis-aligned boxes ``bounds`` (..., 2, 3) = (min, max)."""
@@ -204,9 +221,18 @@ def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray,
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def _boxes_in_frusta(mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
                      half: np.ndarray, out: np.ndarray) -> None:
-    for j in nb.prange(mvps.shape[0]):
-        for k in range(centre.shape[0]):
-            out[j, k] = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
+    if mvps.shape[0] * centre.shape[0] < PARALLEL_MIN_BOX_TESTS:
+        for j in range(mvps.shape[0]):
+            _boxes_of(j, mvps, planes, centre, half, out)
+    else:
+        for j in nb.prange(mvps.shape[0]):
+            _boxes_of(j, mvps, planes, centre, half, out)
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _boxes_of(j: int, mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
+              half: np.ndarray, out: np.ndarray) -> None:
+    for k in range(centre.shape[0]):
+        out[j, k] = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
 def _box_outside(m: np.ndarray, plane: np.ndarray, centre: np.ndarray, half: np.ndarray,
@@ -301,26 +327,41 @@ def _boxes_in_frusta_tree(mvps: np.ndarray, planes: np.ndarray, centre: np.ndarr
                           half: np.ndarray, node_centre: np.ndarray, node_half: np.ndarray,
                           child: np.ndarray, start: np.ndarray, end: np.ndarray,
                           order: np.ndarray, out: np.ndarray) -> None:
-    for j in nb.prange(mvps.shape[0]):
-        for k in range(centre.shape[0]):
-            out[j, k] = False
-        stack = np.empty(64, dtype=np.int64)
-        top = 1
-        stack[0] = 0
-        while top > 0:
-            top -= 1
-            node = stack[top]
-            if _box_outside(mvps[j], planes[j], node_centre[node], node_half[node], 1e-9):
-                continue
-            c = child[node]
-            if c < 0:
-                for i in range(start[node], end[node]):
-                    k = order[i]
-                    out[j, k] = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
-            else:
-                stack[top] = c + 1
-                stack[top + 1] = c
-                top += 2
+    # A frustum meets a few nodes per level: about 8 log2(K) box tests each.
+    work = mvps.shape[0] * 8 * (1 + int(np.log2(max(1, centre.shape[0]))))
+    if work < PARALLEL_MIN_BOX_TESTS:
+        for j in range(mvps.shape[0]):
+            _tree_of(j, mvps, planes, centre, half, node_centre, node_half, child, start,
+                     end, order, out)
+    else:
+        for j in nb.prange(mvps.shape[0]):
+            _tree_of(j, mvps, planes, centre, half, node_centre, node_half, child, start,
+                     end, order, out)
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _tree_of(j: int, mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
+             half: np.ndarray, node_centre: np.ndarray, node_half: np.ndarray,
+             child: np.ndarray, start: np.ndarray, end: np.ndarray, order: np.ndarray,
+             out: np.ndarray) -> None:
+    for k in range(centre.shape[0]):
+        out[j, k] = False
+    stack = np.empty(64, dtype=np.int64)
+    top = 1
+    stack[0] = 0
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        if _box_outside(mvps[j], planes[j], node_centre[node], node_half[node], 1e-9):
+            continue
+        c = child[node]
+        if c < 0:
+            for i in range(start[node], end[node]):
+                k = order[i]
+                out[j, k] = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
+        else:
+            stack[top] = c + 1
+            stack[top + 1] = c
+            top += 2
 
 def clusters(positions: np.ndarray, triangles: np.ndarray,
              max_triangles: int = 1024) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -193,25 +193,41 @@ def _triangle_form(px: float, py: float, pz: float, nx: float, ny: float, nz: fl
     return abs(total) / 2.0
 
 
+# Below this many (point, light triangle) pairs the irradiance runs on one thread: a
+# parallel region costs more to start than the work (the same bits either way).
+PARALLEL_MIN_PAIRS = 1 << 14
+
+
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def _irradiance(points: np.ndarray, normals: np.ndarray, tris: np.ndarray,
                 tri_normals: np.ndarray, two_sided: bool, axis: np.ndarray, cos_c: float,
                 out: np.ndarray) -> None:
-    for v in nb.prange(points.shape[0]):
-        px, py, pz = points[v, 0], points[v, 1], points[v, 2]
-        nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
-        e = 0.0
-        for t in range(tris.shape[0]):
-            c = (tris[t, 0] + tris[t, 1] + tris[t, 2]) / 3.0
-            side = ((px - c[0]) * tri_normals[t, 0] + (py - c[1]) * tri_normals[t, 1]
-                    + (pz - c[2]) * tri_normals[t, 2])
-            # The front emits towards the axis, so p sees it in the directions around
-            # -axis; a two-sided light's back the opposite way.
-            s = -1.0 if side > 0 else 1.0
-            if side > 0 or (two_sided and side < 0):
-                e += _triangle_form(px, py, pz, nx, ny, nz, tris[t], s * axis[0],
-                                    s * axis[1], s * axis[2], cos_c)
-        out[v] = e
+    if points.shape[0] * tris.shape[0] < PARALLEL_MIN_PAIRS:
+        for v in range(points.shape[0]):
+            _irradiance_at(v, points, normals, tris, tri_normals, two_sided, axis, cos_c, out)
+    else:
+        for v in nb.prange(points.shape[0]):
+            _irradiance_at(v, points, normals, tris, tri_normals, two_sided, axis, cos_c, out)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _irradiance_at(v: int, points: np.ndarray, normals: np.ndarray, tris: np.ndarray,
+                   tri_normals: np.ndarray, two_sided: bool, axis: np.ndarray, cos_c: float,
+                   out: np.ndarray) -> None:
+    px, py, pz = points[v, 0], points[v, 1], points[v, 2]
+    nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+    e = 0.0
+    for t in range(tris.shape[0]):
+        c = (tris[t, 0] + tris[t, 1] + tris[t, 2]) / 3.0
+        side = ((px - c[0]) * tri_normals[t, 0] + (py - c[1]) * tri_normals[t, 1]
+                + (pz - c[2]) * tri_normals[t, 2])
+        # The front emits towards the axis, so p sees it in the directions around
+        # -axis; a two-sided light's back the opposite way.
+        s = -1.0 if side > 0 else 1.0
+        if side > 0 or (two_sided and side < 0):
+            e += _triangle_form(px, py, pz, nx, ny, nz, tris[t], s * axis[0],
+                                s * axis[1], s * axis[2], cos_c)
+    out[v] = e
 
 
 def polygon_irradiance(points: np.ndarray, normals: np.ndarray, positions: np.ndarray,
