@@ -191,7 +191,8 @@ def box_corners(bounds: np.ndarray) -> np.ndarray:
     return np.stack([b[..., idx[:, a], a] for a in range(3)], axis=-1)
 
 def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray,
-                    planes: np.ndarray | None = None, tree: tuple | None = None) -> np.ndarray:
+                    planes: np.ndarray | None = None, tree: tuple | None = None,
+                    by_box: bool = False) -> np.ndarray:
     """(J, K) bool: whether box k (``bounds`` (K, 2, 3)) may intersect frustum j (``mvps``
     (J, 4, 4)).  Conservative: False only when the whole box lies outside one clip plane
     (the plane test of the box's nearest corner, in compiled code: thousands of frusta
@@ -200,7 +201,8 @@ def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray,
     ``box_tree``: each frustum then tests only the boxes of the nodes it meets (log K
     node tests where it sees a few of K boxes instead of K), with the same result: a node
     is skipped only when it lies outside a plane by more than rounding, so every box in
-    it is outside by the exact test too."""
+    it is outside by the exact test too.  ``by_box``: the result transposed, (K, J) (each
+    box's frusta contiguous), made so directly (with ``tree`` only)."""
     mvps = np.ascontiguousarray(mvps, dtype=np.float64)
     b = np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3)
     centre = np.ascontiguousarray((b[:, 0] + b[:, 1]) / 2)
@@ -208,14 +210,15 @@ def boxes_in_frusta(mvps: np.ndarray, bounds: np.ndarray,
     if planes is None:
         planes = np.zeros((len(mvps), 4))
         planes[:, 3] = 1.0
-    out = np.empty((len(mvps), len(b)), dtype=np.bool_)
     planes = np.ascontiguousarray(planes, dtype=np.float64)
     if tree is None or len(b) == 0:
+        out = np.empty((len(mvps), len(b)), dtype=np.bool_)
         _boxes_in_frusta(mvps, planes, centre, half, out)
-    else:
-        node_centre, node_half, child, start, end, order = tree
-        _boxes_in_frusta_tree(mvps, planes, centre, half, node_centre, node_half, child,
-                              start, end, order, out)
+        return out.T.copy() if by_box else out
+    out = np.zeros((len(b), len(mvps)) if by_box else (len(mvps), len(b)), dtype=np.bool_)
+    node_centre, node_half, child, start, end, order = tree
+    _boxes_in_frusta_tree(mvps, planes, centre, half, node_centre, node_half, child,
+                          start, end, order, by_box, out)
     return out
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -326,25 +329,24 @@ def _box_tree(b: np.ndarray, leaf: int, lo: np.ndarray, hi: np.ndarray, child: n
 def _boxes_in_frusta_tree(mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
                           half: np.ndarray, node_centre: np.ndarray, node_half: np.ndarray,
                           child: np.ndarray, start: np.ndarray, end: np.ndarray,
-                          order: np.ndarray, out: np.ndarray) -> None:
+                          order: np.ndarray, by_box: bool, out: np.ndarray) -> None:
     # A frustum meets a few nodes per level: about 8 log2(K) box tests each.
     work = mvps.shape[0] * 8 * (1 + int(np.log2(max(1, centre.shape[0]))))
     if work < PARALLEL_MIN_BOX_TESTS:
         for j in range(mvps.shape[0]):
             _tree_of(j, mvps, planes, centre, half, node_centre, node_half, child, start,
-                     end, order, out)
+                     end, order, by_box, out)
     else:
         for j in nb.prange(mvps.shape[0]):
             _tree_of(j, mvps, planes, centre, half, node_centre, node_half, child, start,
-                     end, order, out)
+                     end, order, by_box, out)
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
 def _tree_of(j: int, mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
              half: np.ndarray, node_centre: np.ndarray, node_half: np.ndarray,
              child: np.ndarray, start: np.ndarray, end: np.ndarray, order: np.ndarray,
-             out: np.ndarray) -> None:
-    for k in range(centre.shape[0]):
-        out[j, k] = False
+             by_box: bool, out: np.ndarray) -> None:
+    # out is all False on entry: only the boxes of the nodes met are written.
     stack = np.empty(64, dtype=np.int64)
     top = 1
     stack[0] = 0
@@ -357,7 +359,11 @@ def _tree_of(j: int, mvps: np.ndarray, planes: np.ndarray, centre: np.ndarray,
         if c < 0:
             for i in range(start[node], end[node]):
                 k = order[i]
-                out[j, k] = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
+                inside = not _box_outside(mvps[j], planes[j], centre[k], half[k], 0.0)
+                if by_box:
+                    out[k, j] = inside
+                else:
+                    out[j, k] = inside
         else:
             stack[top] = c + 1
             stack[top + 1] = c

@@ -194,7 +194,8 @@ def _triangle_form(px: float, py: float, pz: float, nx: float, ny: float, nz: fl
 
 
 # Below this many (point, light triangle) pairs the irradiance runs on one thread: a
-# parallel region costs more to start than the work (the same bits either way).
+# parallel region costs more to start than the work (the same bits either way).  Two
+# kernels over one body: a serial branch inside the parallel kernel ran ~300x slower.
 PARALLEL_MIN_PAIRS = 1 << 14
 
 
@@ -202,12 +203,16 @@ PARALLEL_MIN_PAIRS = 1 << 14
 def _irradiance(points: np.ndarray, normals: np.ndarray, tris: np.ndarray,
                 tri_normals: np.ndarray, two_sided: bool, axis: np.ndarray, cos_c: float,
                 out: np.ndarray) -> None:
-    if points.shape[0] * tris.shape[0] < PARALLEL_MIN_PAIRS:
-        for v in range(points.shape[0]):
-            _irradiance_at(v, points, normals, tris, tri_normals, two_sided, axis, cos_c, out)
-    else:
-        for v in nb.prange(points.shape[0]):
-            _irradiance_at(v, points, normals, tris, tri_normals, two_sided, axis, cos_c, out)
+    for v in nb.prange(points.shape[0]):
+        _irradiance_at(v, points, normals, tris, tri_normals, two_sided, axis, cos_c, out)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _irradiance_serial(points: np.ndarray, normals: np.ndarray, tris: np.ndarray,
+                       tri_normals: np.ndarray, two_sided: bool, axis: np.ndarray,
+                       cos_c: float, out: np.ndarray) -> None:
+    for v in range(points.shape[0]):
+        _irradiance_at(v, points, normals, tris, tri_normals, two_sided, axis, cos_c, out)
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
@@ -251,7 +256,8 @@ def polygon_irradiance(points: np.ndarray, normals: np.ndarray, positions: np.nd
     ax = np.zeros(3) if not spot else np.asarray(axis, np.float64) / np.linalg.norm(axis)
     cos_c = float(np.cos(np.radians(angle) / 2)) if spot else -2.0
     out = np.empty(len(points))
-    _irradiance(np.ascontiguousarray(points, np.float64),
+    kernel = _irradiance if len(points) * len(tri) >= PARALLEL_MIN_PAIRS else _irradiance_serial
+    kernel(np.ascontiguousarray(points, np.float64),
                 np.ascontiguousarray(normals, np.float64), tri, tn, bool(two_sided), ax,
                 cos_c, out)
     return out * radiance

@@ -295,7 +295,7 @@ class _Runner:
             planes = vx.receiver_planes(rec.normals[v], rec.points[v], rec.near[v] * 0.05,
                                         p.members(slice(j0, j1)), self.corners)
             out[j0:j1] = boxes_in_frusta(p.frusta(slice(j0, j1)), self.occ_bounds,
-                                         planes, self.occ_tree).any(axis=1)
+                                         planes, self.occ_tree, by_box=True).any(axis=0)
         return out
 
     def _draw(self, p: vx.Pass, res: np.ndarray, jobs: np.ndarray, found: tuple,

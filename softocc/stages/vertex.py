@@ -233,13 +233,12 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
                                      groups, light_corners)
         wts = (_weight_images(ctx.width, world, rec.normals[v], shared, groups,
                               cones if spots else None) if weighted else [None] * G)
-        if len(occluders):
-            enabled = boxes_in_frusta(world, occ_bounds, planes, tree)
-        else:
-            enabled = np.zeros((n, 0), dtype=bool)
+        # (K, n): each cluster's jobs contiguous, for its draw's enabled mask.
+        by_cluster = (boxes_in_frusta(world, occ_bounds, planes, tree, by_box=True)
+                      if len(occluders) else np.zeros((0, n), dtype=bool))
         # A job whose frustum no occluder enters needs no second query: the occluded count
         # is the unoccluded one (the same light, the same cleared depth).
-        occluded_job = enabled.any(axis=1)
+        occluded_job = by_cluster.any(axis=0)
         b = ctx.batch(n)
         b.color_mask = (False, False, False, False)
         b.depth_test = True
@@ -259,8 +258,7 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
               for grp, w in zip(groups, wts, strict=True)]
         b.cull_face = None
         b.depth_mask = True
-        # Each cluster's jobs contiguous; only the clusters some job sees are recorded.
-        by_cluster = np.ascontiguousarray(enabled.T)
+        # Only the clusters some job sees are recorded.
         for k in np.flatnonzero(by_cluster.any(axis=1)):
             b.draw(occluders[k], mvp=mvps, enabled=by_cluster[k])
         drawn += int(np.count_nonzero(by_cluster))

@@ -40,6 +40,9 @@ def test_the_box_tree_cull_equals_the_flat_one(seed: int, K: int) -> None:
     tree = boxes_in_frusta(mvps, bounds, planes, box_tree(bounds))
     assert 0 < flat.sum() < flat.size or K == 1
     np.testing.assert_array_equal(tree, flat)
+    by_box = boxes_in_frusta(mvps, bounds, planes, box_tree(bounds), by_box=True)
+    np.testing.assert_array_equal(by_box, flat.T)
+    assert by_box.flags.c_contiguous
 
 
 def test_box_tree_nodes_hold_their_boxes() -> None:
