@@ -449,6 +449,8 @@ def results(st: _Scene, opts: SampleOptions, points: np.ndarray, normals: np.nda
                                **run, "fragments": int(counts.sum() + unocc.sum()),
                                "occluders": opts.occluders, "c_deg": opts.c_deg,
                                "resolution": resolution, "estimator": estimator,
+                               # filled by sample(), which times this function too
+                               "setup seconds": 0.0, "result seconds": 0.0,
                                "backend": opts.backend}
 
     # Visibility and irradiance; a pair known without drawing (no occluder in its frustum,

@@ -221,7 +221,7 @@ def test_warnings_are_printed_once_each(scene_file, tmp_path, capsys):
 
 
 def test_progress_lines_on_a_log(scene_file, capsys, monkeypatch):
-    import softocc.sampling as sampling
+    import softocc.stages.run as sampling
 
     monkeypatch.setattr(sampling, "PROGRESS_INTERVAL", 0.0)
     rc, stdout, err = _run(["render", scene_file, "--resolution", 8, "--mode", "global"],

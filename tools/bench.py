@@ -355,6 +355,23 @@ def chart(rows: list[dict], path: Path, title: str, notes: list[str] = ()) -> No
     plt.close(fig)
 
 
+def split_table(results: dict, vertices: int) -> list[str]:
+    """Markdown lines: where each softocc row's time went, µs per sampled vertex (the
+    last timed run's ``stats``): stages 1-4, stage 5's setup (light tests, analytic
+    irradiance, occluder clusters), job building (frusta, culls, horizon quads, batch
+    recording), the queries (the batches' runs) and the results."""
+    lines = ["| softocc | stages 1-4 | setup | job building | queries | results |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for label, r in results.items():
+        s = r.stats["5-7 per vertex"]
+        parts = [sum(v["seconds"] for k, v in r.stats.items() if not k.startswith("5")),
+                 s["setup seconds"], s["seconds"] - s["setup seconds"] - s["query seconds"]
+                 - s["result seconds"], s["query seconds"], s["result seconds"]]
+        lines.append(f"| {label} | " + " | ".join(f"{x / vertices * 1e6:.2f}" for x in parts)
+                     + " |")
+    return lines
+
+
 def table(rows: list[dict]) -> list[str]:
     """Markdown table lines of ``rows``."""
     lines = ["| method | µs per vertex | visibility error | irradiance error |",
@@ -701,7 +718,8 @@ def main(argv: list[str] | None = None) -> None:
     lines = [f"Scene `{args.scene}`: {info['vertices']} vertices; reference: Embree, "
              f"{info['reference'].samples} stratified samples x {info['reference'].passes} "
              f"passes on both cores ({info['reference_seconds']:.1f} s), its own irradiance "
-             f"noise {info['reference_noise']:.1e} (relative).", "", *table(rows), "", *notes]
+             f"noise {info['reference_noise']:.1e} (relative).", "", *table(rows), "", *notes,
+             "", *split_table(info["results"], info["vertices"])]
 
     if args.others:
         lines += ["", "Other scenes (softocc at R = 32 and auto, Embree N = 256; errors on at "
