@@ -54,6 +54,11 @@ class Batch(BaseContext):
     """A recorder of commands for ``jobs`` independent jobs on ``ctx``'s framebuffer size;
     the state starts as ``ctx``'s state when the batch is made."""
 
+    # Skip the draws that cannot change any result (softocc.raster.cull: the same results
+    # bit for bit).  False (on a batch, or on the class for every batch) runs every draw:
+    # for tests and comparisons.
+    cull: bool = True
+
     def __init__(self, ctx: BaseContext, jobs: int) -> None:
         jobs = self._check_int(jobs, "jobs")
         if jobs < 1:
@@ -70,6 +75,9 @@ class Batch(BaseContext):
         self._ended: list[tuple[Query, int, list]] = []
         self.item_slots: list[Items] = []
         self._ran = False
+        # After the run, per reason the number of draws (job by job) made and not made,
+        # on backends that cull (``{}`` on the others).
+        self.draw_stats: dict[str, int] = {}
 
     def _mesh_owner(self) -> BaseContext:
         return self._parent

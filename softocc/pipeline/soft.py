@@ -450,6 +450,7 @@ class SoftContext(BaseContext):
         item_sums = np.zeros(item_ids.shape)
         item_n = np.zeros((J, max(K, 1)), dtype=np.int64)
         workers = max(1, min(J, numba.get_num_threads()))
+        cull_stats = np.zeros((workers, ex.NCOUNTERS), dtype=np.int64)
         ex.run_jobs(
             J, workers, np.array(cmds, dtype=np.int64).reshape(-1, abi.CMD_WIDTH),
             np.array(mesh_rows, dtype=np.int64).reshape(-1, abi.MESH_WIDTH),
@@ -461,8 +462,11 @@ class SoftContext(BaseContext):
             cat(enables, (1,), np.uint8), self._depth, self._stencil, self._color,
             results, frags, (wimgs[0] if len(wimgs) == 1 and wimgs[0].flags.writeable
                              else cat(wimgs, (1, 1, 1), np.float32)), wresults, copy_depth,
-            copy_stencil, copy_color, item_ids, item_sums, item_n,
+            copy_stencil, copy_color, item_ids, item_sums, item_n, bool(batch.cull),
+            cull_stats,
         )
+        batch.draw_stats = dict(zip(ex.COUNTER_NAMES, cull_stats.sum(axis=0).tolist(),
+                                    strict=True))
         items = [from_lists(item_ids[:, k], item_sums[:, k], item_n[:, k]) for k in range(K)]
         return results, {slot: frags[:, k] for slot, k in rec_slots.items()}, wresults, items
 

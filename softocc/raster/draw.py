@@ -543,12 +543,33 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
     """glClear: ``which`` an OR of WHICH_COLOR, WHICH_DEPTH, WHICH_STENCIL; honours the
     scissor box, the color mask, the depth mask (st's) and the front stencil write mask."""
     fbh, fbw = depth.shape
+    clear_rect(st, which, rgba, zval, sval, depth, stencil, color, (0, 0, fbw, fbh))
+
+
+@nb.njit(**NO_ALLOC)
+def clear_box(st: np.ndarray, fbw: int, fbh: int) -> tuple:
+    """The pixels glClear writes under ``st``: the scissor box (when on) and the
+    framebuffer intersected, as half-open (x0, y0, x1, y1)."""
     x0, y0, x1, y1 = 0, 0, fbw, fbh
     if st[S_SCISSOR_ON] != 0:
         x0 = max(x0, st[S_SC])
         y0 = max(y0, st[S_SC + 1])
         x1 = min(x1, st[S_SC] + st[S_SC + 2])
         y1 = min(y1, st[S_SC + 1] + st[S_SC + 3])
+    return x0, y0, x1, y1
+
+
+@nb.njit(**NO_ALLOC)
+def clear_rect(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32, sval: int,
+               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
+               limit: tuple) -> np.float32:
+    """``clear_buffers`` written only inside ``limit`` (half-open x0, y0, x1, y1): the
+    same value in every pixel it writes (the limit is no GL scissor box: Mesa's choice of
+    a quad clear, and so the depth value, is made on ``st``'s own box).  The batch
+    executor limits a job's clears to the pixels its queries can see.  Returns the depth
+    value stored (when depth is cleared)."""
+    fbh, fbw = depth.shape
+    x0, y0, x1, y1 = clear_box(st, fbw, fbh)
     cmask = st[S_COLOR_MASK]
     wmask = st[S_FRONT + ST_WMASK]
     sv = sval & 0xFF
@@ -562,6 +583,8 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
                                               and wm8 != 0xFF)):
         zn = np.float32(np.float32(np.float32(2.0) * zval) - np.float32(1.0))
         zval = np.float32(zn * np.float32(0.5) + np.float32(0.5))
+    x0, y0 = max(x0, limit[0]), max(y0, limit[1])
+    x1, y1 = min(x1, limit[2]), min(y1, limit[3])
     # One loop per buffer, so that each is a plain vectorised fill (unsigned indices into
     # the rows: no negative-index wrap-around to test per element).
     if x1 <= x0:
@@ -584,4 +607,4 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
                 for k in range(4):
                     if (cmask >> k) & 1:
                         color[y, x, k] = rgba[k]
-
+    return zval
