@@ -31,11 +31,12 @@ Then, without changing any result (each rule below is proved where it is applied
    every depth comparison treats as equal);
 5. **hierarchical depth**: a grid of ``TILE`` x ``TILE`` tiles keeps per tile an upper
    bound of the depths stored in its pixels (a tile is recomputed only when a test needs
-   it after a write there).  A fill is not drawn when, on every tile its box meets inside
-   the footprint, either its nearest depth is farther than the tile's bound (its every
-   fragment fails the depth test) or the bound is nearer than every observer fragment
-   can be (the stored depths already hide every later observer fragment, and a fill only
-   makes them nearer).
+   it after a write there).  A fill is not drawn when, at every pixel its box meets
+   inside the footprint, either its nearest depth is farther than the stored depth (its
+   every fragment fails the depth test) or the stored depth is nearer than every observer
+   fragment can be (the stored depths already hide every later observer fragment, and a
+   fill only makes them nearer); a tile's bound decides its pixels at once, a tile it
+   does not decide is read pixel by pixel.
 
 The depth bounds of a box are those of its corners, less a margin ``ZMARGIN``: a
 fragment's depth comes from its triangle's float32 depth plane evaluated at a pixel
@@ -169,8 +170,9 @@ def project_box(box: np.ndarray, m: np.ndarray, has_mvp: bool, st: np.ndarray, f
     highest window depth).  ST_OUTSIDE when the box lies outside one clip plane (then so
     does every triangle, which the clipper drops whole); ST_UNBOUNDED when it has no box
     or a corner is not safely in front of the eye (w > 0): every pixel the draw may touch,
-    depths -inf..inf (no depth rule applies); else ST_BOXED: the projected corners' box, widened by a pixel and by
-    ZMARGIN in depth, clipped to the viewport, scissor box and framebuffer.
+    depths -inf..inf (no depth rule applies); else ST_BOXED: the projected corners' box,
+    widened by a pixel and by ZMARGIN in depth, clipped to the viewport, scissor box and
+    framebuffer.
 
     Why the corners bound it: clip coordinates are linear in the position, so each vertex
     is a convex combination of the corners in clip space, and with w > 0 on the whole box
@@ -319,11 +321,17 @@ def tiles_cleared(tmax: np.ndarray, dirty: np.ndarray, box: tuple, zval: np.floa
 def hidden(depth: np.ndarray, tmax: np.ndarray, dirty: np.ndarray, x0: int, y0: int,
            x1: int, y1: int, zlo: float, olo: float) -> bool:
     """Whether a fill of nearest depth ``zlo`` over the inclusive pixel box (inside the
-    footprint) changes nothing a result reads: on every tile it meets, zlo is farther than
-    the tile's bound (each fragment fails '<' and '<='), or the bound is nearer than
-    ``olo``, every observer fragment's depth.  Dirty tiles met are recomputed (their
-    max; a NaN depth fails every test of a fill and is never replaced: skipped)."""
+    footprint) changes nothing a result reads: at every pixel of the box the stored depth
+    is nearer than zlo (each of the fill's fragments fails '<' and '<=') or nearer than
+    ``olo``, every observer fragment's depth; that is, nearer than max(zlo, olo).
+
+    A tile whose bound is nearer decides its pixels at once; a dirty tile met is
+    recomputed first (its max); a tile whose bound is not nearer is read pixel by pixel
+    inside the box (a tile at a silhouette is often half hidden: tiles alone had hidden
+    a tenth of what pixels do).  A NaN depth fails every test of a fill and is never
+    replaced: it counts as hidden."""
     fbh, fbw = depth.shape
+    thr = max(zlo, olo)
     for ty in range(y0 >> TILE_SHIFT, (y1 >> TILE_SHIFT) + 1):
         for tx in range(x0 >> TILE_SHIFT, (x1 >> TILE_SHIFT) + 1):
             if dirty[ty, tx] != 0:
@@ -335,9 +343,13 @@ def hidden(depth: np.ndarray, tmax: np.ndarray, dirty: np.ndarray, x0: int, y0: 
                             mx = row[x]
                 tmax[ty, tx] = mx
                 dirty[ty, tx] = 0
-            b = np.float64(tmax[ty, tx])
-            if not (zlo > b or b < olo):
-                return False
+            if np.float64(tmax[ty, tx]) < thr:
+                continue
+            for y in range(max(ty << TILE_SHIFT, y0), min((ty + 1) << TILE_SHIFT, y1 + 1)):
+                row = depth[y]
+                for x in range(max(tx << TILE_SHIFT, x0), min((tx + 1) << TILE_SHIFT, x1 + 1)):
+                    if np.float64(row[x]) >= thr:
+                        return False
     return True
 
 

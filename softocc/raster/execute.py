@@ -67,7 +67,7 @@ from .cull import (
     C_OFF_FOOTPRINT,
     C_OUTSIDE,
     CLS_FILL,
-    COUNTER_NAMES,
+    COUNTER_NAMES,  # noqa: F401 - re-exported: the backend names the counters
     NCOUNTERS,
     P_STATUS,
     P_X0,
