@@ -256,42 +256,97 @@ def cube_axes(normals: np.ndarray) -> np.ndarray:
     t1 = np.cross(t2, normals)
     return np.stack([normals, t1, -t1, t2, -t2], axis=1)
 
+# The closed form of the form-factor weights, shared by the images below and the batch
+# executor's in-kernel weights (softocc.raster.execute): one body, so the two give the
+# same float32 bits.  Compiled without numba's runtime (no allocation) so that the
+# kernels built without it can call them.
+_FF_OPTIONS = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}
+
+
+@nb.njit(**_FF_OPTIONS)
+def form_factor_params(m: np.ndarray, normal: np.ndarray, cone: np.ndarray) -> tuple:
+    """The weights' constants of one frustum ``m`` (4, 4) float64 (``perspective() @
+    look_at()``), unit world ``normal`` (3,) and spot ``cone`` (4,) (see
+    form_factor_weights): (tan of the half field of view, the normal in view axes scaled
+    for the image plane (x, y, z), the cone's axis likewise (x, y, z), the cone's cosine)."""
+    # P @ V with P = diag(1/t, 1/t, ., .), row 3 = -(view z): recover the view basis.
+    t = 1.0 / np.sqrt(m[1, 0] ** 2 + m[1, 1] ** 2 + m[1, 2] ** 2)
+    nx = ny = nz = 0.0
+    sx = sy = sz = 0.0
+    for k in range(3):
+        nx += t * m[0, k] * normal[k]
+        ny += t * m[1, k] * normal[k]
+        nz -= m[3, k] * normal[k]
+        sx += t * m[0, k] * cone[k]
+        sy += t * m[1, k] * cone[k]
+        sz -= m[3, k] * cone[k]
+    return t, nx, ny, nz, sx, sy, sz, cone[3]
+
+
+@nb.njit(**_FF_OPTIONS)
+def form_factor_rect(p: tuple, R: int, out: np.ndarray, us: np.ndarray, x0: int, y0: int,
+                     x1: int, y1: int) -> None:
+    """The form-factor weights of ``form_factor_params`` ``p`` on pixels x0..x1-1,
+    y0..y1-1 of an R x R viewport, into ``out`` (H, W) float32 (rows bottom-up; other
+    pixels untouched); ``us`` (at least R) float64 scratch."""
+    t, nx, ny, nz, sx, sy, sz, cos_c = p
+    da = (2.0 * t / R) ** 2
+    for x in range(x0, x1):
+        us[x] = t * (2.0 * (x + 0.5) / R - 1.0)
+    for y in range(y0, y1):
+        v = t * (2.0 * (y + 0.5) / R - 1.0)
+        row = out[y]
+        for x in range(x0, x1):
+            u = us[x]
+            r2 = 1.0 + u * u + v * v
+            # direction (u, v, -1) in view space: cos * |d| = n . d
+            row[x] = np.float32(max(0.0, nx * u + ny * v - nz) * da / (r2 * r2))
+    if cos_c > -1.0:
+        # A spot's point seen through a pixel emits towards the eye only when the way
+        # back, -d, lies within its cone about the axis s.
+        for y in range(y0, y1):
+            v = t * (2.0 * (y + 0.5) / R - 1.0)
+            row = out[y]
+            for x in range(x0, x1):
+                u = us[x]
+                if -(sx * u + sy * v - sz) < cos_c * np.sqrt(1.0 + u * u + v * v):
+                    row[x] = 0.0
+
+
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def _form_factor_weights(mvps: np.ndarray, normals: np.ndarray, cones: np.ndarray,
                          R: int) -> np.ndarray:
     J = mvps.shape[0]
     out = np.empty((J, R, R), dtype=np.float32)
     for j in nb.prange(J):
-        # P @ V with P = diag(1/t, 1/t, ., .), row 3 = -(view z): recover the view basis.
-        t = 1.0 / np.sqrt(mvps[j, 1, 0] ** 2 + mvps[j, 1, 1] ** 2 + mvps[j, 1, 2] ** 2)
-        nx = ny = nz = 0.0
-        sx = sy = sz = 0.0
-        for k in range(3):
-            nx += t * mvps[j, 0, k] * normals[j, k]
-            ny += t * mvps[j, 1, k] * normals[j, k]
-            nz -= mvps[j, 3, k] * normals[j, k]
-            sx += t * mvps[j, 0, k] * cones[j, k]
-            sy += t * mvps[j, 1, k] * cones[j, k]
-            sz -= mvps[j, 3, k] * cones[j, k]
-        cos_c = cones[j, 3]
-        da = (2.0 * t / R) ** 2
-        for y in range(R):
-            v = t * (2.0 * (y + 0.5) / R - 1.0)
-            for x in range(R):
-                u = t * (2.0 * (x + 0.5) / R - 1.0)
-                r2 = 1.0 + u * u + v * v
-                # direction (u, v, -1) in view space: cos * |d| = n . d
-                out[j, y, x] = np.float32(max(0.0, nx * u + ny * v - nz) * da / (r2 * r2))
-        if cos_c > -1.0:
-            # A spot's point seen through a pixel emits towards the eye only when the way
-            # back, -d, lies within its cone about the axis s.
-            for y in range(R):
-                v = t * (2.0 * (y + 0.5) / R - 1.0)
-                for x in range(R):
-                    u = t * (2.0 * (x + 0.5) / R - 1.0)
-                    if -(sx * u + sy * v - sz) < cos_c * np.sqrt(1.0 + u * u + v * v):
-                        out[j, y, x] = 0.0
+        us = np.empty(R)
+        form_factor_rect(form_factor_params(mvps[j], normals[j], cones[j]), R, out[j], us,
+                         0, 0, R, R)
     return out
+
+
+def form_factor_table(mvps: np.ndarray, normals: np.ndarray,
+                      cones: np.ndarray | None = None) -> np.ndarray:
+    """(J, 8) float64 ``form_factor_params`` per job (``form_factor_weights``'
+    arguments): what the batch executor computes the weights from, pixel by pixel."""
+    J = len(mvps)
+    if cones is None:
+        cones = np.zeros((J, 4))
+        cones[:, 3] = -2.0
+    out = np.empty((J, 8))
+    _form_factor_table(np.ascontiguousarray(mvps, dtype=np.float64),
+                       np.ascontiguousarray(normals, dtype=np.float64),
+                       np.ascontiguousarray(cones, dtype=np.float64), out)
+    return out
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _form_factor_table(mvps: np.ndarray, normals: np.ndarray, cones: np.ndarray,
+                       out: np.ndarray) -> None:
+    for j in range(mvps.shape[0]):
+        p = form_factor_params(mvps[j], normals[j], cones[j])
+        for k in range(8):
+            out[j, k] = p[k]
 
 def form_factor_weights(mvps: np.ndarray, normals: np.ndarray, R: int,
                         cones: np.ndarray | None = None) -> np.ndarray:

@@ -24,13 +24,44 @@ job and items command until it compresses them: 12 bytes x J x H x W.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ..geometry import form_factor_table, form_factor_weights
 from .context import BaseContext, Query
 from .items import ItemHistogram
 from .mesh import Mesh, as_float_array
+
+
+@dataclass(frozen=True)
+class FormFactorWeights:
+    """Per-job weights of a weighted query given by their closed form instead of an image:
+    ``geometry.form_factor_weights(mvps, normals, R, cones)``, pixel solid angle times the
+    receiver's cosine (and a spot's cone), for (J, 4, 4) float64 world-to-clip ``mvps``
+    of symmetric perspective frusta on the whole R x R framebuffer, (J, 3) unit world
+    ``normals``, optional (J, 4) ``cones``.  The software backend computes each job's
+    weights inside the compiled pass, only where its queries' draws can reach, once per
+    job for every query that shares the object: the same float32 weights as the image,
+    so the same sums bit for bit; other backends get the image.
+
+        ff = FormFactorWeights(mvps, normals)
+        q = b.query("samples_passed", weights=ff)
+    """
+
+    mvps: np.ndarray
+    normals: np.ndarray
+    cones: np.ndarray | None = None
+
+    def image(self, R: int) -> np.ndarray:
+        """The (J, R, R) float32 weight images (rows bottom-up)."""
+        return form_factor_weights(self.mvps, self.normals, R, self.cones)
+
+    def table(self) -> np.ndarray:
+        """(J, 8) float64: the per-job constants the compiled pass reads
+        (``geometry.form_factor_table``)."""
+        return form_factor_table(self.mvps, self.normals, self.cones)
 
 
 class Items:
@@ -131,10 +162,14 @@ class Batch(BaseContext):
                     stencil: int | None) -> None:
         self.commands.append(("clear", self._state.pack(), rgba, depth, stencil))
 
-    def _check_weights(self, weights: object) -> np.ndarray:
+    def _check_weights(self, weights: object) -> Any:
         last = getattr(self, "_last_weights", None)
         if last is not None and last[0] is weights:
             return last[1]  # the same array for another query: validated already
+        if isinstance(weights, FormFactorWeights):
+            out: Any = self._check_form_factor(weights)
+            self._last_weights = (weights, out)
+            return out
         a = np.asarray(weights)
         if a.ndim == 3:
             out = as_float_array(a, "weights", (self.jobs, self.height, self.width))
@@ -142,6 +177,27 @@ class Batch(BaseContext):
             out = super()._check_weights(weights)
         self._last_weights = (weights, out)
         return out
+
+    def _check_form_factor(self, ff: FormFactorWeights) -> FormFactorWeights | np.ndarray:
+        """A valid ``FormFactorWeights`` (float64 copies), or its images on a backend
+        other than the software one; ValueError naming what is wrong."""
+        if self.width != self.height:
+            raise ValueError("form-factor weights need a square framebuffer, got "
+                             f"{self.width} x {self.height}")
+        J = self.jobs
+        mvps = np.asarray(ff.mvps, dtype=np.float64)
+        normals = np.asarray(ff.normals, dtype=np.float64)
+        cones = None if ff.cones is None else np.asarray(ff.cones, dtype=np.float64)
+        for name, a, shape in (("mvps", mvps, (J, 4, 4)), ("normals", normals, (J, 3)),
+                               ("cones", cones, (J, 4))):
+            if a is not None and (a.shape != shape or not np.isfinite(a).all()):
+                raise ValueError(f"form-factor {name} must be finite, of shape {shape}, got "
+                                 f"{a.shape}")
+        checked = FormFactorWeights(np.ascontiguousarray(mvps), np.ascontiguousarray(normals),
+                                    None if cones is None else np.ascontiguousarray(cones))
+        if self.backend != "soft":
+            return checked.image(self.width)
+        return checked
 
     def items(self, weights: object = None) -> Items:  # type: ignore[override]
         """Record an items command: each job's color buffer, as it is here, reduced to

@@ -41,6 +41,7 @@ from ..raster.draw import (
     draw_parallel,
     workspace,
 )
+from .batch import FormFactorWeights
 from .context import _CLEAR_DEPTH, BaseContext, Query, to_unorm8
 from .items import from_lists
 from .mesh import _LAST_FINITE, HIGH_BYTES, TOP_BYTES, Mesh, as_rgba
@@ -363,6 +364,18 @@ class SoftContext(BaseContext):
                 nw += w.shape[0]
             return wbase[id(weights)], int(weights.ndim == 3)
 
+        forms, nf, fbase = [], 0, {}
+
+        def add_form(ff: FormFactorWeights) -> int:
+            # Queries sharing one FormFactorWeights share its rows (and the executor
+            # computes each job's weights once for them).
+            nonlocal nf
+            if id(ff) not in fbase:
+                fbase[id(ff)] = nf
+                forms.append(ff.table())
+                nf += J
+            return fbase[id(ff)]
+
         for cmd in batch.commands:
             kind = cmd[0]
             row = [0] * abi.CMD_WIDTH
@@ -414,10 +427,12 @@ class SoftContext(BaseContext):
                 _, q, slot = cmd
                 if kind == "begin":
                     row[abi.CMD_OP], row[abi.BEGIN_SLOT] = abi.OP_BEGIN, slot
-                    row[abi.BEGIN_RECORD] = row[abi.BEGIN_WEIGHTS] = -1
+                    row[abi.BEGIN_RECORD] = row[abi.BEGIN_WEIGHTS] = row[abi.BEGIN_FORM] = -1
                     if q.record:
                         row[abi.BEGIN_RECORD] = rec_slots.setdefault(slot, len(rec_slots))
-                    if q.weights is not None:
+                    if isinstance(q.weights, FormFactorWeights):
+                        row[abi.BEGIN_FORM] = add_form(q.weights)
+                    elif q.weights is not None:
                         row[abi.BEGIN_WEIGHTS], row[abi.BEGIN_WEIGHT_STRIDE] = add_weights(
                             q.weights)
                 else:
@@ -463,7 +478,7 @@ class SoftContext(BaseContext):
             results, frags, (wimgs[0] if len(wimgs) == 1 and wimgs[0].flags.writeable
                              else cat(wimgs, (1, 1, 1), np.float32)), wresults, copy_depth,
             copy_stencil, copy_color, item_ids, item_sums, item_n, bool(batch.cull),
-            cull_stats,
+            cull_stats, cat(forms, (1, 8), np.float64),
         )
         batch.draw_stats = dict(zip(ex.COUNTER_NAMES, cull_stats.sum(axis=0).tolist(),
                                     strict=True))

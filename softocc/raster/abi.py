@@ -85,6 +85,7 @@ BEGIN_SLOT = 1  # query slot
 BEGIN_RECORD = 2  # record slot, -1 none
 BEGIN_WEIGHTS = 3  # first weight image, -1 none
 BEGIN_WEIGHT_STRIDE = 4  # 0: one image shared by the jobs, 1: one per job
+BEGIN_FORM = 5  # first job's row of form-factor constants (weights in-kernel), -1 none
 OP_END = 3
 END_SLOT = 1
 OP_COND_BEGIN = 4

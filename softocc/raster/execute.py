@@ -12,7 +12,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from ..geometry import form_factor_rect
 from .abi import (
+    BEGIN_FORM,
     BEGIN_RECORD,
     BEGIN_SLOT,
     BEGIN_WEIGHT_STRIDE,
@@ -175,7 +177,8 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             record: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
             wresults: np.ndarray, ws: tuple, table: np.ndarray, where: np.ndarray,
             item_ids: np.ndarray, item_sums: np.ndarray, item_n: np.ndarray, cull: bool,
-            cl: tuple, sc: tuple, stats: np.ndarray) -> None:
+            cl: tuple, sc: tuple, stats: np.ndarray, forms: np.ndarray, fimg: np.ndarray,
+            us: np.ndarray) -> None:
     """Run the command list for job ``j`` on the given framebuffer; each query's count goes
     to ``results[j, slot]``, a weighted query's sum to ``wresults[j, slot]`` and a
     recording query's image to ``frags[j, record slot]`` when it ends; an items command
@@ -188,10 +191,18 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
     ``cl`` = (command classes, ends of fill runs, mesh boxes, whether the list has an
     items command), ``sc`` = the worker's scratch (plan, depth ranges, run order, a state
     vector, tile bounds, dirty tiles); ``stats`` (NCOUNTERS,) int64 counts the draws
-    made and not made, by reason."""
+    made and not made, by reason.
+
+    A query begun with form-factor weights (``BEGIN_FORM``) weighs its fragments by the
+    closed form of ``forms`` (rows of geometry.form_factor_params), computed into the
+    worker's ``fimg`` (H, W) float32 (``us`` (W,) float64 scratch) inside the footprint
+    only (no fragment of a query's draw lies outside it), once per job for the queries
+    that share the rows."""
     active = -1
     rec = -1
     wimg = -1
+    form = -1
+    form_done = -1
     wsum = 0.0
     skip = False
     h, w = depth.shape
@@ -258,7 +269,8 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             st = states[cmds[c, DRAW_STATE]]
             passed, wpassed = draw_command(c, j, st, cmds, meshes, pos, tris, colspans,
                                            cols, mvps, rgbas, depth, stencil, color, record,
-                                           rec >= 0, wimgs[max(wimg, 0)], wimg >= 0, ws)
+                                           rec >= 0, fimg if form >= 0 else wimgs[max(wimg, 0)],
+                                           wimg >= 0 or form >= 0, ws)
             stats[C_DRAWN] += 1
             if cull and st[S_DEPTH_MASK] != 0:
                 # its depth writes lie in its box: the bounds there are recomputed
@@ -283,6 +295,12 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             rec = cmds[c, BEGIN_RECORD]
             wimg = (-1 if cmds[c, BEGIN_WEIGHTS] < 0
                     else cmds[c, BEGIN_WEIGHTS] + cmds[c, BEGIN_WEIGHT_STRIDE] * j)
+            form = -1 if cmds[c, BEGIN_FORM] < 0 else cmds[c, BEGIN_FORM] + j
+            if form >= 0 and form != form_done:
+                f = forms[form]
+                form_factor_rect((f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7]), w, fimg,
+                                 us, limit[0], limit[1], limit[2], limit[3])
+                form_done = form
             wsum = 0.0
             counts[active] = 0
             if rec >= 0:
@@ -299,6 +317,7 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
             active = -1
             rec = -1
             wimg = -1
+            form = -1
         elif op == OP_COND_BEGIN:
             skip = counts[cmds[c, COND_SLOT]] == 0
         elif op == OP_COND_END:
@@ -320,7 +339,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              color0: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
              wresults: np.ndarray, copy_depth: bool, copy_stencil: bool, copy_color: bool,
              item_ids: np.ndarray, item_sums: np.ndarray, item_n: np.ndarray, cull: bool,
-             stats: np.ndarray) -> None:
+             stats: np.ndarray, forms: np.ndarray) -> None:
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
     a contiguous block of jobs.  The split changes nothing but speed.  Mesh i's vertices
     are ``meshes[i]``'s span v0..v1 of ``pos``, its components row by row (4, v1 - v0)
@@ -336,7 +355,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
 
     With ``cull`` the jobs skip the draws that cannot change any result (see
     softocc.raster.cull: the same results, bit for bit); ``stats`` (n_workers,
-    NCOUNTERS) int64 gets each worker's counts of draws made and not made."""
+    NCOUNTERS) int64 gets each worker's counts of draws made and not made.  ``forms``
+    (N, 8) float64: the rows of form-factor constants that queries begun with
+    ``BEGIN_FORM`` read (see run_job)."""
     h, w = depth0.shape
     n_slots = results.shape[1]
     n_cmds = cmds.shape[0]
@@ -383,6 +404,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                         dtype=np.float32)
         tdirty = np.ones(tmax.shape, dtype=np.uint8)
         l_stats = np.zeros(NCOUNTERS, dtype=np.int64)
+        l_forms = forms.copy()
+        fimg = np.zeros((h, w), dtype=np.float32)
+        us = np.zeros(max(w, 1))
         for i in range(c0.shape[0]):
             cf[i] = c0[i]
         for i in range(d0.shape[0]):
@@ -406,6 +430,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         bsc = (borrow(plan), borrow(zr), borrow(order), borrow(st2), borrow(tmax),
                borrow(tdirty))
         bstats = borrow(l_stats)
+        bforms, bfimg, bus = borrow(l_forms), borrow(fimg), borrow(us)
         bws = (borrow(ws[WS_CODES]), borrow(ws[WS_WIN]), borrow(ws[WS_POLY]),
                borrow(ws[WS_TMP]), borrow(ws[WS_ISETUP]), borrow(ws[WS_FSETUP]),
                borrow(ws[WS_SPANS]), borrow(ws[WS_COLORS]), borrow(ws[WS_STAGE]))
@@ -422,7 +447,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
             run_job(j, b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10],
                     bdepth, bstencil, bcolor, bcounts, brecord, bres, bfrags, bwimgs, bwres,
                     bws, btable, bwhere, bitems[0], bitems[1], bitems[2], cull, bcl, bsc,
-                    bstats)
+                    bstats, bforms, bfimg, bus)
         for k in range(NCOUNTERS):
             stats[wk, k] = l_stats[k]
         alive = (l_cmds.size + l_meshes.size + l_pos.size + l_tris.size + l_colspans.size
@@ -434,6 +459,6 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
                  + ws[WS_ISETUP].size + ws[WS_FSETUP].size + ws[WS_SPANS].size
                  + ws[WS_COLORS].size + ws[WS_STAGE].size + l_cls.size + l_run_end.size
                  + l_boxes.size + plan.size + zr.size + order.size + st2.size + tmax.size
-                 + tdirty.size)
+                 + tdirty.size + l_forms.size + fimg.size + us.size)
         if alive < 0:
             counts[0] = alive  # never: only keeps the owners alive past the loop

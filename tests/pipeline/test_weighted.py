@@ -154,3 +154,86 @@ def test_fast_and_general_paths_give_the_same_weighted_bits(seed: int, func: str
             ctx.draw(mesh)
         out.append((q.result, q.weighted, ctx.read_depth().tobytes()))
     assert out[0] == out[1]
+
+
+def _frusta(J: int, R: int, seed: int) -> tuple:
+    """(J, 4, 4) float64 frusta looking from random eyes towards a light quad near the
+    world origin, (J, 3) unit normals, (J, 4) spot cones (some jobs without one)."""
+    from softocc.geometry import look_at, perspective
+
+    rng = np.random.default_rng(seed)
+    eyes = rng.uniform([-2, -2, -4], [2, 2, -2], (J, 3))
+    mvps = perspective(rng.uniform(0.4, 1.5, J), np.full(J, 0.05), np.full(J, 20.0)) @ \
+        look_at(eyes, -eyes + rng.normal(0, 0.2, (J, 3)))
+    n = rng.normal(size=(J, 3)) + [0, 0, 2]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cones = np.zeros((J, 4))
+    cones[:, :3] = [0, 0, -1]
+    cones[:, 3] = np.where(rng.random(J) < 0.6, np.cos(np.radians(rng.uniform(20, 80, J))),
+                           -2.0)
+    return mvps, n, cones
+
+
+@pytest.mark.parametrize("cull", [True, False])
+@pytest.mark.parametrize("with_cones", [True, False])
+def test_form_factor_weights_in_kernel_equal_the_image(cull: bool, with_cones: bool) -> None:
+    """A query weighted by FormFactorWeights (the weights computed inside the compiled
+    pass) sums the same float64 bits as the same query given form_factor_weights' images,
+    with culling on and off, occluders or not, for both queries sharing the weights."""
+    from softocc.geometry import form_factor_weights
+    from softocc.pipeline.batch import FormFactorWeights
+
+    R, J = 32, 12
+    mvps, normals, cones = _frusta(J, R, 4)
+    cones = cones if with_cones else None
+    sums = []
+    for kind in ("image", "closed form"):
+        ctx = softocc.create_context(R, R)
+        light = ctx.mesh(np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+                                  np.float32), [[0, 1, 2], [0, 2, 3]])
+        occ = ctx.mesh(np.array([[-0.6, -0.9, -0.8], [0.5, -0.2, -1.0], [0.0, 0.7, -0.7]],
+                                np.float32), [[0, 1, 2]])
+        w = (form_factor_weights(mvps, normals, R, cones) if kind == "image"
+             else FormFactorWeights(mvps, normals, cones))
+        b = ctx.batch(J)
+        b.cull = cull
+        b.color_mask = (False, False, False, False)
+        b.depth_test = True
+        b.clear(depth=1.0)
+        b.depth_mask = False
+        m32 = mvps.astype(np.float32)
+        q0 = b.query("samples_passed", weights=w)
+        with q0:
+            b.draw(light, mvp=m32)
+        b.depth_mask = True
+        b.draw(occ, mvp=m32)
+        b.depth_mask = False
+        q1 = b.query("samples_passed", weights=w)
+        with q1:
+            b.draw(light, mvp=m32)
+        b.run()
+        sums.append((q0.weighted, q1.weighted, q0.result, q1.result))
+    for a, b in zip(*sums, strict=True):
+        assert np.array_equal(a, b), (a, b)
+    assert (sums[0][0] > 0).sum() >= J // 2  # most jobs see the light
+    assert (sums[0][1] < sums[0][0]).any()  # and the occluder hides part of it somewhere
+
+
+def test_form_factor_weights_checks() -> None:
+    """FormFactorWeights: shapes and finiteness checked, a square framebuffer needed; its
+    image is form_factor_weights'."""
+    from softocc.geometry import form_factor_weights
+    from softocc.pipeline.batch import FormFactorWeights
+
+    mvps, normals, _ = _frusta(3, 8, 1)
+    ff = FormFactorWeights(mvps, normals)
+    np.testing.assert_array_equal(ff.image(8), form_factor_weights(mvps, normals, 8))
+    b = softocc.create_context(8, 8).batch(3)
+    with pytest.raises(ValueError, match="normals"):
+        b.query(weights=FormFactorWeights(mvps, normals[:2]))
+    bad = mvps.copy()
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="mvps"):
+        b.query(weights=FormFactorWeights(bad, normals))
+    with pytest.raises(ValueError, match="square"):
+        softocc.create_context(8, 4).batch(3).query(weights=ff)
