@@ -248,8 +248,15 @@ def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
     m = 0
     end = np.uint64(i1)
     item = np.uint64(i0)
+    # A scissor box narrower than the viewport (a batch job limited to its queries'
+    # footprint): triangles inside the clip volume but wholly beside the box are dropped
+    # before setup (see next_drawn); the bounds as window coordinates.
+    vx0, vy0 = cx - hw, cy - hh
+    narrow = (rect[0] > vx0 or rect[1] > vy0 or rect[2] + 1 < cx + hw or rect[3] + 1 < cy + hh)
+    box = (np.float32(rect[0]), np.float32(rect[1]), np.float32(rect[2] + 1),
+           np.float32(rect[3] + 1))
     while True:
-        item, a, b, c, out = next_drawn(tris, codes, item, end, own, order)
+        item, a, b, c, out = next_drawn(tris, codes, item, end, own, order, win, narrow, box)
         if item >= end:
             break
         item += np.uint64(1)  # the next item to look at (the body may continue)
@@ -305,15 +312,26 @@ def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
 
 @nb.njit(**NO_ALLOC, inline="always")
 def next_drawn(tris: np.ndarray, codes: np.ndarray, i: np.uint64, end: np.uint64, own: tuple,
-               order: np.ndarray) -> tuple:
+               order: np.ndarray, win: np.ndarray, narrow: bool, box: tuple) -> tuple:
     """The first item from ``i`` on (before ``end``; see setup_primitives) whose triangle
     the clip volume does not reject whole, with its vertices and the OR of their
     outcodes (see assemble); ``end`` when there is none.  Its own tight loop: a small
     query's draws reject almost every triangle, and inside the setup loop the rejection
-    had its counters spilled to the stack."""
+    had its counters spilled to the stack.
+
+    When ``narrow``, a triangle inside the clip volume whose window vertices (``win``) all
+    lie beyond one side of ``box`` (x0, y0, x1, y1: the drawable pixels' edges, pixel
+    indices x0..x1-1) is rejected too: a pixel it covers has its centre within 1/512 of a
+    pixel of the triangle's snapped hull, and every centre of the box is half a pixel
+    inside its edges, so it makes no fragment there (setup would find its box empty)."""
     while i < end:
         t = np.uint64(order[i]) if own[0] != 0 else i
         a, b, c, out, rejected = assemble(tris, codes, t)
+        if narrow and not rejected and out == 0:
+            xa, xb, xc = win[0, a], win[0, b], win[0, c]
+            ya, yb, yc = win[1, a], win[1, b], win[1, c]
+            rejected = (max(xa, xb, xc) < box[0] or min(xa, xb, xc) > box[2]
+                        or max(ya, yb, yc) < box[1] or min(ya, yb, yc) > box[3])
         if not rejected:
             return i, a, b, c, np.int64(out)
         i += np.uint64(1)

@@ -29,6 +29,7 @@ from ..geometry import (
     look_at,
     perspective,
 )
+from ..pipeline.batch import FormFactorWeights
 
 CULL_FOR_SIDE = ("back", "front")  # side 0: the vertex sees the light's front faces
 
@@ -153,7 +154,10 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
               if weighted and p.along_normal is not None else None)
     group_cones = (job_cones(p, cones) if weighted and cones is not None
                    and (cones[..., 3] > -1.0).any() else None)
-    if weighted and (shared is None or group_cones):
+    # Per-job weights as their closed form, computed in the compiled pass (the same bits
+    # as form_factor_weights' images; backends other than the software one get the images).
+    in_kernel = ctx.width == ctx.height and getattr(ctx, "backend", None) == "soft"
+    if weighted and (shared is None or group_cones) and not in_kernel:
         # Weight images are J x R x R floats, one more per group with a spot: keep a
         # chunk's to about 16 MB.
         images = (shared is None) + (0 if group_cones is None else len(group_cones))
@@ -169,13 +173,12 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
         mvps = local.astype(np.float32)
         wts = [None] * G
         if weighted:
-            plain = (shared if shared is not None
-                     else form_factor_weights(p.mvps[j0:j1], normals[j0:j1], ctx.width))
+            weigh = FormFactorWeights if in_kernel else _weight_images(ctx.width)
+            plain = shared if shared is not None else weigh(p.mvps[j0:j1], normals[j0:j1])
             wts = [plain] * G
             for g, c in (group_cones or {}).items():
                 if (c[j0:j1, 3] > -1.0).any():
-                    wts[g] = form_factor_weights(p.mvps[j0:j1], normals[j0:j1], ctx.width,
-                                                 c[j0:j1])
+                    wts[g] = weigh(p.mvps[j0:j1], normals[j0:j1], c[j0:j1])
         if inside is not None:
             enabled = inside[j0:j1]
         elif len(occluders):
@@ -223,6 +226,11 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     return PassResult(occluded, unoccluded, w_occ, w_unocc,
                       {"jobs": J, "queries": 2 * J * G - known,
                        "queries known without drawing": known, "occluder_draws": drawn})
+
+
+def _weight_images(R: int):  # noqa: ANN202 - a FormFactorWeights-like constructor
+    """form_factor_weights' (J, R, R) images, called as FormFactorWeights is."""
+    return lambda mvps, normals, cones=None: form_factor_weights(mvps, normals, R, cones)
 
 
 # The unit half-square below the line y = 0: ``horizon_quads`` maps it, per job, onto the
