@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
@@ -260,7 +260,7 @@ def cube_axes(normals: np.ndarray) -> np.ndarray:
 # executor's in-kernel weights (softocc.raster.execute): one body, so the two give the
 # same float32 bits.  Compiled without numba's runtime (no allocation) so that the
 # kernels built without it can call them.
-_FF_OPTIONS = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}
+_FF_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}
 
 
 @nb.njit(**_FF_OPTIONS)

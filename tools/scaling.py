@@ -25,14 +25,17 @@ and ``scaling.md`` into ``--out``; ``--docs`` copies the table to ``docs/scaling
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import shutil
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 import softocc
+from softocc.pipeline.batch import Batch
 from softocc.sampling import sample
 from softocc.scene.model import Light, Object, Scene
 from softocc.scene.primitives import build
@@ -82,17 +85,41 @@ def lights_scene(n: int) -> Scene:
 def measure(scene: Scene, resolution: int = 32, repeat: int = 1,
             receivers: list[str] | None = None) -> dict:
     """Median seconds of ``sample(scene, "hq", resolution, receivers=...)`` over
-    ``repeat`` runs after a warm-up, with the scene's sizes."""
+    ``repeat`` runs after a warm-up, with the scene's sizes and, of the last run, the
+    draws the batch executor made and culled (``Batch.draw_stats``, summed)."""
     r = sample(scene, method="hq", resolution=resolution, receivers=receivers)
     times = []
     for _ in range(repeat):
-        t = time.perf_counter()
-        r = sample(scene, method="hq", resolution=resolution, receivers=receivers)
-        times.append(time.perf_counter() - t)
+        with _draw_stats() as draws:
+            t = time.perf_counter()
+            r = sample(scene, method="hq", resolution=resolution, receivers=receivers)
+            times.append(time.perf_counter() - t)
     s = r.stats["5-7 per vertex"]
     return {"seconds": float(np.median(times)), "vertices": int(r.sampled.sum()),
             "triangles": scene.triangle_count, "lights": len(scene.lights),
-            "jobs": s["jobs"], "queries": s["queries"], "occluder_draws": s["occluder_draws"]}
+            "jobs": s["jobs"], "queries": s["queries"], "occluder_draws": s["occluder_draws"],
+            "draws_made": draws.get("drawn", 0),
+            "draws_culled": sum(v for k, v in draws.items() if k != "drawn")}
+
+
+@contextlib.contextmanager
+def _draw_stats() -> Iterator[dict]:
+    """Sum every batch's ``draw_stats`` (softocc.raster.cull's counters) run inside."""
+    total: dict[str, int] = {}
+    run = Batch.run
+
+    def counted(self: Batch) -> None:
+        ran = self._ran
+        run(self)
+        if not ran:
+            for k, v in self.draw_stats.items():
+                total[k] = total.get(k, 0) + v
+
+    Batch.run = counted  # type: ignore[method-assign]
+    try:
+        yield total
+    finally:
+        Batch.run = run  # type: ignore[method-assign]
 
 
 def exponent(sizes: list[float], seconds: list[float]) -> tuple[float, float]:
@@ -146,9 +173,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
         overall, tail = exponent(sizes, [g["seconds"] for g in got])
         lines += [f"### {name}: time ~ {column}^{overall:.2f} (last step {tail:.2f})", "",
                   "| vertices | occluder triangles | R | lights | jobs | occluder draws | "
-                  "seconds | µs per vertex |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  "draws culled | seconds | µs per vertex |",
+                  "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         lines += [f"| {g['vertices']:,} | {g['triangles']:,} | {g['R']} | {g['lights']} | "
-                  f"{g['jobs']:,} | {g['occluder_draws']:,} | {g['seconds']:.3f} | "
+                  f"{g['jobs']:,} | {g['occluder_draws']:,} | {g['draws_culled']:,} | "
+                  f"{g['seconds']:.3f} | "
                   f"{g['seconds'] / max(g['vertices'], 1) * 1e6:.1f} |" for g in got]
         lines.append("")
     with open(out / "scaling.csv", "w", newline="") as f:

@@ -168,7 +168,7 @@ class Batch(BaseContext):
             return last[1]  # the same array for another query: validated already
         if isinstance(weights, FormFactorWeights):
             out: Any = self._check_form_factor(weights)
-            self._last_weights = (weights, out)
+            self._last_weights: tuple[object, Any] = (weights, out)
             return out
         a = np.asarray(weights)
         if a.ndim == 3:

@@ -37,5 +37,10 @@ def test_quick_run_writes_the_table(tmp_path):
     # Only the floor is sampled in the triangle sweep: the same vertices at both sizes.
     assert by["occluder triangles"][0]["vertices"] == by["occluder triangles"][1]["vertices"]
     assert by["lights"][1]["jobs"] > by["lights"][0]["jobs"]
+    # The executor's counters: every occluder draw of a job is made or culled, and the
+    # light draws (two queries per job at least) are among the made ones.
+    for r in rows:
+        assert r["draws_made"] + r["draws_culled"] >= r["occluder_draws"]
+        assert r["draws_made"] >= r["queries"]
     md = (tmp_path / "scaling.md").read_text()
     assert md.count("### ") == 4 and "time ~ lights^" in md
