@@ -248,8 +248,15 @@ def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
     m = 0
     end = np.uint64(i1)
     item = np.uint64(i0)
+    # A scissor box narrower than the viewport (a batch job limited to its queries'
+    # footprint): triangles inside the clip volume but wholly beside the box are dropped
+    # before setup (see next_drawn); the bounds as window coordinates.
+    vx0, vy0 = cx - hw, cy - hh
+    narrow = (rect[0] > vx0 or rect[1] > vy0 or rect[2] + 1 < cx + hw or rect[3] + 1 < cy + hh)
+    box = (np.float32(rect[0]), np.float32(rect[1]), np.float32(rect[2] + 1),
+           np.float32(rect[3] + 1))
     while True:
-        item, a, b, c, out = next_drawn(tris, codes, item, end, own, order)
+        item, a, b, c, out = next_drawn(tris, codes, item, end, own, order, win, narrow, box)
         if item >= end:
             break
         item += np.uint64(1)  # the next item to look at (the body may continue)
@@ -305,15 +312,26 @@ def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
 
 @nb.njit(**NO_ALLOC, inline="always")
 def next_drawn(tris: np.ndarray, codes: np.ndarray, i: np.uint64, end: np.uint64, own: tuple,
-               order: np.ndarray) -> tuple:
+               order: np.ndarray, win: np.ndarray, narrow: bool, box: tuple) -> tuple:
     """The first item from ``i`` on (before ``end``; see setup_primitives) whose triangle
     the clip volume does not reject whole, with its vertices and the OR of their
     outcodes (see assemble); ``end`` when there is none.  Its own tight loop: a small
     query's draws reject almost every triangle, and inside the setup loop the rejection
-    had its counters spilled to the stack."""
+    had its counters spilled to the stack.
+
+    When ``narrow``, a triangle inside the clip volume whose window vertices (``win``) all
+    lie beyond one side of ``box`` (x0, y0, x1, y1: the drawable pixels' edges, pixel
+    indices x0..x1-1) is rejected too: a pixel it covers has its centre within 1/512 of a
+    pixel of the triangle's snapped hull, and every centre of the box is half a pixel
+    inside its edges, so it makes no fragment there (setup would find its box empty)."""
     while i < end:
         t = np.uint64(order[i]) if own[0] != 0 else i
         a, b, c, out, rejected = assemble(tris, codes, t)
+        if narrow and not rejected and out == 0:
+            xa, xb, xc = win[0, a], win[0, b], win[0, c]
+            ya, yb, yc = win[1, a], win[1, b], win[1, c]
+            rejected = (max(xa, xb, xc) < box[0] or min(xa, xb, xc) > box[2]
+                        or max(ya, yb, yc) < box[1] or min(ya, yb, yc) > box[3])
         if not rejected:
             return i, a, b, c, np.int64(out)
         i += np.uint64(1)
@@ -543,12 +561,33 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
     """glClear: ``which`` an OR of WHICH_COLOR, WHICH_DEPTH, WHICH_STENCIL; honours the
     scissor box, the color mask, the depth mask (st's) and the front stencil write mask."""
     fbh, fbw = depth.shape
+    clear_rect(st, which, rgba, zval, sval, depth, stencil, color, (0, 0, fbw, fbh))
+
+
+@nb.njit(**NO_ALLOC)
+def clear_box(st: np.ndarray, fbw: int, fbh: int) -> tuple:
+    """The pixels glClear writes under ``st``: the scissor box (when on) and the
+    framebuffer intersected, as half-open (x0, y0, x1, y1)."""
     x0, y0, x1, y1 = 0, 0, fbw, fbh
     if st[S_SCISSOR_ON] != 0:
         x0 = max(x0, st[S_SC])
         y0 = max(y0, st[S_SC + 1])
         x1 = min(x1, st[S_SC] + st[S_SC + 2])
         y1 = min(y1, st[S_SC + 1] + st[S_SC + 3])
+    return x0, y0, x1, y1
+
+
+@nb.njit(**NO_ALLOC)
+def clear_rect(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32, sval: int,
+               depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
+               limit: tuple) -> np.float32:
+    """``clear_buffers`` written only inside ``limit`` (half-open x0, y0, x1, y1): the
+    same value in every pixel it writes (the limit is no GL scissor box: Mesa's choice of
+    a quad clear, and so the depth value, is made on ``st``'s own box).  The batch
+    executor limits a job's clears to the pixels its queries can see.  Returns the depth
+    value stored (when depth is cleared)."""
+    fbh, fbw = depth.shape
+    x0, y0, x1, y1 = clear_box(st, fbw, fbh)
     cmask = st[S_COLOR_MASK]
     wmask = st[S_FRONT + ST_WMASK]
     sv = sval & 0xFF
@@ -562,6 +601,8 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
                                               and wm8 != 0xFF)):
         zn = np.float32(np.float32(np.float32(2.0) * zval) - np.float32(1.0))
         zval = np.float32(zn * np.float32(0.5) + np.float32(0.5))
+    x0, y0 = max(x0, limit[0]), max(y0, limit[1])
+    x1, y1 = min(x1, limit[2]), min(y1, limit[3])
     # One loop per buffer, so that each is a plain vectorised fill (unsigned indices into
     # the rows: no negative-index wrap-around to test per element).
     if x1 <= x0:
@@ -584,4 +625,4 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
                 for k in range(4):
                     if (cmask >> k) & 1:
                         color[y, x, k] = rgba[k]
-
+    return zval

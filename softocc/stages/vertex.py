@@ -32,6 +32,7 @@ from ..geometry import (
     look_at,
     perspective,
 )
+from ..pipeline.batch import FormFactorWeights
 from .jobs import receiver_planes
 
 CULL_FOR_SIDE = ("back", "front")  # side 0: the vertex sees the light's front faces
@@ -206,7 +207,10 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
     shared = (normal_weights(p.along_normal, ctx.width)
               if weighted and p.along_normal is not None else None)
     spots = weighted and cones is not None and bool((cones[..., 3] > -1.0).any())
-    if weighted and (shared is None or spots):
+    # Per-job weights as their closed form, computed in the compiled pass (the same bits
+    # as form_factor_weights' images; backends other than the software one get the images).
+    in_kernel = ctx.width == ctx.height and getattr(ctx, "backend", None) == "soft"
+    if weighted and (shared is None or spots) and not in_kernel:
         # Weight images are n x R x R floats, one more per group with a spot: keep a
         # chunk's to about 16 MB.
         empty = p.members(np.zeros(0, dtype=np.int64))
@@ -232,7 +236,8 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
             planes = receiver_planes(rec.normals[v], rec.points[v], rec.near[v] * 0.05,
                                      groups, light_corners)
         wts = (_weight_images(ctx.width, world, rec.normals[v], shared, groups,
-                              cones if spots else None) if weighted else [None] * G)
+                              cones if spots else None, in_kernel)
+               if weighted else [None] * G)
         # (K, n): each cluster's jobs contiguous, for its draw's enabled mask.
         by_cluster = (boxes_in_frusta(world, occ_bounds, planes, tree, by_box=True)
                       if len(occluders) else np.zeros((0, n), dtype=bool))
@@ -285,17 +290,22 @@ def run_pass(ctx, p: Pass, occluders: list, occ_bounds: np.ndarray, lights: list
 
 def _weight_images(R: int, world: np.ndarray, normals: np.ndarray,
                    shared: np.ndarray | None, groups: list,
-                   cones: np.ndarray | None) -> list:
-    """The weight image(s) of a chunk's queries, one entry per group: ``shared`` (R, R)
-    when every job looks along its normal, else each job's ``form_factor_weights``
-    (n, R, R) of its frustum ``world`` (n, 4, 4) and receiver ``normals`` (n, 3); a group
-    with a spot gets its jobs' spot-cone images instead.  (Kept in one place: the
-    weights' closed form may move into the batched pass itself.)"""
-    plain = shared if shared is not None else form_factor_weights(world, normals, R)
+                   cones: np.ndarray | None, closed: bool) -> list:
+    """The weights of a chunk's queries, one entry per group: ``shared`` (R, R) when
+    every job looks along its normal, else each job's form-factor weights of its frustum
+    ``world`` (n, 4, 4) and receiver ``normals`` (n, 3) -- as ``FormFactorWeights`` (the
+    closed form, evaluated in the compiled pass) when ``closed``, else as
+    ``form_factor_weights``' (n, R, R) images; a group with a spot gets its jobs' spot
+    cones too."""
+    def weigh(c: np.ndarray | None = None) -> object:
+        return (FormFactorWeights(world, normals, c) if closed
+                else form_factor_weights(world, normals, R, c))
+
+    plain = shared if shared is not None else weigh()
     wts = [plain] * len(groups)
     if cones is not None:
         for g, c in job_cones(groups, len(normals), cones).items():
-            wts[g] = form_factor_weights(world, normals, R, c)
+            wts[g] = weigh(c)
     return wts
 
 
