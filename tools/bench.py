@@ -15,7 +15,9 @@ every estimator, so against the area-uniform reference it stops improving at som
 Rows: softocc ``hq`` at R = 8 ... 128 with the ``ratio``, ``weighted`` and
 ``weighted_ratio`` estimators, ``lq``, ``lq5``, ``resolution="auto"`` at several
 tolerances; the adapter on llvmpipe (``hq`` R = 32, in subprocesses with llvmpipe's default
-threads and with ``LP_NUM_THREADS=0``; their counts are checked equal to softocc's);
+threads and with ``LP_NUM_THREADS=0``; their counts are checked equal to softocc's) and
+the lean raw-GL loop of the same queries beside it (``tools/llvmpipe_lean.py``: plain
+moderngl, counts read per vertex, and all at the end);
 Embree rays with N = 16 ... 4096 per vertex (both cores).  ``--others`` adds a smaller
 table for every other scene in ``scenes/`` (errors on at most 3,000 vertices).
 
@@ -166,13 +168,30 @@ def adapter_run(scene_path: str, resolution: int, lp_threads: str | None,
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def lean_run(scene_path: str, resolution: int, lp_threads: str | None,
+             deferred: bool) -> dict:
+    """Run ``tools/llvmpipe_lean.py`` (the same queries in plain moderngl, no adapter) in
+    a fresh process at ``lp_threads``; returns its JSON or {"error": ...}."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(Path(softocc.__file__).resolve().parents[1]), env.get("PYTHONPATH", "")])
+    env.pop("LP_NUM_THREADS", None)
+    if lp_threads is not None:
+        env["LP_NUM_THREADS"] = lp_threads
+    cmd = [sys.executable, str(ROOT / "tools" / "llvmpipe_lean.py"), "--scene", scene_path,
+           "--resolution", str(resolution)] + (["--deferred"] if deferred else [])
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or ["failed"])[-1]}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def adapter_worker(scene_path: str, resolution: int, npz: str) -> None:
-    """The adapter subprocess: one warm-up, one timed run; prints a JSON line."""
+    """The adapter subprocess: one warm-up, the median of three timed runs; prints a JSON
+    line."""
     scene = softocc.load_scene(scene_path)
-    sample(scene, method="hq", resolution=resolution, backend="moderngl")
-    t = time.perf_counter()
-    r = sample(scene, method="hq", resolution=resolution, backend="moderngl")
-    dt = time.perf_counter() - t
+    dt, r = timed(lambda: sample(scene, method="hq", resolution=resolution,
+                                 backend="moderngl"), 3)
     np.savez(npz, counts=r.counts, unoccluded=r.unoccluded)
     from softocc.adapters.moderngl import ModernGLContext
 
@@ -227,7 +246,7 @@ FAMILIES = (("hq", "softocc hq, fixed R", "C0"),
             ("auto", "softocc hq, resolution=\"auto\"", "C2"),
             ("lq5", "softocc lq5", "C4"), ("lq", "softocc lq", "C5"),
             ("embree", "Embree shadow rays", "C1"),
-            ("adapter", "hq R=32 on llvmpipe (adapter)", "C3"))
+            ("adapter", "hq R=32 on llvmpipe (adapter, lean raw GL)", "C3"))
 MARKERS = (("ratio", "o"), ("weighted", "s"), ("weighted_ratio", "^"), ("", "D"))
 
 
@@ -235,7 +254,7 @@ def _family(method: str) -> str:
     """The chart family of a bench row's method label."""
     if method.startswith("embree"):
         return "embree"
-    if method.startswith("adapter"):
+    if method.startswith(("adapter", "llvmpipe")):
         return "adapter"
     if " auto " in method:
         return "auto"
@@ -652,11 +671,30 @@ def main(argv: list[str] | None = None) -> None:
             dv, de = Errors(info["reference"], np.flatnonzero(soft32.sampled)).of(soft32)
             rows.append({"scene": args.scene, "method": f"adapter llvmpipe {name} hq R=32",
                          "us_per_vertex": us, "visibility_error": dv, "irradiance_error": de})
-            want = 40 if lp is None else 5
             notes.append(f"- softocc `hq` R=32 vs the adapter on {a['renderer']} ({name}): "
-                         f"{us / soft_t:.1f}x faster (target >= {want}x: "
-                         f"{'met' if us / soft_t >= want else 'MISSED'}); counts identical: "
+                         f"{us / soft_t:.1f}x faster; counts identical: "
                          f"{'yes' if same else 'NO'}")
+            for deferred in (False, True):
+                lean = lean_run(args.scene, 32, lp, deferred)
+                if "error" in lean:
+                    notes.append(f"- lean loop ({name}): not run: {lean['error']}")
+                    continue
+                lus = lean["seconds"] / lean["vertices"] * 1e6
+                how = "counts read at the end" if deferred else "counts read per vertex"
+                rows.append({"scene": args.scene, "method": f"llvmpipe lean loop {name} "
+                             f"({how}) hq R=32", "us_per_vertex": lus,
+                             "visibility_error": dv, "irradiance_error": de})
+                ok = "yes" if lean["same"] else "NO"
+                if deferred:
+                    notes.append(f"- the adapter vs the lean loop reading at the end ({name})"
+                                 f": {us / lus:.2f}x its time (target at LP_NUM_THREADS=0: "
+                                 f"<= 1.5x); counts identical: {ok}")
+                    continue
+                want = 40 if lp is None else 5
+                notes.append(f"- softocc `hq` R=32 vs the lean raw-GL loop on llvmpipe "
+                             f"({name}, {lus:.1f} µs per vertex): {lus / soft_t:.1f}x faster "
+                             f"(target >= {want}x: {'met' if lus / soft_t >= want else 'MISSED'}"
+                             f"); counts identical: {ok}")
 
     soft = [r for r in rows if r["method"].startswith("softocc")]
     rays = [r for r in rows if r["method"].startswith("embree")]
