@@ -130,6 +130,7 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
         self._ops = [GL.GL_KEEP, GL.GL_ZERO, GL.GL_REPLACE, GL.GL_INCR, GL.GL_INCR_WRAP,
                      GL.GL_DECR, GL.GL_DECR_WRAP, GL.GL_INVERT]
         self._cull_modes = [0, GL.GL_BACK, GL.GL_FRONT, GL.GL_FRONT_AND_BACK]
+        self._gl_constants()
 
         self._garbage: list[Any] = []  # GL objects of collected meshes/queries, freed later
         self._gl_meshes: dict[int, dict] = {}
@@ -240,6 +241,11 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
               vcol: np.ndarray | None, packed: np.ndarray) -> None:
         """Issue one draw under the packed state (no conditional/query bookkeeping)."""
         self._apply(packed)
+        self._draw_now(mesh, mvp, rgba, vcol)
+
+    def _draw_now(self, mesh: Mesh, mvp: np.ndarray | None, rgba: np.ndarray,
+                  vcol: np.ndarray | None) -> None:
+        """Issue one draw under the GL state already set."""
         if not mesh.n_triangles:
             return
         vao, prog = self._vao(mesh, mvp is not None, vcol)
@@ -259,27 +265,9 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
     def _clear(self, packed: np.ndarray, rgba: np.ndarray | None, depth: float | None,
                stencil: int | None) -> None:
         """glClear under the packed state (scissor, color mask, depth and stencil masks)."""
-        GL = self._GL
         self._apply(packed)
-        bits = 0
-        if rgba is not None:
-            k = to_unorm8(rgba).astype(np.float32) / np.float32(255)
-            GL.glClearColor(*(float(c) for c in k))
-            bits |= GL.GL_COLOR_BUFFER_BIT
-        if depth is not None:
-            GL.glClearDepth(float(depth))
-            bits |= GL.GL_DEPTH_BUFFER_BIT
-        if stencil is not None:
-            GL.glClearStencil(int(stencil) & 0xFF)
-            bits |= GL.GL_STENCIL_BUFFER_BIT
-        if not bits:
-            return
-        counting = self._counting and rgba is not None
-        if counting:
-            self._draw_buffers(False)  # a color clear must not touch the fragment counts
-        GL.glClear(bits)
-        if counting:
-            self._draw_buffers(True)
+        for fn, args in self._clear_calls(rgba, depth, stencil, self._counting):
+            fn(*args)
 
     def _exec_clear_all(self) -> None:
         GL = self._GL

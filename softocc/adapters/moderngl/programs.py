@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 import weakref
@@ -81,3 +82,59 @@ class Shared:
 
 
 SHARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+# The GL entry points the per-command paths call, as plain ctypes functions: PyOpenGL's
+# wrappers cost about 10 us a call (argument conversion and a glGetError after each), its
+# raw functions about 2 us, a plain ctypes function under 1 us (measured on llvmpipe).
+_U, _I, _B, _D, _F = ctypes.c_uint, ctypes.c_int, ctypes.c_ubyte, ctypes.c_double, ctypes.c_float
+FAST_SIGNATURES: dict[str, tuple] = {
+    "glEnable": (_U,), "glDisable": (_U,), "glViewport": (_I, _I, _I, _I),
+    "glScissor": (_I, _I, _I, _I), "glColorMaski": (_U, _B, _B, _B, _B),
+    "glDepthFunc": (_U,), "glDepthMask": (_B,), "glStencilFuncSeparate": (_U, _U, _I, _U),
+    "glStencilMaskSeparate": (_U, _U), "glStencilOpSeparate": (_U, _U, _U, _U),
+    "glCullFace": (_U,), "glFrontFace": (_U,), "glClear": (_U,),
+    "glClearColor": (_F, _F, _F, _F), "glClearDepth": (_D,), "glClearStencil": (_I,),
+    "glBeginQuery": (_U, _U), "glEndQuery": (_U,), "glDrawBuffers": (_I, ctypes.c_void_p),
+    "glGetQueryObjectui64v": (_U, _U, ctypes.c_void_p),
+    "glBeginConditionalRender": (_U, _U), "glEndConditionalRender": (),
+}
+
+
+class FastGL:
+    """The ``FAST_SIGNATURES`` entry points of PyOpenGL's GL library (the one that talks
+    to moderngl's context, checked at setup), each an attribute; a name the library does
+    not export falls back to PyOpenGL's raw function."""
+
+    def __init__(self) -> None:
+        from OpenGL import platform
+
+        lib = platform.PLATFORM.GL
+        for name, args in FAST_SIGNATURES.items():
+            try:
+                fn = ctypes.CFUNCTYPE(None, *args)((name, lib))
+            except (AttributeError, OSError):
+                fn = _raw_function(name)
+            setattr(self, name, fn)
+
+
+def _raw_function(name: str) -> Any:
+    """PyOpenGL's raw entry point ``name`` (no error check after it)."""
+    import importlib
+
+    for mod in ("GL_1_0", "GL_1_1", "GL_1_3", "GL_1_5", "GL_2_0", "GL_3_0", "GL_3_3"):
+        m = importlib.import_module(f"OpenGL.raw.GL.VERSION.{mod}")
+        if hasattr(m, name):
+            return getattr(m, name)
+    raise RuntimeError(f"GL entry point {name} not found")
+
+
+_FAST: list[FastGL] = []
+
+
+def fast_gl() -> FastGL:
+    """The process's ``FastGL`` (made once: PyOpenGL's library dispatches to the current
+    context, as PyOpenGL's own functions do)."""
+    if not _FAST:
+        _FAST.append(FastGL())
+    return _FAST[0]

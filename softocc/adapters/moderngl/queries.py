@@ -53,9 +53,11 @@ class QueryObjects:
         self._get_query(qid, self._GL.GL_QUERY_RESULT_AVAILABLE, self._result_ref)
         return bool(self._result.value)
 
-    def _begin_recording(self, weights: np.ndarray | None = None) -> None:
+    def _begin_recording(self, weights: np.ndarray | None = None,
+                         scissor: bool = True) -> None:
         """Clear attachment 1 and let it sum passing fragments: 1 each, or with ``weights``
-        (H, W) float32 the image's value at the fragment's pixel."""
+        (H, W) float32 the image's value at the fragment's pixel.  ``scissor=False``: the
+        caller has turned the scissor test off already (a compiled batch)."""
         GL = self._GL
         if weights is not None:
             if self._wtex is None:
@@ -64,7 +66,8 @@ class QueryObjects:
             self._wtex.use(0)
         self._weighting = weights is not None
         self._draw_buffers(True)
-        self._scissor_off()
+        if scissor:
+            self._scissor_off()
         with self._unconditional():
             GL.glClearBufferfv(GL.GL_COLOR, 1, np.zeros(4, dtype=np.float32))
 
@@ -90,7 +93,6 @@ class QueryObjects:
 
     def _exec_query(self, q: Query, begin: bool) -> None:
         self._enter()
-        GL = self._GL
         st = self._qstate(q)
         if begin:
             st.count = None
@@ -109,13 +111,13 @@ class QueryObjects:
                 elif len(st.ids) > 1:
                     self._garbage.append(("queries", st.ids[1:]))
                     st.ids = st.ids[:1]
-                GL.glBeginQuery(st.target, st.ids[0])
+                self._fgl.glBeginQuery(st.target, st.ids[0])
             if q.record or q.weights is not None:
                 self._recording = q
                 self._begin_recording(q.weights)
         else:
             if not self.log_queries:
-                GL.glEndQuery(st.target)
+                self._fgl.glEndQuery(st.target)
             if q.record or q.weights is not None:
                 self._end_recording(st)
                 self._recording = None

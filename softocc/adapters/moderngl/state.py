@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import weakref
 from collections.abc import Iterator
 
 import numpy as np
 
+from ...pipeline.context import to_unorm8
 from ...pipeline.state import (
     NSTATE,
     S_BACK,
@@ -30,6 +32,7 @@ from ...pipeline.state import (
     ST_SFAIL,
     ST_WMASK,
 )
+from .programs import fast_gl
 
 
 class StateCache:
@@ -106,65 +109,113 @@ class StateCache:
             self._shared.user = None
 
     def _draw_buffers(self, count: bool) -> None:
-        GL = self._GL
-        bufs = [GL.GL_COLOR_ATTACHMENT0, GL.GL_COLOR_ATTACHMENT1 if count else GL.GL_NONE]
-        GL.glDrawBuffers(2, bufs)
+        self._fgl.glDrawBuffers(2, self._bufs_count if count else self._bufs_plain)
         self._counting = count
 
     def _apply(self, s: np.ndarray) -> None:
         """Set GL state to the packed vector ``s``, issuing only the calls that change it."""
         if s is self._last_packed:
             return
-        GL = self._GL
+        calls, self._issued = self._transition(self._issued, s)
+        for fn, args in calls:
+            fn(*args)
+        self._last_packed = s
+
+    def _transition(self, old: list, s: np.ndarray) -> tuple[list[tuple], list]:
+        """The GL calls ((function, args) pairs, in order) that take GL from the state
+        ``old`` (a packed vector as a list; None where unknown) to the packed vector
+        ``s``, and the state GL holds after them.  A batch computes these once for its
+        whole command list instead of once per command per job."""
+        F = self._fgl
         new = s.tolist()
-        old = self._issued
+        calls: list[tuple] = []
         if new[S_VP:S_VP + 4] != old[S_VP:S_VP + 4]:
-            GL.glViewport(*new[S_VP:S_VP + 4])
+            calls.append((F.glViewport, tuple(new[S_VP:S_VP + 4])))
         if new[S_SCISSOR_ON] != old[S_SCISSOR_ON]:
-            (GL.glEnable if new[S_SCISSOR_ON] else GL.glDisable)(GL.GL_SCISSOR_TEST)
+            calls.append((F.glEnable if new[S_SCISSOR_ON] else F.glDisable, (self._scissor,)))
         if new[S_SCISSOR_ON] and new[S_SC:S_SC + 4] != old[S_SC:S_SC + 4]:
-            GL.glScissor(*new[S_SC:S_SC + 4])
+            calls.append((F.glScissor, tuple(new[S_SC:S_SC + 4])))
         else:
             new[S_SC:S_SC + 4] = old[S_SC:S_SC + 4]  # the box GL holds is still the old one
         if new[S_COLOR_MASK] != old[S_COLOR_MASK]:
             m = new[S_COLOR_MASK]
-            GL.glColorMaski(0, *(bool((m >> k) & 1) for k in range(4)))
+            calls.append((F.glColorMaski, (0, *((m >> k) & 1 for k in range(4)))))
         if new[S_DEPTH_TEST] != old[S_DEPTH_TEST]:
-            (GL.glEnable if new[S_DEPTH_TEST] else GL.glDisable)(GL.GL_DEPTH_TEST)
+            calls.append((F.glEnable if new[S_DEPTH_TEST] else F.glDisable, (self._depth_cap,)))
         if new[S_DEPTH_FUNC] != old[S_DEPTH_FUNC]:
-            GL.glDepthFunc(self._funcs[new[S_DEPTH_FUNC]])
+            calls.append((F.glDepthFunc, (self._funcs[new[S_DEPTH_FUNC]],)))
         if new[S_DEPTH_MASK] != old[S_DEPTH_MASK]:
-            GL.glDepthMask(bool(new[S_DEPTH_MASK]))
+            calls.append((F.glDepthMask, (int(bool(new[S_DEPTH_MASK])),)))
         if new[S_STENCIL_TEST] != old[S_STENCIL_TEST]:
-            (GL.glEnable if new[S_STENCIL_TEST] else GL.glDisable)(GL.GL_STENCIL_TEST)
-        for face, b in ((GL.GL_FRONT, S_FRONT), (GL.GL_BACK, S_BACK)):
+            calls.append((F.glEnable if new[S_STENCIL_TEST] else F.glDisable,
+                          (self._stencil_cap,)))
+        for face, b in self._faces:
             if new[b:b + 3] != old[b:b + 3]:
-                GL.glStencilFuncSeparate(face, self._funcs[new[b + ST_FUNC]], new[b + ST_REF],
-                                         new[b + ST_MASK])
+                calls.append((F.glStencilFuncSeparate, (face, self._funcs[new[b + ST_FUNC]],
+                                                        new[b + ST_REF], new[b + ST_MASK])))
             if new[b + ST_WMASK] != old[b + ST_WMASK]:
-                GL.glStencilMaskSeparate(face, new[b + ST_WMASK])
+                calls.append((F.glStencilMaskSeparate, (face, new[b + ST_WMASK])))
             if new[b + ST_SFAIL:b + ST_DPPASS + 1] != old[b + ST_SFAIL:b + ST_DPPASS + 1]:
-                GL.glStencilOpSeparate(face, self._ops[new[b + ST_SFAIL]],
-                                       self._ops[new[b + ST_DPFAIL]],
-                                       self._ops[new[b + ST_DPPASS]])
+                calls.append((F.glStencilOpSeparate, (face, self._ops[new[b + ST_SFAIL]],
+                                                      self._ops[new[b + ST_DPFAIL]],
+                                                      self._ops[new[b + ST_DPPASS]])))
         if new[S_CULL] != old[S_CULL]:
             if new[S_CULL] == 0:
-                GL.glDisable(GL.GL_CULL_FACE)
+                calls.append((F.glDisable, (self._cull_cap,)))
             else:
                 if old[S_CULL] in (0, None):
-                    GL.glEnable(GL.GL_CULL_FACE)
-                GL.glCullFace(self._cull_modes[new[S_CULL]])
+                    calls.append((F.glEnable, (self._cull_cap,)))
+                calls.append((F.glCullFace, (self._cull_modes[new[S_CULL]],)))
         if new[S_FRONT_FACE] != old[S_FRONT_FACE]:
-            GL.glFrontFace(GL.GL_CW if new[S_FRONT_FACE] else GL.GL_CCW)
-        self._issued = new
-        self._last_packed = s
+            calls.append((F.glFrontFace, (self._cw if new[S_FRONT_FACE] else self._ccw,)))
+        return calls, new
+
+    def _clear_calls(self, rgba: np.ndarray | None, depth: float | None,
+                     stencil: int | None, counting: bool) -> list[tuple]:
+        """The GL calls of a glClear of the given buffers (under whatever state is set)
+        while attachment 1 counts fragments or not (a color clear must not touch it)."""
+        F, GL = self._fgl, self._GL
+        calls: list[tuple] = []
+        bits = 0
+        if rgba is not None:
+            k = to_unorm8(rgba).astype(np.float32) / np.float32(255)
+            calls.append((F.glClearColor, tuple(float(c) for c in k)))
+            bits |= int(GL.GL_COLOR_BUFFER_BIT)
+        if depth is not None:
+            calls.append((F.glClearDepth, (float(depth),)))
+            bits |= int(GL.GL_DEPTH_BUFFER_BIT)
+        if stencil is not None:
+            calls.append((F.glClearStencil, (int(stencil) & 0xFF,)))
+            bits |= int(GL.GL_STENCIL_BUFFER_BIT)
+        if not bits:
+            return []
+        if counting and rgba is not None:
+            return [*calls, (F.glDrawBuffers, (2, self._bufs_plain)), (F.glClear, (bits,)),
+                    (F.glDrawBuffers, (2, self._bufs_count))]
+        return [*calls, (F.glClear, (bits,))]
 
     def _scissor_off(self) -> None:
         """Disable the scissor test for an internal clear or blit (the cache follows)."""
         if self._issued[S_SCISSOR_ON] != 0:
-            self._GL.glDisable(self._GL.GL_SCISSOR_TEST)
+            self._fgl.glDisable(self._scissor)
             self._issued[S_SCISSOR_ON] = 0
             self._last_packed = None
+
+    def _gl_constants(self) -> None:
+        """The GL enums the fast paths pass, as plain ints, and the draw-buffer lists."""
+        GL = self._GL
+        self._fgl = fast_gl()
+        self._scissor, self._depth_cap = int(GL.GL_SCISSOR_TEST), int(GL.GL_DEPTH_TEST)
+        self._stencil_cap, self._cull_cap = int(GL.GL_STENCIL_TEST), int(GL.GL_CULL_FACE)
+        self._cw, self._ccw = int(GL.GL_CW), int(GL.GL_CCW)
+        self._faces = ((int(GL.GL_FRONT), S_FRONT), (int(GL.GL_BACK), S_BACK))
+        self._funcs = [int(f) for f in self._funcs]
+        self._ops = [int(f) for f in self._ops]
+        self._cull_modes = [int(f) for f in self._cull_modes]
+        self._targets = {k: int(v) for k, v in self._targets.items()}
+        self._bufs_plain = (ctypes.c_uint * 2)(int(GL.GL_COLOR_ATTACHMENT0), int(GL.GL_NONE))
+        self._bufs_count = (ctypes.c_uint * 2)(int(GL.GL_COLOR_ATTACHMENT0),
+                                               int(GL.GL_COLOR_ATTACHMENT1))
 
     @contextlib.contextmanager
     def _unconditional(self) -> Iterator[None]:
