@@ -30,6 +30,7 @@ from ...pipeline.state import (
     S_DEPTH_MASK,
     S_DEPTH_TEST,
     S_FRONT,
+    S_SC,
     S_SCISSOR_ON,
     S_STENCIL_TEST,
     ST_WMASK,
@@ -38,8 +39,9 @@ from ...pipeline.state import (
 if TYPE_CHECKING:
     from ...pipeline.batch import Batch
 
-# Steps of a compiled job (the first field of each step tuple).
-CALLS, DRAW, SLOW_DRAW, BEGIN, END, ITEMS, CONDITION = range(7)
+# The packed fields a glClear reads (the front stencil write mask is the one it uses).
+CLEAR_FIELDS_UNSCISSORED = (S_SCISSOR_ON, S_COLOR_MASK, S_DEPTH_MASK, S_FRONT + ST_WMASK)
+CLEAR_FIELDS = (*CLEAR_FIELDS_UNSCISSORED, S_SC, S_SC + 1, S_SC + 2, S_SC + 3)
 
 
 def restore_needs(commands: list) -> tuple[bool, bool]:
@@ -181,14 +183,13 @@ class BatchReplay:
                       for _ in batch.item_slots]
             try:
                 id_rows = ids.tolist()
-                first, end = self._compile(batch, self._issued, False, live)
-                rest = first
-                if J > 1:
-                    rest, end = self._compile(batch, end, per_job, live)
-                self._issued, self._last_packed = end, None
-                for j in range(J):
-                    self._run_job(first if j == 0 else rest, j, id_rows[j], pbos, frame,
-                                  colors)
+                run, states = self._compile(batch, per_job, live, pbos, frame, colors)
+                try:
+                    st = run(id_rows)
+                except BaseException:
+                    self.invalidate_gl_state(rebind=False)
+                    raise
+                self._issued, self._last_packed = list(states[st]), None
                 if writes:
                     self._scissor_off()
                     self._blit(self._save_fbo, self._fbo)
@@ -214,141 +215,174 @@ class BatchReplay:
         items = [histogram(c, h.weights) for c, h in zip(colors, batch.item_slots, strict=True)]
         return counts, frags, wsums, items
 
-    def _compile(self, batch: Any, start: list, restore: bool,
-                 live: np.ndarray) -> tuple[list[tuple], list]:
-        """One job's steps for the batch's commands, GL's state being ``start`` before
-        them (and the framebuffer restored first when ``restore``); returns (steps, the
-        state after them).  The state a draw's step sets is set in every job, enabled or
-        not, so every job's sequence of calls, and the state after it, is the same."""
+    def _compile(self, batch: Any, restore: bool, live: np.ndarray, pbos: dict,
+                 frame: int, colors: list) -> tuple[Any, list]:
+        """The batch's commands as a compiled Python function ``run(ids)`` that issues
+        every job (``ids[j]``: job j's GL query per slot) and returns the id of the GL
+        state it leaves; and the table of states (lists in the packed layout) those ids
+        name.  Straight-line code per command, its constants bound as names: interpreting
+        a list of steps had cost as much as the GL calls themselves.
+
+        GL state is tracked at run time by an id (``st``) among the batch's few distinct
+        states, and a draw or clear changes it only when it runs and needs another: a
+        job's disabled draws cost nothing, and a clear only needs the fields a clear
+        reads (scissor, color, depth and front stencil write masks).  The calls between
+        two states are worked out once (``go``).  ``restore``: jobs after the first
+        start by restoring the framebuffer (a blit, with the scissor test off)."""
         J = batch.jobs
-        cur = list(start)
-        steps: list[tuple] = []
+        ns: dict[str, Any] = {}
+        states: list[list] = [list(self._issued)]
+        index: dict[tuple, int] = {}
         F = self._fgl
         wait = int(self._GL.GL_QUERY_WAIT)
         triangles = int(self._moderngl.TRIANGLES)
         mats: dict[int, list[bytes]] = {}  # id of a (J, 4, 4) mvp -> per job column bytes
         weighting = counting = False
 
-        def scissor_off() -> None:
-            if cur[S_SCISSOR_ON] != 0:
-                steps.append((CALLS, [(F.glDisable, (self._scissor,))]))
-                cur[S_SCISSOR_ON] = 0
+        def name(obj: Any) -> str:
+            key = f"v{len(ns)}"
+            ns[key] = obj
+            return key
 
-        def to(packed: np.ndarray) -> None:
-            nonlocal cur
-            calls, cur = self._transition(cur, packed)
-            if calls:
-                steps.append((CALLS, calls))
+        def state(packed: list) -> int:
+            """The id of a state (the scissor box is unknown while the test is off)."""
+            s = list(packed)
+            if s[S_SCISSOR_ON] == 0:
+                s[S_SC:S_SC + 4] = [None] * 4
+            key = tuple(s)
+            if key not in index:
+                index[key] = len(states)
+                states.append(s)
+            return index[key]
 
+        body: list[str] = []
+
+        def emit(lines: list[str], guard: str | None = None) -> None:
+            body.extend(lines if guard is None else
+                        [f"if {guard}:", *("    " + line for line in lines)])
+
+        scissor_off = ["if SC[st]:", f"    {name(F.glDisable)}({self._scissor})",
+                       "    st = OFF[st]"]
         if restore:
-            scissor_off()
-            steps.append((CALLS, [(self._blit, (self._save_fbo, self._fbo))]))
+            emit([*scissor_off, f"{name(self._blit)}({name(self._save_fbo)}, "
+                                f"{name(self._fbo)})"], "j")
+        clears: dict[int, str] = {}  # clear state id -> name of its ok-list
+        conds = False
         for cmd in batch.commands:
             kind = cmd[0]
             if kind == "draw":
                 _, mesh, mvp, rgba, vcol, packed, enabled = cmd
-                to(packed)
                 if not mesh.n_triangles:
                     continue
-                on = None if enabled is None else enabled.tolist()
+                guard = None if enabled is None else f"{name(enabled.tolist())}[j]"
+                sid = state(packed.tolist())
+                lines = [f"if st != {sid}:", f"    st = go(st, {sid})"]
                 per_job = mvp is not None and mvp.ndim == 3
                 if vcol is not None:
-                    steps.append((SLOW_DRAW, on, mesh, mvp, per_job, rgba, vcol))
+                    m = "None" if mvp is None else f"{name(mvp)}[j]" if per_job else name(mvp)
+                    emit([*lines, f"{name(self._draw_now)}({name(mesh)}, {m}, {name(rgba)},"
+                                  f" {name(vcol)})"], guard)
                     continue
                 self._weighting = weighting
                 vao, prog = self._vao(mesh, mvp is not None, None)
+                p = name(prog)
                 if per_job:
                     cols = mats.get(id(mvp))
                     if cols is None:
                         # GLSL matrices are column-major: one bytes object per job.
                         big = np.ascontiguousarray(mvp.transpose(0, 2, 1)).tobytes()
                         cols = mats[id(mvp)] = [big[64 * i:64 * i + 64] for i in range(J)]
-                else:
-                    cols = None if mvp is None else mvp.tobytes(order="F")
-                value = tuple((to_unorm8(rgba).astype(np.float32) / np.float32(255)).tolist())
-                steps.append((DRAW, on, vao.mglo.render, prog, per_job, cols, rgba.tobytes(),
-                              value, triangles))
+                    lines.append(f"m = {name(cols)}[j]")
+                elif mvp is not None:
+                    lines.append(f"m = {name(mvp.tobytes(order='F'))}")
+                if mvp is not None:
+                    lines += [f"if m is not {p}.last_mvp:", f"    {p}.mvp.write(m)",
+                              f"    {p}.last_mvp = m"]
+                if prog.color is not None:
+                    value = tuple((to_unorm8(rgba).astype(np.float32)
+                                   / np.float32(255)).tolist())
+                    c = name(rgba.tobytes())
+                    lines += [f"if {p}.last_color != {c}:",
+                              f"    {p}.color.value = {name(value)}", f"    {p}.last_color = {c}"]
+                emit([*lines, f"{name(vao.mglo.render)}({triangles}, -1, 0, -1)"], guard)
             elif kind == "clear":
                 _, packed, rgba, depth, stencil = cmd
-                to(packed)
                 calls = self._clear_calls(rgba, depth, stencil, counting)
-                if calls:
-                    steps.append((CALLS, calls))
-            elif kind == "begin":
+                if not calls:
+                    continue
+                sid = state(packed.tolist())
+                ok = clears.setdefault(sid, f"OK{sid}")
+                emit([f"if not {ok}[st]:", f"    st = go(st, {sid})",
+                      *(f"{name(fn)}({', '.join(name(a) for a in args)})" for fn, args in calls)])
+            elif kind in ("begin", "end"):
                 _, q, k = cmd
                 recording = q.record or q.weights is not None
-                if recording:
-                    scissor_off()  # the recording's clear of attachment 1
-                    weighting, counting = q.weights is not None, True
-                steps.append((BEGIN, k, int(self._targets[q.target]), live[:, k].tolist(),
-                              recording, q.weights))
-            elif kind == "end":
-                _, q, k = cmd
-                recording = q.record or q.weights is not None
-                if recording:
-                    weighting = counting = False
-                steps.append((END, k, int(self._targets[q.target]), live[:, k].tolist(),
-                              recording))
+                col = live[:, k]
+                guard = None if col.all() else f"{name(col.tolist())}[j]"
+                target = int(self._targets[q.target])
+                if kind == "begin":
+                    lines = [f"{name(F.glBeginQuery)}({target}, ids[{k}])"]
+                    if recording:
+                        w = q.weights
+                        wj = ("None" if w is None else f"{name(w)}[j]" if w.ndim == 3
+                              else name(w))
+                        # the recording clears attachment 1, which the scissor would cut
+                        lines += [*scissor_off, f"{name(self._begin_recording)}({wj}, False)"]
+                        weighting, counting = q.weights is not None, True
+                else:
+                    lines = [f"{name(F.glEndQuery)}({target})"]
+                    if recording:
+                        lines += [f"{name(self._read_counts_into)}({name(pbos[k])}, "
+                                  f"j * {frame})", f"{name(self._stop_recording)}()"]
+                        weighting = counting = False
+                emit(lines, guard)
             elif kind == "items":
-                steps.append((ITEMS, cmd[2]))
+                emit([f"{name(colors[cmd[2]])}[j] = {name(self.read_color)}()"])
             else:
-                steps.append((CONDITION, cmd[2], wait))
+                conds = True
+                qid = "None" if cmd[2] is None else f"ids[{cmd[2]}]"
+                emit([f"{name(self._batch_condition)}({qid}, {wait})"])
         self._weighting = False
-        return steps, cur
+        if conds:
+            emit([f"{name(self._batch_condition)}(None, 0)"])
+        # Every state's scissor-off variant, so that SC/OFF cover every id st can take.
+        for i in range(len(states)):
+            if states[i][S_SCISSOR_ON] != 0:
+                state([*states[i][:S_SCISSOR_ON], 0, *states[i][S_SCISSOR_ON + 1:]])
+        ns["SC"] = [s[S_SCISSOR_ON] != 0 for s in states]
+        ns["OFF"] = [state([*s[:S_SCISSOR_ON], 0, *s[S_SCISSOR_ON + 1:]]) for s in states]
+        for sid, ok in clears.items():
+            want = states[sid]
+            fields = CLEAR_FIELDS if want[S_SCISSOR_ON] else CLEAR_FIELDS_UNSCISSORED
+            ns[ok] = [all(s[f] == want[f] for f in fields) for s in states]
+        ns["go"] = self._transitions(states)
+        src = "\n".join(["def run(rows):", "    st = 0", f"    for j in range({J}):",
+                         "        ids = rows[j]", *("        " + line for line in body),
+                         "    return st"])
+        exec(compile(src, "<softocc batch>", "exec"), ns)  # noqa: S102 - our own source
+        return ns["run"], states
 
-    def _run_job(self, steps: list[tuple], j: int, ids: list, pbos: dict, frame: int,
-                 colors: list) -> None:
-        """Issue job ``j``'s compiled steps (``ids``: its GL query per slot)."""
+    def _transitions(self, states: list[list]) -> Any:
+        """``go(a, b)``: issue the GL calls from state id a to b (``states``), worked out
+        at their first use; returns b."""
+        cache: dict[tuple[int, int], list[tuple]] = {}
+
+        def go(a: int, b: int) -> int:
+            calls = cache.get((a, b))
+            if calls is None:
+                calls = cache[a, b] = self._transition(states[a], states[b])[0]
+            for fn, args in calls:
+                fn(*args)
+            return b
+
+        return go
+
+    def _batch_condition(self, qid: int | None, wait: int) -> None:
+        """A batch's conditional render: end the active one, begin one on ``qid``."""
         F = self._fgl
-        for step in steps:
-            kind = step[0]
-            if kind == CALLS:
-                for fn, args in step[1]:
-                    fn(*args)
-            elif kind == DRAW:
-                _, on, render, prog, per_job, cols, color, value, mode = step
-                if on is not None and not on[j]:
-                    continue
-                if cols is not None:
-                    m = cols[j] if per_job else cols
-                    if m is not prog.last_mvp:
-                        prog.mvp.write(m)
-                        prog.last_mvp = m
-                if color != prog.last_color:
-                    prog.color.value = value
-                    prog.last_color = color
-                render(mode, -1, 0, -1)
-            elif kind == BEGIN:
-                _, k, target, live, recording, weights = step
-                if not live[j]:
-                    continue
-                F.glBeginQuery(target, ids[k])
-                if recording:
-                    w = None if weights is None else weights[j] if weights.ndim == 3 else weights
-                    self._begin_recording(w, scissor=False)
-            elif kind == END:
-                _, k, target, live, recording = step
-                if not live[j]:
-                    continue
-                F.glEndQuery(target)
-                if recording:
-                    self._read_counts_into(pbos[k], j * frame)
-                    self._stop_recording()
-            elif kind == SLOW_DRAW:
-                _, on, mesh, mvp, per_job, rgba, vcol = step
-                if on is not None and not on[j]:
-                    continue
-                self._draw_now(mesh, mvp[j] if per_job else mvp, rgba, vcol)
-            elif kind == ITEMS:
-                colors[step[1]][j] = self.read_color()
-            else:
-                _, k, wait = step
-                if self._cond_mode == "gl":
-                    F.glEndConditionalRender()
-                    self._cond_mode = None
-                if k is not None:
-                    self._cond_mode, self._cond_id = "gl", ids[k]
-                    F.glBeginConditionalRender(ids[k], wait)
         if self._cond_mode == "gl":
             F.glEndConditionalRender()
             self._cond_mode = None
+        if qid is not None:
+            self._cond_mode, self._cond_id = "gl", qid
+            F.glBeginConditionalRender(qid, wait)

@@ -121,13 +121,14 @@ class StateCache:
             fn(*args)
         self._last_packed = s
 
-    def _transition(self, old: list, s: np.ndarray) -> tuple[list[tuple], list]:
+    def _transition(self, old: list, s: np.ndarray | list) -> tuple[list[tuple], list]:
         """The GL calls ((function, args) pairs, in order) that take GL from the state
         ``old`` (a packed vector as a list; None where unknown) to the packed vector
         ``s``, and the state GL holds after them.  A batch computes these once for its
-        whole command list instead of once per command per job."""
+        whole command list instead of once per command per job (a scissor box of None,
+        unknown, is always set)."""
         F = self._fgl
-        new = s.tolist()
+        new = list(s) if isinstance(s, list) else s.tolist()
         calls: list[tuple] = []
         if new[S_VP:S_VP + 4] != old[S_VP:S_VP + 4]:
             calls.append((F.glViewport, tuple(new[S_VP:S_VP + 4])))
