@@ -86,7 +86,7 @@ SHARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 # The GL entry points the per-command paths call, as plain ctypes functions: PyOpenGL's
 # wrappers cost about 10 us a call (argument conversion and a glGetError after each), its
-# raw functions about 2 us, a plain ctypes function under 1 us (measured on llvmpipe).
+# raw functions about 2 us, a plain ctypes function 0.6-0.8 us (measured on llvmpipe).
 _U, _I, _B, _D, _F = ctypes.c_uint, ctypes.c_int, ctypes.c_ubyte, ctypes.c_double, ctypes.c_float
 FAST_SIGNATURES: dict[str, tuple] = {
     "glEnable": (_U,), "glDisable": (_U,), "glViewport": (_I, _I, _I, _I),
@@ -100,6 +100,8 @@ FAST_SIGNATURES: dict[str, tuple] = {
     "glBeginConditionalRender": (_U, _U), "glEndConditionalRender": (),
 }
 
+BLOCKING = frozenset({"glGetQueryObjectui64v"})
+
 
 class FastGL:
     """The ``FAST_SIGNATURES`` entry points of PyOpenGL's GL library (the one that talks
@@ -111,8 +113,11 @@ class FastGL:
 
         lib = platform.PLATFORM.GL
         for name, args in FAST_SIGNATURES.items():
+            # Short calls hold the GIL (PYFUNCTYPE: about 20 % cheaper than releasing and
+            # taking it back); a query read may wait on the rasterizer, so it lets go.
+            kind = ctypes.CFUNCTYPE if name in BLOCKING else ctypes.PYFUNCTYPE
             try:
-                fn = ctypes.CFUNCTYPE(None, *args)((name, lib))
+                fn = kind(None, *args)((name, lib))
             except (AttributeError, OSError):
                 fn = _raw_function(name)
             setattr(self, name, fn)

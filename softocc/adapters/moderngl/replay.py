@@ -267,6 +267,19 @@ class BatchReplay:
             emit([*scissor_off, f"{name(self._blit)}({name(self._save_fbo)}, "
                                 f"{name(self._fbo)})"], "j")
         clears: dict[int, str] = {}  # clear state id -> name of its ok-list
+        # Clear values (glClearDepth, ...) are set once before the jobs and then only where
+        # one clear's value differs from the one before it (cyclically: a job starts with
+        # the last clear's), not before every clear of every job.
+        setters = {id(fn): fn for fn in (F.glClearColor, F.glClearDepth, F.glClearStencil)}
+        values: dict[int, list] = {}  # id of a setter -> its arguments at each clear
+        for cmd in batch.commands:
+            if cmd[0] == "clear":
+                for fn, args in self._clear_calls(*cmd[2:], False):
+                    if id(fn) in setters:
+                        values.setdefault(id(fn), []).append(args)
+        pre = [f"{name(setters[f])}({', '.join(name(a) for a in seq[-1])})"
+               for f, seq in values.items()]
+        seen = {f: len(seq) - 1 for f, seq in values.items()}  # index of the value set
         conds = False
         for cmd in batch.commands:
             kind = cmd[0]
@@ -312,8 +325,16 @@ class BatchReplay:
                     continue
                 sid = state(packed.tolist())
                 ok = clears.setdefault(sid, f"OK{sid}")
-                emit([f"if not {ok}[st]:", f"    st = go(st, {sid})",
-                      *(f"{name(fn)}({', '.join(name(a) for a in args)})" for fn, args in calls)])
+                lines = [f"if not {ok}[st]:", f"    st = go(st, {sid})"]
+                for fn, args in calls:
+                    if id(fn) in setters:
+                        f = id(fn)
+                        seq = values[f]
+                        last, seen[f] = seq[seen[f]], (seen[f] + 1) % len(seq)
+                        if args == last:
+                            continue
+                    lines.append(f"{name(fn)}({', '.join(name(a) for a in args)})")
+                emit(lines)
             elif kind in ("begin", "end"):
                 _, q, k = cmd
                 recording = q.record or q.weights is not None
@@ -356,7 +377,8 @@ class BatchReplay:
             fields = CLEAR_FIELDS if want[S_SCISSOR_ON] else CLEAR_FIELDS_UNSCISSORED
             ns[ok] = [all(s[f] == want[f] for f in fields) for s in states]
         ns["go"] = self._transitions(states)
-        src = "\n".join(["def run(rows):", "    st = 0", f"    for j in range({J}):",
+        src = "\n".join(["def run(rows):", "    st = 0", *("    " + line for line in pre),
+                         f"    for j in range({J}):",
                          "        ids = rows[j]", *("        " + line for line in body),
                          "    return st"])
         exec(compile(src, "<softocc batch>", "exec"), ns)  # noqa: S102 - our own source
