@@ -21,8 +21,12 @@ the software backend) and turns each accepted command into GL calls:
   or another softocc context on the same GL context draws, while a query is active, the
   query is ended and continues in a new GL query ("segment"); its result is the sum of its
   segments, and a conditional render on such a query is decided on the CPU;
-- batches replayed job by job: the framebuffer is saved into a scratch framebuffer by a
-  blit and restored before every job and at the end; one GL query per job and begin.
+- batches compiled once into one generated Python function that issues every job
+  (``replay``): GL state changed only before a draw or clear that runs and needs it,
+  matrices uploaded once per job, one GL query per job and begin that any draw can reach
+  (the others count 0 without GL), all read after the last job; the framebuffer saved by
+  a blit and restored after the batch, and before every job only when a job could see
+  what the one before it wrote (when not every buffer written is wholly cleared first).
 
 Flat colors and clear colors are quantized to 8 bits exactly as the software backend does
 (``to_unorm8``) and given to GL as k/255, which every GL stores as k; so flat-shaded color
@@ -33,12 +37,16 @@ query that is read at once (the log needs each draw's count), and conditional re
 decided on the CPU from those counts: slower, synchronous, same results.
 
 Headless by default: a standalone EGL context (``moderngl.create_context(standalone=True,
-backend="egl")``).  ``device=`` (or env ``SOFTOCC_GL_DEVICE``) is the index into the EGL
-devices that ``eglQueryDevicesEXT`` lists (glcontext's ``device_index``; glcontext's own
-env ``GLCONTEXT_DEVICE_INDEX`` overrides it); ``gl_context=`` uses an existing moderngl
-context instead, e.g. one shared by many softocc contexts.  The adapter binds its own
-framebuffer and keeps a cache of the GL state it set: after your own GL calls on a shared
-context, call ``invalidate_gl_state()``.  ``release()`` (or ``with``) frees the GL objects.
+backend="egl")``), one per thread and device, made at first use and shared by every
+softocc context after it (each with its own framebuffer; a context collected without
+``release()`` has its GL objects freed by the next one). ``device=`` (or env
+``SOFTOCC_GL_DEVICE``) is the index into the EGL devices that ``eglQueryDevicesEXT`` lists
+(glcontext's ``device_index``; glcontext's own env ``GLCONTEXT_DEVICE_INDEX`` overrides
+it); ``gl_context=`` uses an existing moderngl context instead, e.g. one shared by many
+softocc contexts. The adapter binds its own framebuffer and keeps a cache of the GL state
+it set: after your own GL calls on a shared context, call ``invalidate_gl_state()``.
+``release()`` (or ``with``) frees the GL objects (a GL context made for
+``gl_context=None`` lives on for the next softocc context).
 
 Parity: tests/adapters/test_moderngl_parity.py runs random command streams on both
 backends and compares every query result and buffer bit for bit; its ``test_*_rule``

@@ -21,6 +21,7 @@ from .programs import (
     WEIGHT_TEXEL,
     Program,
     Shared,
+    headless_context,
     load_gl,
 )
 from .queries import QueryObjects
@@ -32,9 +33,10 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
     """softocc's GL context on a real GL driver through moderngl; see the module docstring.
 
     ``width``, ``height``: framebuffer size.  ``gl_context``: an existing moderngl context
-    (default: a new headless EGL one).  ``device``: EGL device index for the new context
-    (default env ``SOFTOCC_GL_DEVICE``, else the EGL default).  ``ctx.renderer`` is
-    GL_RENDERER.  Buffers start as color (0, 0, 0, 0), depth 1.0, stencil 0.
+    (default: the calling thread's headless EGL one, made at first use).  ``device``: EGL
+    device index for it (default env ``SOFTOCC_GL_DEVICE``, else the EGL default).
+    ``ctx.renderer`` is GL_RENDERER.  Buffers start as color (0, 0, 0, 0), depth 1.0,
+    stencil 0.
     """
 
     backend = "moderngl"
@@ -64,14 +66,14 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
                     raise ValueError(f"GL device must be an EGL device index, got {device!r}"
                                      ) from None
             try:
-                self._mgl = mgl.create_context(**kwargs)
+                self._mgl = headless_context(mgl, kwargs)
             except Exception as e:
                 raise RuntimeError(
                     f"softocc's moderngl backend could not create a headless EGL context: {e}. "
                     f"It needs moderngl and PyOpenGL ({INSTALL_HINT}) and a working EGL/OpenGL "
                     "3.3 driver, e.g. Mesa llvmpipe (Debian/Ubuntu: apt install libegl1 "
                     "libgl1-mesa-dri)") from e
-            self._own_context = True
+            self._own_context = False  # the thread's shared headless context (programs.py)
         else:
             if device is not None:
                 raise ValueError("device= picks the EGL device of a new context; it cannot be "
@@ -145,6 +147,7 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
         self._parked_query = False  # GL query ended while another context used the GL
         self._parked_cond = False
         self._make_framebuffers()
+        self._track_resources()
         self._released = False
         self._bind()
         self._exec_clear_all()
@@ -207,7 +210,8 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
             self._garbage.extend(rec[k] for k in ("vbo", "ibo", "cbo") if rec.get(k))
 
     def _collect(self) -> None:
-        garbage, self._garbage = self._garbage, []
+        garbage = self._garbage[:]
+        self._garbage.clear()  # in place: the finalizer of _track_resources holds the list
         ids = []
         for obj in garbage:
             if isinstance(obj, tuple):
@@ -355,9 +359,11 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
                 else "GL_ANY_SAMPLES_PASSED")
 
     def release(self) -> None:
-        """Free this context's GL objects (and the GL context if it made it); idempotent."""
+        """Free this context's GL objects (a GL context it was given, or the thread's shared
+        headless one, lives on); idempotent."""
         if self._released:
             return
+        self._orphan.detach()
         with contextlib.suppress(Exception):
             self._enter()
             self._collect()

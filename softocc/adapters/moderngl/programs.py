@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+import threading
 import weakref
 from typing import Any
 
@@ -74,11 +75,36 @@ class Program:
 
 
 class Shared:
-    """Per moderngl context: compiled programs and the adapter whose GL state is bound."""
+    """Per moderngl context: compiled programs, the adapter whose GL state is bound, and
+    the GL objects of adapters collected without ``release()`` (freed by the next one)."""
 
     def __init__(self) -> None:
         self.programs: dict[tuple[bool, bool, bool], Program] = {}
         self.user: weakref.ref | None = None
+        self.garbage: list[dict] = []
+
+
+_HEADLESS = threading.local()
+
+
+def headless_context(mgl: Any, kwargs: dict) -> Any:
+    """The calling thread's headless moderngl context for ``kwargs`` (create_context's
+    arguments; one per thread and EGL device, made at the first call and kept).
+
+    Why shared: a GL context and llvmpipe's rasterizer behind it cost ~25 MB and ~10 ms
+    to make, and shaders are compiled (and JIT-compiled by llvmpipe) per context, so a
+    ``sample()`` that made its own each call spent a quarter of its time there, and
+    leaked the context (a context collected without ``release()`` was never freed).
+    softocc contexts on one GL context each have their own framebuffer and state cache
+    (as with ``gl_context=``).  Per thread: a GL context is current in one thread."""
+    cache = getattr(_HEADLESS, "contexts", None)
+    if cache is None:
+        cache = _HEADLESS.contexts = {}
+    key = kwargs.get("device_index")
+    ctx = cache.get(key)
+    if ctx is None:
+        ctx = cache[key] = mgl.create_context(**kwargs)
+    return ctx
 
 
 SHARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

@@ -62,6 +62,7 @@ class QueryObjects:
         if weights is not None:
             if self._wtex is None:
                 self._wtex = self._mgl.texture((self.width, self.height), 1, dtype="f4")
+                self._resources["objs"].append(self._wtex)
             self._wtex.write(weights.tobytes())
             self._wtex.use(0)
         self._weighting = weights is not None

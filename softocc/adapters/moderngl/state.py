@@ -52,6 +52,44 @@ class StateCache:
             self._unpark()
         if self._garbage:
             self._collect()
+        if self._shared.garbage:
+            self._collect_orphans()
+
+    def _track_resources(self) -> None:
+        """Have this context's GL objects freed if it is collected without ``release()``:
+        its GL context is shared (and lives on), so they would leak.  They go to the GL
+        context's garbage, freed by the next softocc context that uses it."""
+        self._resources = {"objs": [self._fbo, self._save_fbo, self._color_rb, self._count_rb,
+                                    self._save_color_rb],
+                           "rbs": list(self._ds_rbs), "queries": [self._log_query],
+                           "meshes": self._gl_meshes, "states": self._queries,
+                           "garbage": self._garbage}
+        self._orphan = weakref.finalize(self, _orphaned, self._shared, self._resources)
+
+    def _collect_orphans(self) -> None:
+        """Free the GL objects of collected contexts (``_track_resources``)."""
+        GL = self._GL
+        orphans, self._shared.garbage = self._shared.garbage, []
+        for res in orphans:
+            objs = list(res["objs"])
+            ids = list(res["queries"])
+            for rec in res["meshes"].values():
+                objs += [vao for vao, _ in rec["vaos"].values()]
+                objs += [rec[k] for k in ("vbo", "ibo", "cbo") if rec.get(k)]
+            for st in list(res["states"].values()):
+                ids += st.ids
+                objs += st.rec
+            for obj in res["garbage"]:
+                if isinstance(obj, tuple):
+                    ids.extend(obj[1])
+                else:
+                    objs.append(obj)
+            for obj in objs:
+                with contextlib.suppress(Exception):
+                    obj.release()
+            if ids:
+                GL.glDeleteQueries(len(ids), np.array(ids, dtype=np.uint32))
+            GL.glDeleteRenderbuffers(len(res["rbs"]), np.array(res["rbs"], dtype=np.uint32))
 
     def _park(self) -> None:
         """Another context takes the shared GL context: end this one's GL query (it goes
@@ -230,3 +268,8 @@ class StateCache:
         finally:
             if on:
                 GL.glBeginConditionalRender(self._cond_id, GL.GL_QUERY_WAIT)
+
+
+def _orphaned(shared: object, resources: dict) -> None:
+    """A softocc context was collected without release(): queue its GL objects."""
+    shared.garbage.append(resources)  # type: ignore[attr-defined]
