@@ -96,10 +96,12 @@ def headless_context(mgl: Any, kwargs: dict) -> Any:
     ``sample()`` that made its own each call spent a quarter of its time there, and
     leaked the context (a context collected without ``release()`` was never freed).
     softocc contexts on one GL context each have their own framebuffer and state cache
-    (as with ``gl_context=``).  Per thread: a GL context is current in one thread."""
+    (as with ``gl_context=``).  Per thread: a GL context is current in one thread; per
+    process: a forked child must not use its parent's."""
     cache = getattr(_HEADLESS, "contexts", None)
-    if cache is None:
+    if cache is None or getattr(_HEADLESS, "pid", None) != os.getpid():
         cache = _HEADLESS.contexts = {}
+        _HEADLESS.pid = os.getpid()
     key = kwargs.get("device_index")
     ctx = cache.get(key)
     if ctx is None:
