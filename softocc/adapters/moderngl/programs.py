@@ -114,38 +114,36 @@ SHARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 # The GL entry points the per-command paths call, as plain ctypes functions: PyOpenGL's
 # wrappers cost about 10 us a call (argument conversion and a glGetError after each), its
-# raw functions about 2 us, a plain ctypes function 0.6-0.8 us (measured on llvmpipe).
-_U, _I, _B, _D, _F = ctypes.c_uint, ctypes.c_int, ctypes.c_ubyte, ctypes.c_double, ctypes.c_float
-FAST_SIGNATURES: dict[str, tuple] = {
-    "glEnable": (_U,), "glDisable": (_U,), "glViewport": (_I, _I, _I, _I),
-    "glScissor": (_I, _I, _I, _I), "glColorMaski": (_U, _B, _B, _B, _B),
-    "glDepthFunc": (_U,), "glDepthMask": (_B,), "glStencilFuncSeparate": (_U, _U, _I, _U),
-    "glStencilMaskSeparate": (_U, _U), "glStencilOpSeparate": (_U, _U, _U, _U),
-    "glCullFace": (_U,), "glFrontFace": (_U,), "glClear": (_U,),
-    "glClearColor": (_F, _F, _F, _F), "glClearDepth": (_D,), "glClearStencil": (_I,),
-    "glBeginQuery": (_U, _U), "glEndQuery": (_U,), "glDrawBuffers": (_I, ctypes.c_void_p),
-    "glGetQueryObjectui64v": (_U, _U, ctypes.c_void_p),
-    "glBeginConditionalRender": (_U, _U), "glEndConditionalRender": (),
-}
-
+# raw functions about 2 us, a ctypes function with argtypes 0.8 us and one without them
+# 0.4 us, as much as a moderngl method (measured on llvmpipe).  So they have none: every
+# caller passes Python ints (enums, names, masks, coordinates: C ints in registers),
+# ctypes floats (c_float, c_double) or ctypes pointers, and a wrong type raises.
+FAST_NAMES = (
+    "glEnable", "glDisable", "glViewport", "glScissor", "glColorMaski", "glDepthFunc",
+    "glDepthMask", "glStencilFuncSeparate", "glStencilMaskSeparate", "glStencilOpSeparate",
+    "glCullFace", "glFrontFace", "glClear", "glClearColor", "glClearDepth", "glClearStencil",
+    "glBeginQuery", "glEndQuery", "glDrawBuffers", "glGetQueryObjectui64v",
+    "glBeginConditionalRender", "glEndConditionalRender",
+)
 BLOCKING = frozenset({"glGetQueryObjectui64v"})
 
 
 class FastGL:
-    """The ``FAST_SIGNATURES`` entry points of PyOpenGL's GL library (the one that talks
-    to moderngl's context, checked at setup), each an attribute; a name the library does
-    not export falls back to PyOpenGL's raw function."""
+    """The ``FAST_NAMES`` entry points of PyOpenGL's GL library (the one that talks to
+    moderngl's context, checked at setup), each an attribute; a name the library does not
+    export falls back to PyOpenGL's raw function."""
 
     def __init__(self) -> None:
         from OpenGL import platform
 
         lib = platform.PLATFORM.GL
-        for name, args in FAST_SIGNATURES.items():
+        for name in FAST_NAMES:
             # Short calls hold the GIL (PYFUNCTYPE: about 20 % cheaper than releasing and
             # taking it back); a query read may wait on the rasterizer, so it lets go.
             kind = ctypes.CFUNCTYPE if name in BLOCKING else ctypes.PYFUNCTYPE
             try:
-                fn = kind(None, *args)((name, lib))
+                fn = kind(None)((name, lib))
+                fn.argtypes = None  # no per-call conversion (see FAST_NAMES)
             except (AttributeError, OSError):
                 fn = _raw_function(name)
             setattr(self, name, fn)

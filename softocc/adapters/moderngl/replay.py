@@ -108,6 +108,11 @@ def live_slots(batch: Any) -> np.ndarray:
     return live
 
 
+def _values(args: tuple) -> tuple:
+    """A clear setter's arguments as plain numbers (ctypes floats compare by identity)."""
+    return tuple(getattr(a, "value", a) for a in args)
+
+
 class BatchReplay:
     """ModernGLContext's batches (a mixin)."""
 
@@ -194,7 +199,7 @@ class BatchReplay:
                     self._scissor_off()
                     self._blit(self._save_fbo, self._fbo)
                 get, res = self._fgl.glGetQueryObjectui64v, ctypes.c_uint64(0)
-                where, done = ctypes.addressof(res), int(GL.GL_QUERY_RESULT)
+                where, done = ctypes.byref(res), int(GL.GL_QUERY_RESULT)
                 for j, k in zip(*np.nonzero(live), strict=True):
                     get(id_rows[j][k], done, where)
                     counts[j, k] = res.value
@@ -276,9 +281,15 @@ class BatchReplay:
             if cmd[0] == "clear":
                 for fn, args in self._clear_calls(*cmd[2:], False):
                     if id(fn) in setters:
-                        values.setdefault(id(fn), []).append(args)
-        pre = [f"{name(setters[f])}({', '.join(name(a) for a in seq[-1])})"
-               for f, seq in values.items()]
+                        values.setdefault(id(fn), []).append(_values(args))
+        last_args: dict[int, tuple] = {}
+        for cmd in batch.commands:
+            if cmd[0] == "clear":
+                for fn, args in self._clear_calls(*cmd[2:], False):
+                    if id(fn) in setters:
+                        last_args[id(fn)] = args
+        pre = [f"{name(setters[f])}({', '.join(name(a) for a in args)})"
+               for f, args in last_args.items()]
         seen = {f: len(seq) - 1 for f, seq in values.items()}  # index of the value set
         conds = False
         for cmd in batch.commands:
@@ -331,7 +342,7 @@ class BatchReplay:
                         f = id(fn)
                         seq = values[f]
                         last, seen[f] = seq[seen[f]], (seen[f] + 1) % len(seq)
-                        if args == last:
+                        if _values(args) == last:
                             continue
                     lines.append(f"{name(fn)}({', '.join(name(a) for a in args)})")
                 emit(lines)

@@ -218,10 +218,10 @@ class StateCache:
         bits = 0
         if rgba is not None:
             k = to_unorm8(rgba).astype(np.float32) / np.float32(255)
-            calls.append((F.glClearColor, tuple(float(c) for c in k)))
+            calls.append((F.glClearColor, tuple(ctypes.c_float(c) for c in k.tolist())))
             bits |= int(GL.GL_COLOR_BUFFER_BIT)
         if depth is not None:
-            calls.append((F.glClearDepth, (float(depth),)))
+            calls.append((F.glClearDepth, (ctypes.c_double(depth),)))
             bits |= int(GL.GL_DEPTH_BUFFER_BIT)
         if stencil is not None:
             calls.append((F.glClearStencil, (int(stencil) & 0xFF,)))
