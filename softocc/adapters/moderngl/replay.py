@@ -1,18 +1,20 @@
-"""Batches on real GL: the command list compiled once into GL calls, replayed job by job.
+"""Batches on real GL: the command list compiled once into one Python function per batch.
 
 A batch's jobs differ only in their per-job matrices, enables and weights, so everything
-else is worked out once per batch, not once per command per job (which had cost ~10x the
-driver's own work on llvmpipe): the GL state transitions between consecutive commands
-(and from the last command back to the first, for the next job), the clears' calls, each
-draw's vertex array, program and matrices (uploaded only when they change), which GL
-queries can count anything at all (a query none of whose draws a job enables counts 0 and
-issues nothing), and whether a job needs the framebuffer restored before it.  A job
-starts from the context's framebuffer, so after one job has changed a buffer the next
-must see it restored: by a blit from a saved copy, unless every buffer any job writes is
-wholly cleared before anything reads it (the per-vertex queries' depth clear), when only
-the context's framebuffer is saved before the batch and restored after it.  Query results
-are read once, after the last job (llvmpipe then rasterizes every job in one flush).
+else is worked out once per batch, not once per command per job (which had cost several
+times the driver's own work on llvmpipe): ``_compile`` writes straight-line Python for the
+command list (each draw's vertex array, program and per-job matrix bytes bound as names),
+tracks GL state at run time as an id among the batch's few distinct states and changes it
+only before a draw or clear that runs and needs another, issues only the GL queries that
+some draw of the job can reach (``live_slots``: the others count 0), and restores the
+framebuffer before a job only when it could see what the job before it wrote
+(``restore_needs``): a job starts from the context's framebuffer, so a buffer that jobs
+write must be restored, by a blit from a saved copy, unless every job wholly clears it
+before anything reads it (the per-vertex queries' depth clear); then the framebuffer is
+saved before the batch and restored after it only.  Query results are read once, after
+the last job (llvmpipe then rasterizes the jobs in as few flushes as its scenes allow).
 """
+
 
 from __future__ import annotations
 
