@@ -21,6 +21,7 @@ from .programs import (
     WEIGHT_TEXEL,
     Program,
     Shared,
+    headless_context,
     load_gl,
 )
 from .queries import QueryObjects
@@ -32,9 +33,10 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
     """softocc's GL context on a real GL driver through moderngl; see the module docstring.
 
     ``width``, ``height``: framebuffer size.  ``gl_context``: an existing moderngl context
-    (default: a new headless EGL one).  ``device``: EGL device index for the new context
-    (default env ``SOFTOCC_GL_DEVICE``, else the EGL default).  ``ctx.renderer`` is
-    GL_RENDERER.  Buffers start as color (0, 0, 0, 0), depth 1.0, stencil 0.
+    (default: the calling thread's headless EGL one, made at first use).  ``device``: EGL
+    device index for it (default env ``SOFTOCC_GL_DEVICE``, else the EGL default).
+    ``ctx.renderer`` is GL_RENDERER.  Buffers start as color (0, 0, 0, 0), depth 1.0,
+    stencil 0.
     """
 
     backend = "moderngl"
@@ -64,14 +66,14 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
                     raise ValueError(f"GL device must be an EGL device index, got {device!r}"
                                      ) from None
             try:
-                self._mgl = mgl.create_context(**kwargs)
+                self._mgl = headless_context(mgl, kwargs)
             except Exception as e:
                 raise RuntimeError(
                     f"softocc's moderngl backend could not create a headless EGL context: {e}. "
                     f"It needs moderngl and PyOpenGL ({INSTALL_HINT}) and a working EGL/OpenGL "
                     "3.3 driver, e.g. Mesa llvmpipe (Debian/Ubuntu: apt install libegl1 "
                     "libgl1-mesa-dri)") from e
-            self._own_context = True
+            self._own_context = False  # the thread's shared headless context (programs.py)
         else:
             if device is not None:
                 raise ValueError("device= picks the EGL device of a new context; it cannot be "
@@ -130,6 +132,7 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
         self._ops = [GL.GL_KEEP, GL.GL_ZERO, GL.GL_REPLACE, GL.GL_INCR, GL.GL_INCR_WRAP,
                      GL.GL_DECR, GL.GL_DECR_WRAP, GL.GL_INVERT]
         self._cull_modes = [0, GL.GL_BACK, GL.GL_FRONT, GL.GL_FRONT_AND_BACK]
+        self._gl_constants()
 
         self._garbage: list[Any] = []  # GL objects of collected meshes/queries, freed later
         self._gl_meshes: dict[int, dict] = {}
@@ -144,6 +147,7 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
         self._parked_query = False  # GL query ended while another context used the GL
         self._parked_cond = False
         self._make_framebuffers()
+        self._track_resources()
         self._released = False
         self._bind()
         self._exec_clear_all()
@@ -206,7 +210,8 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
             self._garbage.extend(rec[k] for k in ("vbo", "ibo", "cbo") if rec.get(k))
 
     def _collect(self) -> None:
-        garbage, self._garbage = self._garbage, []
+        garbage = self._garbage[:]
+        self._garbage.clear()  # in place: the finalizer of _track_resources holds the list
         ids = []
         for obj in garbage:
             if isinstance(obj, tuple):
@@ -240,6 +245,11 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
               vcol: np.ndarray | None, packed: np.ndarray) -> None:
         """Issue one draw under the packed state (no conditional/query bookkeeping)."""
         self._apply(packed)
+        self._draw_now(mesh, mvp, rgba, vcol)
+
+    def _draw_now(self, mesh: Mesh, mvp: np.ndarray | None, rgba: np.ndarray,
+                  vcol: np.ndarray | None) -> None:
+        """Issue one draw under the GL state already set."""
         if not mesh.n_triangles:
             return
         vao, prog = self._vao(mesh, mvp is not None, vcol)
@@ -259,27 +269,9 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
     def _clear(self, packed: np.ndarray, rgba: np.ndarray | None, depth: float | None,
                stencil: int | None) -> None:
         """glClear under the packed state (scissor, color mask, depth and stencil masks)."""
-        GL = self._GL
         self._apply(packed)
-        bits = 0
-        if rgba is not None:
-            k = to_unorm8(rgba).astype(np.float32) / np.float32(255)
-            GL.glClearColor(*(float(c) for c in k))
-            bits |= GL.GL_COLOR_BUFFER_BIT
-        if depth is not None:
-            GL.glClearDepth(float(depth))
-            bits |= GL.GL_DEPTH_BUFFER_BIT
-        if stencil is not None:
-            GL.glClearStencil(int(stencil) & 0xFF)
-            bits |= GL.GL_STENCIL_BUFFER_BIT
-        if not bits:
-            return
-        counting = self._counting and rgba is not None
-        if counting:
-            self._draw_buffers(False)  # a color clear must not touch the fragment counts
-        GL.glClear(bits)
-        if counting:
-            self._draw_buffers(True)
+        for fn, args in self._clear_calls(rgba, depth, stencil, self._counting):
+            fn(*args)
 
     def _exec_clear_all(self) -> None:
         GL = self._GL
@@ -367,9 +359,11 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
                 else "GL_ANY_SAMPLES_PASSED")
 
     def release(self) -> None:
-        """Free this context's GL objects (and the GL context if it made it); idempotent."""
+        """Free this context's GL objects (a GL context it was given, or the thread's shared
+        headless one, lives on); idempotent."""
         if self._released:
             return
+        self._orphan.detach()
         with contextlib.suppress(Exception):
             self._enter()
             self._collect()
