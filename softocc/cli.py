@@ -325,13 +325,16 @@ def _bounce(args: argparse.Namespace, scene: Scene,
     asked).  The light transport needs every vertex: its direct pass runs in global mode."""
     if not args.bounces and args.refine is None:
         return scene, result
-    from .radiosity import global_illumination
+    from .radiosity import global_illumination, uses_solve_meshes
 
     t = time.perf_counter()
     hemicube = 32 if args.resolution == "auto" else args.resolution + args.resolution % 2
+    # The direct pass is reused where it covers every vertex and the solve needs no
+    # direct pass of its own (sub-patches, hidden elements: small scenes).
+    reuse = result.mode == "global" and not uses_solve_meshes(scene)
     gi = global_illumination(
         scene, resolution=hemicube, bounces=args.bounces, backend=args.backend,
-        result=result if result.mode == "global" else None, refine=args.refine,
+        result=result if reuse else None, refine=args.refine,
         direct={"method": args.method, "resolution": args.resolution,
                 "estimator": args.estimator, "tolerance": args.tolerance})
     refined = gi.stats.get("refine vertices")

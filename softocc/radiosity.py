@@ -67,7 +67,7 @@ EMITTER_AUTO_MAX = 65536
 # gather (gather_subset), the others' indirect light interpolated from their
 # GATHER_NEIGHBOURS nearest gathering rows.
 GATHER_AUTO_MIN = 16384
-GATHER_AUTO = 2048
+GATHER_AUTO = 1024
 GATHER_NEIGHBOURS = 6
 
 
@@ -695,6 +695,17 @@ def gather_subset(positions: np.ndarray, normals: np.ndarray, scene: Scene,
                       shape=(len(positions), len(subset)))
     P.eliminate_zeros()
     return subset, P
+
+
+def uses_solve_meshes(scene: Scene) -> bool:
+    """Whether ``global_illumination``'s defaults (``elements`` and ``emitter_split``
+    "auto", no ``result`` given) solve on meshes of their own for ``scene``: then they
+    run their own direct passes, and a ``result`` given would turn them off."""
+    triangles = sum(len(o.triangles) for o in scene.objects)
+    if triangles <= EMITTER_AUTO_MAX:
+        return True
+    objects = element_objects(scene, "auto")
+    return [len(o.positions) for o in objects] != [len(o.positions) for o in scene.objects]
 
 
 def element_objects(scene: Scene, elements: float | str | None) -> tuple:

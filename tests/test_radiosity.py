@@ -14,6 +14,7 @@ from softocc.radiosity import (
     hemicube_frusta,
     hemicube_weights,
     triangle_albedo,
+    uses_solve_meshes,
 )
 from softocc.refine import split_edges, subdivide
 from softocc.sampling import sample
@@ -429,6 +430,10 @@ def test_sub_patches_and_hidden_elements_conserve_energy():
 
 
 def test_the_solve_meshes_options_are_checked():
+    # The defaults solve on meshes of their own up to 65,536 triangles (the CLI then lets
+    # them run their own direct pass); the 205k-triangle terrain, uniform, is solved as is.
+    assert uses_solve_meshes(load_scene(ROOT / "scenes" / "cornell.toml"))
+    assert not uses_solve_meshes(load_scene(ROOT / "scenes" / "large.toml"))
     scn = closed_room()
     for kw in ({"elements": -1.0}, {"elements": "fine"}, {"emitter_split": -0.1},
                {"emitter_split": True}):

@@ -101,15 +101,15 @@ def chart(rows: dict, refined: list | None, path: Path) -> None:
         for b, marker in ((1, "v"), (3, "o"), (8, "^")):
             m = B == b
             if m.any():
-                ax.plot(sec[m], err[m], marker + "-", color=color,
-                        label=f"{name}, {b} bounce{'s' if b > 1 else ''}")
+                ax.plot(sec[m], err[m], marker, ls=":", lw=0.8, color=color,
+                        alpha=0.5 + b / 16, label=f"{name}, {b} bounce{'s' if b > 1 else ''}")
         for r, x, y in zip(R[B == 3], sec[B == 3], err[B == 3], strict=True):
             ax.annotate(f"R={r}", (x, y), textcoords="offset points", xytext=(4, 4),
                         fontsize=8)
     ax.axhline(1e-2, color="k", ls="--", lw=1, label="target 1e-2")
     ax.set(xscale="log", yscale="log", xlabel="seconds beyond the direct pass (2 cores)",
            ylabel="nMAE of total irradiance per vertex\nvs Mitsuba path tracer",
-           title="GI error vs time, hemicube R = 8 ... 64")
+           title="GI error vs time, hemicube R = 8 ... 64 (busy host)")
     ax.legend(fontsize=8)
     if refined:
         ax = axes[0, 1]
