@@ -325,7 +325,8 @@ def _bounce(args: argparse.Namespace, scene: Scene,
     asked).  The light transport needs every vertex: its direct pass runs in global mode."""
     if not args.bounces and args.refine is None:
         return scene, result
-    from .radiosity import global_illumination, uses_solve_meshes
+    from .gi_meshes import uses_solve_meshes
+    from .radiosity import global_illumination
 
     t = time.perf_counter()
     hemicube = 32 if args.resolution == "auto" else args.resolution + args.resolution % 2

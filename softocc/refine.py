@@ -166,18 +166,6 @@ def split_longer(obj: Object, max_edge: float) -> tuple:
         P = (Q @ P).tocsr()
 
 
-def split_levels(obj: Object, levels: int) -> tuple:
-    """``obj`` with every triangle split into 4, ``levels`` times, and its interpolation
-    matrix (N', N) (``split_with_map``)."""
-    import scipy.sparse as sp
-
-    P = sp.identity(len(obj.positions), format="csr")
-    for _ in range(levels):
-        obj, Q = split_with_map(obj, np.ones(np.asarray(obj.triangles).shape, dtype=bool))
-        P = (Q @ P).tocsr()
-    return obj, P
-
-
 def median_edge(objects: tuple) -> float:
     """The median edge length of the triangles of ``objects`` (world units)."""
     lengths = [np.linalg.norm(np.asarray(o.positions)[np.asarray(o.triangles)]

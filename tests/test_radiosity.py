@@ -7,14 +7,13 @@ import numpy as np
 import pytest
 
 from softocc import load_scene
+from softocc.gi_meshes import element_objects, uses_solve_meshes
 from softocc.radiosity import (
-    element_objects,
     form_factors,
     global_illumination,
     hemicube_frusta,
     hemicube_weights,
     triangle_albedo,
-    uses_solve_meshes,
 )
 from softocc.refine import split_edges, subdivide
 from softocc.sampling import sample
