@@ -117,8 +117,8 @@ def gather_subset(positions: np.ndarray, normals: np.ndarray, scene: Scene,
     group = group.reshape(-1)
     G = group.max() + 1
     count = np.bincount(group, minlength=G)
-    mean = np.stack([np.bincount(group, positions[:, c], minlength=G) for c in range(3)], 1)
-    mean /= count[:, None]
+    sums = np.stack([np.bincount(group, positions[:, c], minlength=G) for c in range(3)], 1)
+    mean = sums.astype(np.float64) / count[:, None]
     d = np.linalg.norm(positions - mean[group], axis=1)
     order = np.lexsort((np.arange(len(d)), d, group))  # by cell, then distance, index
     first = np.ones(len(order), dtype=bool)
