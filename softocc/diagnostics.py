@@ -37,9 +37,11 @@ def _outside_level() -> int:
     frame outside the softocc package."""
     import sys
     from pathlib import Path
+    from types import FrameType
 
     package = str(Path(__file__).resolve().parent)
-    frame, level = sys._getframe(2), 2  # _warn's caller is level 2
+    frame: FrameType | None = sys._getframe(2)
+    level = 2  # _warn's caller is level 2
     while frame is not None and frame.f_code.co_filename.startswith(package):
         frame, level = frame.f_back, level + 1
     return level
