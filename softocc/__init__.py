@@ -16,6 +16,7 @@ from .errors import GLError
 from .pipeline.context import QUERY_TARGETS, BaseContext, Query, QueryLog
 from .pipeline.items import ItemHistogram, item_colors
 from .pipeline.mesh import Mesh
+from .pipeline.state import sample_positions
 
 __version__ = "0.1.0"
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
     "load_scene",
     "sample",
     "sample_frames",
+    "sample_positions",
 ]
 
 
@@ -56,8 +58,13 @@ BACKENDS = ("soft", "moderngl")
 
 
 def create_context(width: int, height: int, backend: str = "soft",
-                   log_queries: bool = False, **options: Any) -> BaseContext:
+                   log_queries: bool = False, samples: int = 1,
+                   **options: Any) -> BaseContext:
     """Return a GL context with a ``width`` x ``height`` framebuffer (pixels).
+
+    ``samples``: samples per pixel, 1 (default), 2, 4 or 8 (the moderngl backend: what
+    the driver gives; llvmpipe has 1 and 4 only).  With more than one, queries count
+    passing samples and ``read_color`` resolves (see docs/rasterization.md).
 
     ``backend``: ``"soft"`` (the compiled software pipeline, the default) or ``"moderngl"``
     (real GL; needs ``pip install softocc[gl]``).  ``log_queries=True`` keeps
@@ -68,9 +75,10 @@ def create_context(width: int, height: int, backend: str = "soft",
             raise ValueError(f"the soft backend takes no options, got {sorted(options)}")
         from .pipeline.soft import SoftContext
 
-        return SoftContext(width, height, log_queries=log_queries)
+        return SoftContext(width, height, log_queries=log_queries, samples=samples)
     if backend == "moderngl":
         from .adapters.moderngl import ModernGLContext
 
-        return ModernGLContext(width, height, log_queries=log_queries, **options)
+        return ModernGLContext(width, height, log_queries=log_queries, samples=samples,
+                               **options)
     raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")

@@ -29,6 +29,7 @@ from .state import (
     MAX_SIZE,
     GLState,
     check_rect,
+    check_samples,
     flag_setter,
     func_code,
     op_code,
@@ -225,9 +226,11 @@ class BaseContext:
     _query_end_hook = True
     _counts_ready = False
 
-    def __init__(self, width: int, height: int, log_queries: bool = False) -> None:
+    def __init__(self, width: int, height: int, log_queries: bool = False,
+                 samples: int = 1) -> None:
         self.width, self.height = check_size(width, height)
-        self._state = GLState(self.width, self.height)
+        self.samples: int = check_samples(samples)
+        self._state = GLState(self.width, self.height, samples=self.samples)
         self._active: Query | None = None
         self._condition: Query | None = None
         self.log_queries = bool(log_queries)

@@ -16,6 +16,7 @@ from ..raster.abi import (
     FB_REC_ON,
     FB_RECORD,
     FB_RGBA,
+    FB_SAMPLES,
     FB_VCOL,
     FB_VCOL_N,
     FB_W,
@@ -106,18 +107,23 @@ _SHAPE44 = (4, 4)
 class SoftContext(BaseContext):
     """A GL context emulated in software: float32 depth (DEPTH32F), 8-bit stencil, RGBA8.
 
-    Buffers start as color (0, 0, 0, 0), depth 1.0, stencil 0.
+    Buffers start as color (0, 0, 0, 0), depth 1.0, stencil 0.  ``samples`` (1, 2, 4 or
+    8) per pixel: a multisampled framebuffer keeps depth, stencil and color per sample
+    (``samples`` planes of H rows), and queries count passing samples (see
+    docs/rasterization.md).
     """
 
     backend = "soft"
     _query_end_hook = False  # _exec_query works at begin only
     _counts_ready = True  # a query's count is q._count as soon as it ends
 
-    def __init__(self, width: int, height: int, log_queries: bool = False) -> None:
-        super().__init__(width, height, log_queries)
-        self._depth = np.ones((self.height, self.width), dtype=np.float32)
-        self._stencil = np.zeros((self.height, self.width), dtype=np.uint8)
-        self._color = np.zeros((self.height, self.width, 4), dtype=np.uint8)
+    def __init__(self, width: int, height: int, log_queries: bool = False,
+                 samples: int = 1) -> None:
+        super().__init__(width, height, log_queries, samples)
+        rows = self.height * self.samples  # sample s in rows s H .. (s + 1) H - 1
+        self._depth = np.ones((rows, self.width), dtype=np.float32)
+        self._stencil = np.zeros((rows, self.width), dtype=np.uint8)
+        self._color = np.zeros((rows, self.width, 4), dtype=np.uint8)
         self._ws = workspace(64, self.height)  # grown to the largest mesh drawn
         self._ws_n = 64
         self._bind()
@@ -132,6 +138,7 @@ class SoftContext(BaseContext):
         fb = np.zeros(NFB, dtype=np.int64)
         fb[:FB_H] = [a.ctypes.data for a in keep[:FB_H]]
         fb[FB_H], fb[FB_W], fb[FB_WS_N] = self.height, self.width, self._ws_n
+        fb[FB_SAMPLES] = self.samples
         fb[FB_HAS_MVP] = 1
         fb[FB_VCOL], fb[FB_VCOL_N] = _NO_COLORS.ctypes.data, 1
         fb[FB_RGBA] = _WHITE_U8.ctypes.data
@@ -238,7 +245,8 @@ class SoftContext(BaseContext):
         del record, weights, rgba8, vcol  # alive until here
         q._count += passed
         if weighted:
-            q._wsum += wsum
+            # A sample's weight is its pixel's divided by the samples (exact: a power of 2).
+            q._wsum += wsum if self.samples == 1 else wsum / self.samples
         if self.log_queries:
             self._note_draw(mesh, int(passed))
         else:
@@ -491,13 +499,42 @@ class SoftContext(BaseContext):
         return read_depth, read_stencil, read_color
 
     def read_color(self) -> np.ndarray:
-        """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order)."""
-        return self._color.copy()
+        """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order);
+        multisampled, resolved as llvmpipe's glBlitFramebuffer resolves it
+        (``resolve_color``)."""
+        if self.samples == 1:
+            return self._color.copy()
+        return resolve_color(self._color.reshape(self.samples, self.height, self.width, 4))
 
     def read_depth(self) -> np.ndarray:
-        """Return the depth buffer, (H, W) float32 window depth in [0, 1], row 0 = bottom."""
-        return self._depth.copy()
+        """Return the depth buffer, (H, W) float32 window depth in [0, 1], row 0 = bottom;
+        multisampled, sample 0's (what a depth blit to a single-sample buffer gives)."""
+        return self._depth[:self.height].copy()
 
     def read_stencil(self) -> np.ndarray:
-        """Return the stencil buffer, (H, W) uint8, row 0 = bottom."""
-        return self._stencil.copy()
+        """Return the stencil buffer, (H, W) uint8, row 0 = bottom; multisampled, sample
+        0's (what a stencil blit gives)."""
+        return self._stencil[:self.height].copy()
+
+    def read_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return every sample of the buffers, unresolved: (depth (N, H, W) float32,
+        stencil (N, H, W) uint8, color (N, H, W, 4) uint8), sample s at index s (its
+        position: ``softocc.sample_positions(N)[s]``)."""
+        n, h, w = self.samples, self.height, self.width
+        return (self._depth.reshape(n, h, w).copy(), self._stencil.reshape(n, h, w).copy(),
+                self._color.reshape(n, h, w, 4).copy())
+
+
+def resolve_color(samples: np.ndarray) -> np.ndarray:
+    """Resolve (N, H, W, 4) uint8 samples to (H, W, 4) uint8 as Mesa's llvmpipe resolves a
+    multisampled RGBA8 buffer in glBlitFramebuffer (measured bit for bit): each sample to
+    float32 as v * float32(1/255), summed in sample order in float32, times 1/N, then
+    stored as round-half-even(float32(m * 255)).  Not round-half-up of the mean: a mean
+    ending in .5 rounds either way, as the float32 sum falls."""
+    f32 = np.float32
+    f = samples.astype(f32) * f32(1.0 / 255.0)
+    acc = f[0]
+    for s in range(1, samples.shape[0]):
+        acc = acc + f[s]
+    m = acc * f32(1.0 / samples.shape[0])
+    return np.rint(np.clip(m, f32(0), f32(1)) * f32(255.0)).astype(np.uint8)

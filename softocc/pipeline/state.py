@@ -27,10 +27,14 @@ from ..raster.abi import (  # noqa: F401
     S_DEPTH_TEST,
     S_FRONT,
     S_FRONT_FACE,
+    S_SAMPLES,
     S_SC,
     S_SCISSOR_ON,
     S_STENCIL_TEST,
     S_VP,
+    SAMPLE_COUNTS,
+    SAMPLE_X16,
+    SAMPLE_Y16,
     ST_DPFAIL,
     ST_DPPASS,
     ST_FUNC,
@@ -50,6 +54,24 @@ FUNC_ALIASES: dict[str, str] = {
     "gequal": ">=",
 }
 FACES = ("front", "back", "front_and_back")
+
+
+def check_samples(samples: object) -> int:
+    """Validate a framebuffer's sample count (1, 2, 4 or 8) and return it as an int."""
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
+            or int(samples) not in SAMPLE_COUNTS:
+        raise ValueError(f"samples must be one of {SAMPLE_COUNTS}, got {samples!r}")
+    return int(samples)
+
+
+def sample_positions(samples: int) -> np.ndarray:
+    """The (samples, 2) float64 positions (x, y) in the pixel, from its lower left corner
+    (x right, y up), of a ``samples``-sample framebuffer: sample i is row i (and bit i of
+    GL's sample mask).  1: the centre; 2, 4, 8: the standard D3D / GL positions (4: Mesa
+    llvmpipe's, as glGetMultisamplefv(GL_SAMPLE_POSITION) reports them)."""
+    n = check_samples(samples)
+    return np.array([(SAMPLE_X16[n - 1 + i] / 16, SAMPLE_Y16[n - 1 + i] / 16)
+                     for i in range(n)])
 
 # Largest framebuffer side: GL_MAX_VIEWPORT_DIMS / GL_MAX_RENDERBUFFER_SIZE on llvmpipe.
 MAX_SIZE = 16384
@@ -200,6 +222,7 @@ class GLState:
     back: StencilFace = field(default_factory=StencilFace)
     cull_face: str | None = None
     front_face: str = "ccw"
+    samples: int = 1  # samples per pixel, the framebuffer's (fixed for a context)
 
     def __post_init__(self) -> None:
         if self.viewport == (0, 0, 0, 0):
@@ -249,7 +272,7 @@ class GLState:
         key = (self.viewport, self.scissor, self.color_mask, self.depth_test, self.depth_func,
                self.depth_mask, self.stencil_test, f.func, f.ref, f.mask, f.write_mask, f.sfail,
                f.dpfail, f.dppass, b.func, b.ref, b.mask, b.write_mask, b.sfail, b.dpfail,
-               b.dppass, self.cull_face, self.front_face)
+               b.dppass, self.cull_face, self.front_face, self.samples)
         # Toggling state back and forth (depth writes on for occluders, off for the light)
         # reuses the vectors already made; nothing writes to them, so commands keep them.
         packed = _PACKED.get(key)
@@ -274,6 +297,7 @@ class GLState:
                 *b.pack(),
                 CULL_MODES[self.cull_face],
                 FRONT_FACES[self.front_face],
+                self.samples,
             ], dtype=np.int32)
             if len(_PACKED) < 4096:
                 _PACKED[key] = packed  # cached vectors live for the whole process

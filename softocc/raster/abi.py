@@ -33,7 +33,8 @@ S_FRONT = 14  # func, ref, value mask, write mask, sfail, dpfail, dppass: 14..20
 S_BACK = 21  # same for back faces: 21..27
 S_CULL = 28
 S_FRONT_FACE = 29
-NSTATE = 30
+S_SAMPLES = 30  # samples per pixel: 1, 2, 4 or 8 (the context's, constant)
+NSTATE = 31
 # Offsets inside a face's stencil block.
 ST_FUNC, ST_REF, ST_MASK, ST_WMASK, ST_SFAIL, ST_DPFAIL, ST_DPPASS = range(7)
 
@@ -127,4 +128,16 @@ FB_WS = 3  # 3..11: FB_WS + WS_*
 FB_H, FB_W, FB_WS_N = 12, 13, 14
 FB_HAS_MVP, FB_INTERP, FB_VCOL, FB_VCOL_N, FB_RGBA = 15, 16, 17, 18, 19
 FB_RECORD, FB_REC_ON, FB_WEIGHTS, FB_W_ON = 20, 21, 22, 23
-NFB = 24
+FB_SAMPLES = 24  # samples per pixel: depth, stencil and color hold that many planes
+NFB = 25
+
+# ---------------------------------------------------------------------------------------
+# Sample positions of an N-sample framebuffer, in sixteenths of a pixel from its lower
+# left corner (x right, y up): sample s of N at index N - 1 + s.  N = 1: the centre;
+# N = 2, 4, 8: the standard D3D / GL positions.  The 4x ones are llvmpipe's
+# (glGetMultisamplefv(GL_SAMPLE_POSITION): (0.375, 0.125), (0.875, 0.375), (0.125, 0.625),
+# (0.625, 0.875)); llvmpipe has no 2x or 8x.  Every offset is a whole number of 1/256
+# pixel steps, so a sample's coverage is exact in the 8-bit subpixel grid.
+SAMPLE_COUNTS = (1, 2, 4, 8)
+SAMPLE_X16 = (8, 12, 4, 6, 14, 2, 10, 9, 7, 13, 5, 3, 1, 11, 15)
+SAMPLE_Y16 = (8, 12, 4, 2, 6, 10, 14, 5, 11, 9, 3, 13, 7, 15, 1)

@@ -20,6 +20,7 @@ from .abi import (
     FB_REC_ON,
     FB_RECORD,
     FB_RGBA,
+    FB_SAMPLES,
     FB_STENCIL,
     FB_VCOL,
     FB_VCOL_N,
@@ -32,9 +33,12 @@ from .abi import (
     S_CULL,
     S_FRONT,
     S_FRONT_FACE,
+    S_SAMPLES,
     S_SC,
     S_SCISSOR_ON,
     S_VP,
+    SAMPLE_X16,
+    SAMPLE_Y16,
     ST_WMASK,
     WHICH_COLOR,
     WHICH_DEPTH,
@@ -60,6 +64,7 @@ from .setup import (
     SETUP_BATCH,
     attr_plane,
     culled,
+    plane_centre,
     setup_batch,
     setup_triangle,
     stage_triangle,
@@ -165,6 +170,11 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     ``record`` (H, W) uint32 gains one per passing fragment when ``rec_on``.  ``ws`` is a
     scratch ``workspace`` big enough for the mesh and the framebuffer (reused across
     draws: a draw allocates nothing).
+
+    With N = st[S_SAMPLES] > 1 samples per pixel, ``depth``, ``stencil`` and ``color``
+    hold N planes of H rows, sample s in rows s H .. (s + 1) H - 1, and a fragment is a
+    sample: each sample plane is drawn in turn (see sample_draw), the count and the weight
+    sum are over every passing sample, and ``record`` gains one per passing sample.
     """
     # Every array below lives as long as the draw: borrowed views (see borrow.py) spare
     # the reference counting of the calls that follow.
@@ -174,7 +184,8 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     ws = (borrow(ws[WS_CODES]), borrow(ws[WS_WIN]), borrow(ws[WS_POLY]), borrow(ws[WS_TMP]),
           borrow(ws[WS_ISETUP]), borrow(ws[WS_FSETUP]), borrow(ws[WS_SPANS]),
           borrow(ws[WS_COLORS]), borrow(ws[WS_STAGE]))
-    fbh, fbw = depth.shape
+    ns = st[S_SAMPLES]
+    fbh, fbw = depth.shape[0] // ns, depth.shape[1]
     rect = drawable_rect(st, fbw, fbh)
     if draws_nothing(st, tris, rect):
         return 0, 0.0
@@ -185,10 +196,36 @@ def draw_mesh(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, has_mvp: bool,
     codes, win = ws[WS_CODES], ws[WS_WIN]
     vertex_stage(pos, mvp, has_mvp, view[0], view[1], view[2], view[3], codes, win, 0, n)
     pcol = vertex_colors(vcol, interp, n, ws[WS_COLORS])
-    return draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp, rgba,
-                           st, depth, stencil, color, record, rec_on, weights, w_on, view,
-                           rect, n, ws[WS_POLY], ws[WS_TMP], ws[WS_ISETUP], ws[WS_FSETUP],
-                           ws[WS_SPANS], ws[WS_STAGE], (0, 0), tris[0])
+    if ns == 1:
+        return draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp, rgba,
+                               st, depth, stencil, color, record, rec_on, weights, w_on,
+                               view, rect, n, ws[WS_POLY], ws[WS_TMP], ws[WS_ISETUP],
+                               ws[WS_FSETUP], ws[WS_SPANS], ws[WS_STAGE], (0, 0), tris[0],
+                               None)
+    count = 0
+    wsum = 0.0
+    for s in range(ns):
+        r0, r1 = s * fbh, (s + 1) * fbh
+        c, w = draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp, rgba,
+                               st, depth[r0:r1], stencil[r0:r1], color[r0:r1], record,
+                               rec_on, weights, w_on, view, rect, n, ws[WS_POLY], ws[WS_TMP],
+                               ws[WS_ISETUP], ws[WS_FSETUP], ws[WS_SPANS], ws[WS_STAGE],
+                               (0, 0), tris[0], sample_position(ns, s))
+        count += c
+        wsum += w
+    return count, wsum
+
+
+@nb.njit(**NO_ALLOC)
+def sample_position(ns: int, s: int) -> tuple:
+    """(x, y) float32 of sample ``s`` of an ``ns``-sample framebuffer in its pixel, from
+    the lower left corner (abi.SAMPLE_X16).  A multisampled draw is drawn sample by
+    sample: the vertex stage once, then clipping, setup and rasterization per sample
+    plane, the vertices snapped for that sample (setup.snap_sample), the depth evaluated
+    at the sample, the colour at the pixel centre (shading once per pixel, as GL without
+    sample shading: every sample of a pixel gets the same colour)."""
+    i = ns - 1 + s
+    return (np.float32(SAMPLE_X16[i] / 16.0), np.float32(SAMPLE_Y16[i] / 16.0))
 
 
 @nb.njit(**NO_ALLOC)
@@ -199,7 +236,7 @@ def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp:
                     weights: np.ndarray, w_on: bool, view: tuple, rect: tuple, base: int,
                     poly: np.ndarray, tmp: np.ndarray, isetup: np.ndarray,
                     fsetup: np.ndarray, spans: np.ndarray, stage: np.ndarray, own: tuple,
-                    order: np.ndarray) -> tuple:
+                    order: np.ndarray, smp) -> tuple:
     """Primitive assembly, clipping, setup and rasterization of ``tris`` after the vertex
     stage (``codes``, ``win``; ``pcol`` the vertex colors; ``pos``, ``mvp``, ``has_mvp``
     as in draw_mesh, for the clipper): draw_mesh's result on the rows ``own`` names (see
@@ -207,7 +244,8 @@ def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp:
     (int32 indices, in order: see thread_list).
     Set-up triangles are rasterized in chunks, in order, as GL draws them.  Vertices made
     by clipping go to columns ``base``.. of ``win`` (rows of ``pcol``); ``poly``, ``tmp``,
-    ``isetup``, ``fsetup``, ``spans``, ``stage`` are scratch (see workspace)."""
+    ``isetup``, ``fsetup``, ``spans``, ``stage`` are scratch (see workspace).  ``smp``:
+    the sample the buffers are the plane of (see sample_position), None when single."""
     n = order.shape[0] if own[0] != 0 else tris.shape[0]
     chunk = min(n + MAX_POLY, CHUNK)
     count = 0
@@ -216,10 +254,10 @@ def draw_primitives(tris: np.ndarray, pos: np.ndarray, mvp: np.ndarray, has_mvp:
     while i < n:
         nset, i = setup_primitives(tris, i, n, pos, mvp, has_mvp, codes, win, pcol, vcol,
                                    interp, st, view, rect, base, poly, tmp, isetup, fsetup,
-                                   stage, chunk, own, order, depth.shape[1])
+                                   stage, chunk, own, order, depth.shape[1], smp)
         if nset:
             c, s = raster_chunk(isetup, fsetup, nset, interp, st, depth, stencil, color,
-                                rgba, record, rec_on, weights, w_on, spans, own)
+                                rgba, record, rec_on, weights, w_on, spans, own, smp)
             count += c
             wsum += s
     return count, wsum
@@ -231,7 +269,7 @@ def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
                      pcol: np.ndarray, vcol: np.ndarray, interp: bool, st: np.ndarray,
                      view: tuple, rect: tuple, base: int, poly: np.ndarray, tmp: np.ndarray,
                      isetup: np.ndarray, fsetup: np.ndarray, stage: np.ndarray, cap: int,
-                     own: tuple, order: np.ndarray, fbw: int) -> tuple:
+                     own: tuple, order: np.ndarray, fbw: int, smp) -> tuple:
     """Primitive assembly, clipping and setup of items i0.. into records 0.. of
     ``isetup`` / ``fsetup`` (see fragment.FIELD), in order, until item i1 or until fewer
     than the MAX_POLY records a step may need are left of ``cap``; returns (records set
@@ -254,21 +292,21 @@ def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
             break
         item += np.uint64(1)  # the next item to look at (the body may continue)
         if out == 0:
-            if cull != 0 and culled(window_record(win, a), window_record(win, b),
-                                    window_record(win, c), cull, ccw_front):
+            if cull != 0 and culled(window_record(win, a, smp), window_record(win, b, smp),
+                                    window_record(win, c, smp), cull, ccw_front):
                 continue  # setup_batch would make an empty record of it
             if interp:
                 nset = setup_one(isetup, fsetup, nset, win, pcol, interp, a, b, c, cull,
-                                 ccw_front, rect, fbw)
+                                 ccw_front, rect, fbw, smp)
             else:
                 stage_triangle(stage, m, win, a, b, c)
                 m += 1
                 if m == SETUP_BATCH:
                     nset, m = flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front,
-                                          rect, fbw), 0
+                                          rect, fbw, smp), 0
         else:
             nset, m = flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect,
-                                  fbw), 0
+                                  fbw, smp), 0
             # Crosses the clip volume: clip as a polygon in homogeneous space, then fan it.
             for i in range(3):
                 v = (a, b, c)[i]
@@ -296,11 +334,11 @@ def setup_primitives(tris: np.ndarray, i0: int, i1: int, pos: np.ndarray,
                 b = np.uint64(base + i + 2)
                 c = np.uint64(base)
                 nset = setup_one(isetup, fsetup, nset, win, pcol, interp, a, b, c, cull,
-                                 ccw_front, rect, fbw)
+                                 ccw_front, rect, fbw, smp)
         if nset + m > cap - MAX_POLY:
-            return (flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw),
-                    np.int64(item))
-    return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw), i1
+            return (flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw,
+                                smp), np.int64(item))
+    return flush_stage(stage, m, isetup, fsetup, nset, cull, ccw_front, rect, fbw, smp), i1
 
 
 @nb.njit(**NO_ALLOC, inline="always")
@@ -322,24 +360,24 @@ def next_drawn(tris: np.ndarray, codes: np.ndarray, i: np.uint64, end: np.uint64
 
 @nb.njit(**NO_ALLOC, inline="always")
 def flush_stage(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarray, k: int,
-                cull: int, ccw_front: bool, rect: tuple, fbw: int) -> int:
+                cull: int, ccw_front: bool, rect: tuple, fbw: int, smp) -> int:
     """``setup_batch`` of the ``m`` staged triangles into records k..k+m-1; returns the
     next free record.  Nothing when ``m`` is 0: a small query's draw rejects or clips
     almost every triangle, and the vector loop's entry would cost more than its work."""
     if m != 0:
-        setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect, fbw)
+        setup_batch(stage, m, isetup, fsetup, k, cull, ccw_front, rect, fbw, smp)
     return k + m
 
 
 @nb.njit(**NO_ALLOC)
 def setup_one(isetup: np.ndarray, fsetup: np.ndarray, k: int, win: np.ndarray,
               pcol: np.ndarray, interp: bool, a: np.uint64, b: np.uint64, c: np.uint64,
-              cull: int, ccw_front: bool, rect: tuple, fbw: int) -> int:
+              cull: int, ccw_front: bool, rect: tuple, fbw: int, smp) -> int:
     """Set up the triangle of window vertices a, b, c (columns of ``win``) as record
     ``k`` of ``isetup`` / ``fsetup``, with its color planes when ``interp``, if it makes
     fragments; returns the next free record."""
-    setup = setup_triangle(window_record(win, a), window_record(win, b), window_record(win, c),
-                           cull, ccw_front, rect, fbw)
+    setup = setup_triangle(window_record(win, a, smp), window_record(win, b, smp),
+                           window_record(win, c, smp), cull, ccw_front, rect, fbw, smp)
     if not setup[0]:
         return k
     store_record(isetup, fsetup, np.uint64(k), setup)
@@ -347,7 +385,7 @@ def setup_one(isetup: np.ndarray, fsetup: np.ndarray, k: int, win: np.ndarray,
         # The plane vertex order of setup_triangle: (b, a, c) when counter-clockwise.
         if not setup[1]:
             a, b = b, a
-        set_color_planes(fsetup, k, win, pcol, a, b, c)
+        set_color_planes(fsetup, k, win, pcol, a, b, c, smp)
     return k + 1
 
 
@@ -368,9 +406,10 @@ def assemble(tris: np.ndarray, codes: np.ndarray, t: np.uint64) -> tuple:
 
 
 @nb.njit(**NO_ALLOC, inline="always")
-def window_record(win: np.ndarray, v: np.uint64) -> tuple:
-    """The record of ``to_window`` of vertex ``v`` (a column of the window records ``win``)."""
-    return window_vertex(win[0, v], win[1, v], win[2, v], win[3, v])
+def window_record(win: np.ndarray, v: np.uint64, smp=None) -> tuple:
+    """The record of ``to_window`` of vertex ``v`` (a column of the window records
+    ``win``), snapped for sample ``smp`` (see setup.snap_sample)."""
+    return window_vertex(win[0, v], win[1, v], win[2, v], win[3, v], smp)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -394,12 +433,13 @@ def bound_arrays(fb: np.ndarray) -> tuple:
     """Views of the arrays whose addresses ``fb`` holds: depth, stencil, color, vertex
     colors, RGBA8 color, record and weights (H, W when on, else 1, 1)."""
     h, w = fb[FB_H], fb[FB_W]
+    hs = h * fb[FB_SAMPLES]  # the sample planes' rows (see draw_mesh)
     rec_on = fb[FB_REC_ON] != 0
     w_on = fb[FB_W_ON] != 0
     f32 = np.float32
-    return (nb.carray(address_ptr(fb[FB_DEPTH]), (h, w), f32),
-            nb.carray(address_ptr(fb[FB_STENCIL]), (h, w), np.uint8),
-            nb.carray(address_ptr(fb[FB_COLOR]), (h, w, 4), np.uint8),
+    return (nb.carray(address_ptr(fb[FB_DEPTH]), (hs, w), f32),
+            nb.carray(address_ptr(fb[FB_STENCIL]), (hs, w), np.uint8),
+            nb.carray(address_ptr(fb[FB_COLOR]), (hs, w, 4), np.uint8),
             nb.carray(address_ptr(fb[FB_VCOL]), (fb[FB_VCOL_N], 4), f32),
             nb.carray(address_ptr(fb[FB_RGBA]), (4,), np.uint8),
             nb.carray(address_ptr(fb[FB_RECORD]), (h, w) if rec_on else (1, 1), np.uint32),
@@ -440,7 +480,8 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     has_mvp = fb[FB_HAS_MVP] != 0
     interp = fb[FB_INTERP] != 0
     rec_on = fb[FB_REC_ON] != 0
-    fbh, fbw = depth.shape
+    ns = st[S_SAMPLES]
+    fbh, fbw = depth.shape[0] // ns, depth.shape[1]
     rect = drawable_rect(st, fbw, fbh)
     if draws_nothing(st, tris, rect):
         return 0
@@ -463,10 +504,25 @@ def draw_parallel(pos: np.ndarray, tris: np.ndarray, mvp: np.ndarray, st: np.nda
     for t in nb.prange(nt):
         ps = primitive_scratch(fbh)
         mine = lists[t, :thread_list(owners, t, lists[t])]
-        counts[t] = draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol, interp,
-                                    rgba, st, depth, stencil, color, record, rec_on, weights,
-                                    False, view, rect, n + t * MAX_POLY, ps[0], ps[1], ps[2],
-                                    ps[3], ps[4], ps[5], (nt - 1, np.int64(t)), mine)[0]
+        own = (nt - 1, np.int64(t))
+        if ns == 1:
+            counts[t] = draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol,
+                                        interp, rgba, st, depth, stencil, color, record,
+                                        rec_on, weights, False, view, rect, n + t * MAX_POLY,
+                                        ps[0], ps[1], ps[2], ps[3], ps[4], ps[5], own, mine,
+                                        None)[0]
+        else:
+            # Each sample plane in turn, on the thread's own rows (owner_bits' margin of a
+            # row covers a sample's offset: every covered sample lies within a pixel of
+            # the triangle's window y).
+            for s in range(ns):
+                r0, r1 = s * fbh, (s + 1) * fbh
+                counts[t] += draw_primitives(tris, pos, mvp, has_mvp, codes, win, pcol, vcol,
+                                             interp, rgba, st, depth[r0:r1], stencil[r0:r1],
+                                             color[r0:r1], record, rec_on, weights, False,
+                                             view, rect, n + t * MAX_POLY, ps[0], ps[1],
+                                             ps[2], ps[3], ps[4], ps[5], own, mine,
+                                             sample_position(ns, s))[0]
     return counts.sum()
 
 
@@ -513,26 +569,28 @@ def thread_list(owners: np.ndarray, k: int, out: np.ndarray) -> int:
 def clear_depth_bound(fb: np.ndarray, zval: np.float32) -> None:
     """``clear_buffers`` of depth alone with no scissor box on the depth buffer whose
     address ``fb`` holds: every pixel to ``zval``, as given (one array to unbox)."""
-    depth = nb.carray(address_ptr(fb[FB_DEPTH]), (fb[FB_H] * fb[FB_W],), np.float32)
+    depth = nb.carray(address_ptr(fb[FB_DEPTH]), (fb[FB_H] * fb[FB_W] * fb[FB_SAMPLES],),
+                      np.float32)
     for i in range(depth.shape[0]):
         depth[i] = zval
 
 
 @nb.njit(**NO_ALLOC)
 def set_color_planes(fsetup: np.ndarray, k: int, win: np.ndarray, pcol: np.ndarray,
-                     a: np.uint64, b: np.uint64, c: np.uint64) -> None:
+                     a: np.uint64, b: np.uint64, c: np.uint64, smp) -> None:
     """Store triangle ``k``'s planes of 1/w and of color * (1/w) per channel (llvmpipe's
     perspective-correct interpolation; records field by field, see fragment.FIELD), from
     window vertices a, b, c in plane order."""
     f32 = np.float32
     wa, wb, wc = window_record(win, a), window_record(win, b), window_record(win, c)
     qa, qb, qc = f32(wa[5]), f32(wb[5]), f32(wc[5])
-    p = attr_plane(wa, wb, wc, qa, qb, qc)
+    centre = plane_centre(smp)
+    p = attr_plane(wa, wb, wc, qa, qb, qc, centre)
     for j in range(3):
         fsetup[(F_QP + j) * FIELD + k] = p[j]
     for ch in range(4):
         p = attr_plane(wa, wb, wc, f32(pcol[a, ch]) * qa, f32(pcol[b, ch]) * qb,
-                       f32(pcol[c, ch]) * qc)
+                       f32(pcol[c, ch]) * qc, centre)
         for j in range(3):
             fsetup[(F_CP + 3 * ch + j) * FIELD + k] = p[j]
 
@@ -541,8 +599,10 @@ def set_color_planes(fsetup: np.ndarray, k: int, win: np.ndarray, pcol: np.ndarr
 def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32, sval: int,
                   depth: np.ndarray, stencil: np.ndarray, color: np.ndarray) -> None:
     """glClear: ``which`` an OR of WHICH_COLOR, WHICH_DEPTH, WHICH_STENCIL; honours the
-    scissor box, the color mask, the depth mask (st's) and the front stencil write mask."""
-    fbh, fbw = depth.shape
+    scissor box, the color mask, the depth mask (st's) and the front stencil write mask,
+    on every sample plane (see draw_mesh: the same value in every sample of a pixel)."""
+    ns = st[S_SAMPLES]
+    fbh, fbw = depth.shape[0] // ns, depth.shape[1]
     x0, y0, x1, y1 = 0, 0, fbw, fbh
     if st[S_SCISSOR_ON] != 0:
         x0 = max(x0, st[S_SC])
@@ -567,21 +627,28 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
     if x1 <= x0:
         which = 0
     if which & WHICH_DEPTH:
-        for y in range(y0, y1):
+        for y in range(y0, y1 + (ns - 1) * fbh):  # each sample plane's rows y0..y1-1
+            if (y - y0) % fbh >= y1 - y0:
+                continue
             row = depth[y]
             for x in range(np.uint64(x0), np.uint64(x1)):
                 row[x] = zval
     if which & WHICH_STENCIL:
         keep = np.uint8(~wmask & 0xFF)
         put = np.uint8(sv & wmask)
-        for y in range(y0, y1):
+        for y in range(y0, y1 + (ns - 1) * fbh):
+            if (y - y0) % fbh >= y1 - y0:
+                continue
             srow = stencil[y]
             for x in range(np.uint64(x0), np.uint64(x1)):
                 srow[x] = (srow[x] & keep) | put
     if which & WHICH_COLOR:
-        for y in range(y0, y1):
+        for y in range(y0, y1 + (ns - 1) * fbh):
+            if (y - y0) % fbh >= y1 - y0:
+                continue
             for x in range(x0, x1):
                 for k in range(4):
                     if (cmask >> k) & 1:
                         color[y, x, k] = rgba[k]
+
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from numba.extending import overload
 
 from .abi import (
     S_BACK,
@@ -37,7 +38,7 @@ from .fragment import (
     interpolate_color,
     to_unorm8,
 )
-from .setup import I_BLOCK, I_EDGES, I_FACE, I_X0, I_X1, I_XS, I_Y0, I_Y1
+from .setup import I_BLOCK, I_EDGES, I_FACE, I_X0, I_X1, I_XS, I_Y0, I_Y1, single
 from .simd import LANES, depth_block, depth_rows, depth_span
 
 
@@ -156,10 +157,11 @@ def raster_variant(st: np.ndarray, fbw: int, rec_on: bool, w_on: bool) -> int:
 def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
                  st: np.ndarray, depth: np.ndarray, stencil: np.ndarray, color: np.ndarray,
                  rgba: np.ndarray, record: np.ndarray, rec_on: bool, weights: np.ndarray,
-                 w_on: bool, spans: np.ndarray, own: tuple) -> tuple:
+                 w_on: bool, spans: np.ndarray, own: tuple, smp=None) -> tuple:
     """Rasterize set-up triangles 0..n-1 with the variant of ``raster_triangles`` that
     fits the state (see ``raster_variant``) on the rows ``own`` names (see owns_row);
-    returns (count, weight sum)."""
+    returns (count, weight sum).  ``smp``: the sample position (x, y) in the pixel whose
+    plane the buffers are (see draw.sample_position), None on a single-sample framebuffer."""
     v = raster_variant(st, depth.shape[1], rec_on, w_on)
     n = np.int64(n)  # never a literal: one compiled raster_triangles per variant
     if v == 0:
@@ -169,24 +171,24 @@ def raster_chunk(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: bool,
     # the common functions of occlusion queries ("<", "<=", ">", ">=").
     if v == 1:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, own, 1)
+                                record, rec_on, weights, w_on, spans, own, smp, 1)
     if v == 3:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, own, 3)
+                                record, rec_on, weights, w_on, spans, own, smp, 3)
     if v == 4:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, own, 4)
+                                record, rec_on, weights, w_on, spans, own, smp, 4)
     if v == 6:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, own, 6)
+                                record, rec_on, weights, w_on, spans, own, smp, 6)
     if v == WEIGHTED_DEPTH_ONLY:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, own, WEIGHTED_DEPTH_ONLY)
+                                record, rec_on, weights, w_on, spans, own, smp, WEIGHTED_DEPTH_ONLY)
     if v >= 0:
         return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                                record, rec_on, weights, w_on, spans, own, DEPTH_ONLY)
+                                record, rec_on, weights, w_on, spans, own, smp, DEPTH_ONLY)
     return raster_triangles(isetup, fsetup, n, interp, st, depth, stencil, color, rgba,
-                            record, rec_on, weights, w_on, spans, own, GENERAL)
+                            record, rec_on, weights, w_on, spans, own, smp, GENERAL)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -206,7 +208,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                      st: np.ndarray, depth: np.ndarray, stencil: np.ndarray,
                      color: np.ndarray, rgba: np.ndarray, record: np.ndarray,
                      rec_on: bool, weights: np.ndarray, w_on: bool, spans: np.ndarray,
-                     own: tuple, variant: int) -> tuple:
+                     own: tuple, smp, variant: int) -> tuple:
     """Rasterize set-up triangles 0..n-1 in order, row by row, span by span, and run every
     fragment through ``fragment_tests`` and the writes GL makes after it; returns (the
     number of fragments that passed every test, the float64 sum of ``weights[y, x]`` over
@@ -216,6 +218,11 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
     state; DEPTH_ONLY or a depth function's code runs the depth-only case (with that
     function folded in), LANES fragments at a time.  One body: the variants differ only
     by the constants folded in.
+
+    ``smp`` (see raster_chunk) None compiles the single-sample body; a sample's (x, y)
+    compiles the same body with llvmpipe's multisample planes: depth at the sample,
+    fma(dz/dy, y + sy, fma(dz/dx, x + sx, a0)), colour at the centre, x + 0.5 (the
+    planes' origin is the pixel corner then, see setup.plane_centre).
     """
     nb.literally(variant)
     dfunc = variant if 0 <= variant < DEPTH_ONLY else st[S_DEPTH_FUNC]
@@ -270,7 +277,7 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
             fb = S_FRONT if isetup[I_FACE * FIELD + k] else S_BACK
             face = (st[fb + ST_FUNC], st[fb + ST_REF], st[fb + ST_MASK], st[fb + ST_WMASK],
                     st[fb + ST_SFAIL], st[fb + ST_DPFAIL], st[fb + ST_DPPASS])
-            plane = (zr0, dzdx, dzdy)
+            plane = sample_plane(zr0, dzdx, dzdy, smp)
             xs = np.int64(isetup[I_XS * FIELD + k])
             if variant >= 0 and xs >= 0:
                 # A narrow triangle: one block of LANES pixels per row of its box, covered
@@ -346,7 +353,8 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                 else:
                     # Unsigned pixel indices: no negative-index wrap-around in the loop.
                     for x in range(np.uint64(lo), np.uint64(hi + 1)):
-                        z = fragment_depth(zr0, dzdx, dzdy, np.int32(x), y)
+                        zx, zy = at_sample(np.int32(x), y, smp)
+                        z = fragment_depth(zr0, dzdx, dzdy, zx, zy)
                         d = depth[y, x]
                         s = int(stencil[y, x])
                         passed, s_new = fragment_tests(z, d, s, stencil_on, depth_on, dfunc,
@@ -361,7 +369,8 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                             for c in range(4):
                                 if (cmask >> c) & 1:
                                     if interp:
-                                        v = to_unorm8(interpolate_color(fsetup, k, x, y, c))
+                                        cx, cy = at_centre(x, y, smp)
+                                        v = to_unorm8(interpolate_color(fsetup, k, cx, cy, c))
                                     else:
                                         v = rgba[c]
                                     color[y, x, c] = v
@@ -371,3 +380,47 @@ def raster_triangles(isetup: np.ndarray, fsetup: np.ndarray, n: int, interp: boo
                             wsum += float(weights[y, x])
                         count += 1
     return count, wsum
+
+
+
+def sample_plane(a0: np.float32, dzdx: np.float32, dzdy: np.float32, smp) -> tuple:
+    """The depth plane as the simd kernels take it: (a0, dz/dx, dz/dy), and the sample's
+    (x, y) offsets after them on a multisampled framebuffer (the kernels add them to the
+    pixel indices, see simd._Row).  (Compiled code only: an overload by ``smp``'s type.)"""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(sample_plane, inline="always")
+def _sample_plane(a0, dzdx, dzdy, smp):
+    if single(smp):
+        return lambda a0, dzdx, dzdy, smp: (a0, dzdx, dzdy)
+    return lambda a0, dzdx, dzdy, smp: (a0, dzdx, dzdy, smp[0], smp[1])
+
+
+def at_sample(x, y, smp) -> tuple:
+    """Where the depth plane is evaluated for pixel (x, y): the pixel index itself on a
+    single-sample framebuffer (``smp`` None), its sample position x + sx, y + sy (float32,
+    exact) on a multisampled one (llvmpipe's lp_bld_interp.c for the depth test).
+    (Compiled code only.)"""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(at_sample, inline="always")
+def _at_sample(x, y, smp):
+    if single(smp):
+        return lambda x, y, smp: (x, y)
+    return lambda x, y, smp: (np.float32(x) + smp[0], np.float32(y) + smp[1])
+
+
+def at_centre(x, y, smp) -> tuple:
+    """Where colours are interpolated for pixel (x, y): the pixel index on a
+    single-sample framebuffer, x + 0.5, y + 0.5 on a multisampled one (its planes have
+    their origin at the pixel corner).  (Compiled code only.)"""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(at_centre, inline="always")
+def _at_centre(x, y, smp):
+    if single(smp):
+        return lambda x, y, smp: (x, y)
+    return lambda x, y, smp: (np.float32(x) + np.float32(0.5), np.float32(y) + np.float32(0.5))

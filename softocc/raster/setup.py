@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.extending import overload
 
 from .borrow import NO_ALLOC
 from .fma import fma32
@@ -80,11 +82,60 @@ def to_window(x: np.float32, y: np.float32, z: np.float32, w: np.float32,
     return snap_f(xw), snap_f(yw), xw, yw, zw, q
 
 
+def single(smp: object) -> bool:
+    """Whether a kernel's ``smp`` argument type says single-sample (None, or omitted):
+    the helpers below are overloads, so that each compiles to its one case."""
+    return isinstance(smp, (types.NoneType, types.Omitted)) or smp is None
+
+
+def snap_sample(x: np.float32, y: np.float32, smp) -> tuple:
+    """The snapped (X, Y) of window position (x, y) for the coverage of one sample.
+
+    ``smp`` None (a single-sample framebuffer): ``snap_f``, pixel centres at X = 256 i.
+    Else ``smp`` = (sx, sy), the sample's position in the pixel (float32, from its lower
+    left corner): llvmpipe snaps a multisampled triangle without the half-pixel offset,
+    X = round_half_even(x * 256), and tests its edges at 256 i + 256 sx; here the vertex
+    moves by the sample's offset instead, X - 256 sx (exact: sx is a multiple of 1/16),
+    so the edges are tested at X = 256 i with the same code and fill rule.  (Compiled
+    code only: an overload resolved by the type of ``smp``.)"""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(snap_sample, inline="always")
+def _snap_sample(x, y, smp):
+    if single(smp):
+        return lambda x, y, smp: (snap_f(x), snap_f(y))
+
+    def snap(x, y, smp):
+        s = np.float32(256.0)
+        return (np.rint(np.float32(x * s)) - np.float32(smp[0] * s),
+                np.rint(np.float32(y * s)) - np.float32(smp[1] * s))
+    return snap
+
+
+def plane_centre(smp) -> np.float32:
+    """Where llvmpipe's setup puts a plane's origin (attr_plane's ``centre``): the centre
+    of pixel (0, 0) on a single-sample framebuffer (``smp`` None), its corner on a
+    multisampled one (lp_state_setup.c: pixel_center = 0 when multisample).  (Compiled
+    code only.)"""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(plane_centre, inline="always")
+def _plane_centre(smp):
+    if single(smp):
+        return lambda smp: np.float32(0.5)
+    return lambda smp: np.float32(0.0)
+
+
 @nb.njit(**NO_ALLOC, inline="always")
-def window_vertex(x: np.float32, y: np.float32, z: np.float32, q: np.float32) -> tuple:
+def window_vertex(x: np.float32, y: np.float32, z: np.float32, q: np.float32,
+                  smp=None) -> tuple:
     """The record of ``to_window`` (X, Y, x, y, z, 1/w) of a vertex whose window x, y,
-    z and 1/w were stored: the snap is a function of x, y, so the bits are the same."""
-    return snap_f(x), snap_f(y), x, y, z, q
+    z and 1/w were stored: the snap is a function of x, y, so the bits are the same
+    (``smp``: the sample whose coverage X, Y are for, see snap_sample)."""
+    sx, sy = snap_sample(x, y, smp)
+    return sx, sy, x, y, z, q
 
 
 @nb.njit(**NO_ALLOC)
@@ -215,7 +266,7 @@ BLOCK_ROWS = 64
 # Inlined into setup_batch's loop and setup_one.
 @nb.njit(**NO_ALLOC, inline="always")
 def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
-                   rect: tuple, fbw: int) -> tuple:
+                   rect: tuple, fbw: int, smp=None) -> tuple:
     """Triangle setup from three window-vertex records (see ``to_window``; only their first
     five fields are read).
 
@@ -228,7 +279,9 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
     LANES pixels that hold the box (pushed left to end inside the row), or -1 when the
     triangle is too big for the block path (see BLOCK_COLS);
     ``floats`` (float64) = depth plane (a0, dz/dx, dz/dy) at pixel indices, then the
-    three edges' C' (exact integers).
+    three edges' C' (exact integers).  ``smp``: the sample the records are for (see
+    snap_sample; the vertices' X, Y are snapped for it), None on a single-sample
+    framebuffer; the depth plane's origin is plane_centre(smp).
     """
     f32 = np.float32
     X0, Y0, X1, Y1, X2, Y2 = v0[0], v0[1], v1[0], v1[1], v2[0], v2[1]
@@ -262,7 +315,7 @@ def setup_triangle(v0: tuple, v1: tuple, v2: tuple, cull: int, ccw_front: bool,
 
     # Depth plane in float32 from the unsnapped window positions, origin at the centre of
     # pixel (0, 0) (llvmpipe's setup arithmetic).
-    a0, dzdx, dzdy = attr_plane(p0, p1, v2, p0[4], p1[4], v2[4])
+    a0, dzdx, dzdy = attr_plane(p0, p1, v2, p0[4], p1[4], v2[4], plane_centre(smp))
     xs = np.int32(max(min(xmin, f32(fbw - LANES)), f32(0.0)))
     by0 = np.int32(ymin)
     # Each edge from its first vertex (edge's a): v1, v2, v0.
@@ -302,11 +355,13 @@ def stage_triangle(stage: np.ndarray, i: int, win: np.ndarray, a: np.uint64, b: 
 
 
 @nb.njit(**NO_ALLOC, inline="always")
-def staged_record(stage: np.ndarray, r: int, i: np.uint64) -> tuple:
-    """The window record (X, Y, x, y, z) of vertex ``r`` of the triangle in slot ``i``."""
+def staged_record(stage: np.ndarray, r: int, i: np.uint64, smp=None) -> tuple:
+    """The window record (X, Y, x, y, z) of vertex ``r`` of the triangle in slot ``i``
+    (X, Y snapped for sample ``smp``, see snap_sample)."""
     o = 3 * r * SETUP_BATCH + i
     x, y = stage[o], stage[o + SETUP_BATCH]
-    return snap_f(x), snap_f(y), x, y, stage[o + 2 * SETUP_BATCH]
+    sx, sy = snap_sample(x, y, smp)
+    return sx, sy, x, y, stage[o + 2 * SETUP_BATCH]
 
 
 @nb.njit(**NO_ALLOC, inline="always")
@@ -340,25 +395,29 @@ def store_record(isetup: np.ndarray, fsetup: np.ndarray, k: np.uint64, setup: tu
 
 @nb.njit(**NO_ALLOC)
 def setup_batch(stage: np.ndarray, m: int, isetup: np.ndarray, fsetup: np.ndarray, k: int,
-                cull: int, ccw_front: bool, rect: tuple, fbw: int) -> None:
+                cull: int, ccw_front: bool, rect: tuple, fbw: int, smp=None) -> None:
     """``setup_triangle`` of the triangles in slots 0..m-1 of ``stage`` (see
     stage_triangle) into records k..k+m-1 of ``isetup`` / ``fsetup`` (see store_record),
-    in one branch-free loop that vectorises."""
+    in one branch-free loop that vectorises; ``smp`` the sample (see snap_sample)."""
     # Views from record k: with k added to the loop's index, LLVM could no longer bound
     # the stores' addresses, and the loop stayed scalar.
     isetup = isetup[k:]
     fsetup = fsetup[k:]
     for i in range(np.uint64(m)):
-        setup = setup_triangle(staged_record(stage, 0, i), staged_record(stage, 1, i),
-                               staged_record(stage, 2, i), cull, ccw_front, rect, fbw)
+        setup = setup_triangle(staged_record(stage, 0, i, smp),
+                               staged_record(stage, 1, i, smp),
+                               staged_record(stage, 2, i, smp), cull, ccw_front, rect, fbw,
+                               smp)
         store_record(isetup, fsetup, i, setup)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def attr_plane(p0: tuple, p1: tuple, p2: tuple, a0v, a1v, a2v) -> tuple:
+def attr_plane(p0: tuple, p1: tuple, p2: tuple, a0v, a1v, a2v,
+               centre: float = 0.5) -> tuple:
     """llvmpipe's float32 plane setup (lp_state_setup.c, calc_coef4) of the attribute with
     values a0v, a1v, a2v at window vertices p0, p1, p2 (records of ``to_window``): returns
-    (a0, da/dx, da/dy), a0 the value at the centre of pixel (0, 0)."""
+    (a0, da/dx, da/dy), a0 the value at (centre, centre) in window pixels: the centre of
+    pixel (0, 0), or its corner (0) on a multisampled framebuffer (see plane_centre)."""
     f32 = np.float32
     x0 = f32(p0[2])
     y0 = f32(p0[3])
@@ -371,5 +430,6 @@ def attr_plane(p0: tuple, p1: tuple, p2: tuple, a0v, a1v, a2v) -> tuple:
     da20 = f32(a2v) - f32(a0v)
     dadx = da01 * (dy20 * ooa) - da20 * (dy01 * ooa)
     dady = da20 * (dx01 * ooa) - da01 * (dx20 * ooa)
-    a0 = f32(a0v) - (dadx * (x0 - f32(0.5)) + dady * (y0 - f32(0.5)))
+    c = f32(centre)
+    a0 = f32(a0v) - (dadx * (x0 - c) + dady * (y0 - c))
     return a0, dadx, dady

@@ -53,11 +53,17 @@ class _Row:
     """What every block of one row shares, as vectors (built once per call)."""
 
     def __init__(self, context, builder: ir.IRBuilder, aryty, ary, y_v, plane_v,
-                 dfunc_v, dw_v) -> None:
+                 dfunc_v, dw_v, plane_ty) -> None:
         self.data = context.make_array(aryty)(context, builder, value=ary).data
         a0, dzdx, dzdy = (builder.extract_value(plane_v, k) for k in range(3))
         self.a0, self.dzdx, self.dzdy = (_splat(builder, v) for v in (a0, dzdx, dzdy))
         self.y = _splat(builder, builder.sitofp(builder.trunc(y_v, _I32), _F32))
+        # A multisampled plane (a0, dz/dx, dz/dy, sx, sy): the depth at the sample, the
+        # pixel indices plus its offsets (exact in float32); the row's y carries sy.
+        self.sx = None
+        if len(plane_ty) == 5:
+            self.sx = _splat(builder, builder.extract_value(plane_v, 3))
+            self.y = builder.fadd(self.y, _splat(builder, builder.extract_value(plane_v, 4)))
         func = builder.trunc(dfunc_v, _I32)
         self.on = [_splat(builder, builder.icmp_unsigned("!=", builder.and_(func, ir.Constant(
             _I32, bit)), ir.Constant(_I32, 0))) for bit in (1, 2, 4)]
@@ -72,7 +78,10 @@ def _xf(builder: ir.IRBuilder, x: ir.Value) -> ir.Value:
 
 
 def _inner(builder: ir.IRBuilder, row: _Row, xf: ir.Value) -> ir.Value:
-    """fma(dz/dx, x, a0) at pixels ``xf``: the plane's x part, the same on every row."""
+    """fma(dz/dx, x, a0) at pixels ``xf`` (plus the sample's x offset on a multisampled
+    plane): the plane's x part, the same on every row."""
+    if row.sx is not None:
+        xf = builder.fadd(xf, row.sx)
     return builder.call(row.fma, [row.dzdx, xf, row.a0])
 
 
@@ -165,7 +174,9 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,
 
     ``lanes`` = (lo, hi): lanes lo..hi (relative to x) are candidates; ``plane`` = the
     float32 depth plane (a0, dz/dx, dz/dy); ``dfunc`` GL's compare code; ``depth_write``
-    stores the passing depths.  ``edges`` is None (every candidate is inside) or
+    stores the passing depths (a 5-tuple plane (a0, dz/dx, dz/dy, sx, sy) evaluates the
+    depth at offset (sx, sy) from each pixel index: a multisampled sample plane).
+    ``edges`` is None (every candidate is inside) or
     (r0, a0, r1, a1, r2, a2): lane i is inside only where every r_k + i * a_k >= 1 (the
     triangle's integer edge functions at the block's pixels, in int32).  The caller
     keeps x + LANES <= the row's width."""
@@ -177,7 +188,8 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,
 
     def codegen(context, builder, signature, args):
         ary, off_v, x_v, lanes_v, y_v, plane_v, dfunc_v, dw_v, edges_v = args
-        row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v)
+        row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v,
+                   signature.args[5])
         mask = _lane_range(builder, builder.extract_value(lanes_v, 0),
                            builder.extract_value(lanes_v, 1))
         if with_edges:
@@ -203,7 +215,8 @@ def depth_span(typingctx, depth, row_off, lo, hi, y, plane, dfunc, depth_write):
 
     def codegen(context, builder, signature, args):
         ary, row_off_v, lo_v, hi_v, y_v, plane_v, dfunc_v, dw_v = args
-        row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v)
+        row = _Row(context, builder, signature.args[0], ary, y_v, plane_v, dfunc_v, dw_v,
+                   signature.args[5])
         width = builder.extract_value(context.make_array(signature.args[0])(
             context, builder, value=ary).shape, 1)
         end = builder.add(hi_v, ir.Constant(_I64, 1))
@@ -289,7 +302,8 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
     def codegen(context, builder, signature, args):
         ary, x_v, lanes_v, rows_v, plane_v, dfunc_v, dw_v, edges_v = args
         y0, y1 = (builder.extract_value(rows_v, k) for k in (0, 1))
-        row = _Row(context, builder, signature.args[0], ary, y0, plane_v, dfunc_v, dw_v)
+        row = _Row(context, builder, signature.args[0], ary, y0, plane_v, dfunc_v, dw_v,
+                   signature.args[4])
         width = builder.extract_value(context.make_array(signature.args[0])(
             context, builder, value=ary).shape, 1)
         inner = _inner(builder, row, _xf(builder, x_v))

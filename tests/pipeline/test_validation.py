@@ -307,7 +307,7 @@ def test_unknown_backend(backend):
 
 def test_soft_backend_takes_no_options():
     with pytest.raises(ValueError, match="soft backend takes no options"):
-        softocc.create_context(8, 8, samples=4)
+        softocc.create_context(8, 8, device=0)
 
 
 @pytest.mark.parametrize("mask", [(True, True, True), (True,) * 5, ()])

@@ -35,13 +35,16 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
     (default: a new headless EGL one).  ``device``: EGL device index for the new context
     (default env ``SOFTOCC_GL_DEVICE``, else the EGL default).  ``ctx.renderer`` is
     GL_RENDERER.  Buffers start as color (0, 0, 0, 0), depth 1.0, stencil 0.
+    ``samples`` > 1: multisampled renderbuffers of that many samples (a ValueError if the
+    driver gives another count: llvmpipe has 4 only); reads resolve through a blit.
     """
 
     backend = "moderngl"
 
     def __init__(self, width: int, height: int, log_queries: bool = False,
-                 gl_context: Any = None, device: int | str | None = None) -> None:
-        super().__init__(width, height, log_queries)
+                 gl_context: Any = None, device: int | str | None = None,
+                 samples: int = 1) -> None:
+        super().__init__(width, height, log_queries, samples)
         self._released = True
         headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         mgl, GL = load_gl(force_egl=gl_context is None or headless)
@@ -151,15 +154,34 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
     # ---- setup -------------------------------------------------------------------------
     def _make_framebuffers(self) -> None:
         GL, mgl, W, H = self._GL, self._mgl, self.width, self.height
-        self._color_rb = mgl.renderbuffer((W, H), 4, dtype="f1")
-        self._count_rb = mgl.renderbuffer((W, H), 1, dtype="f4")
+        n = self.samples if self.samples > 1 else 0
+        self._color_rb = mgl.renderbuffer((W, H), 4, samples=n, dtype="f1")
+        self._count_rb = mgl.renderbuffer((W, H), 1, samples=n, dtype="f4")
         self._fbo = mgl.framebuffer(color_attachments=[self._color_rb, self._count_rb])
-        self._save_color_rb = mgl.renderbuffer((W, H), 4, dtype="f1")
+        self._save_color_rb = mgl.renderbuffer((W, H), 4, samples=n, dtype="f1")
         self._save_fbo = mgl.framebuffer(color_attachments=[self._save_color_rb])
-        self._ds_rbs = [int(x) for x in np.atleast_1d(GL.glGenRenderbuffers(2))]
-        for fbo, rb in ((self._fbo, self._ds_rbs[0]), (self._save_fbo, self._ds_rbs[1])):
+        # A multisampled framebuffer is read through a single-sample one, by blits: color
+        # and counts resolved, depth and stencil sample 0 (GL_NEAREST).
+        fbos = [(self._fbo, n), (self._save_fbo, n)]
+        self._resolve_fbo = self._resolve_rbs = None
+        if n:
+            self._resolve_rbs = (mgl.renderbuffer((W, H), 4, dtype="f1"),
+                                 mgl.renderbuffer((W, H), 1, dtype="f4"))
+            self._resolve_fbo = mgl.framebuffer(color_attachments=list(self._resolve_rbs))
+            fbos.append((self._resolve_fbo, 0))
+        self._ds_rbs = [int(x) for x in np.atleast_1d(GL.glGenRenderbuffers(len(fbos)))]
+        for (fbo, ns), rb in zip(fbos, self._ds_rbs, strict=True):
             GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, rb)
-            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH32F_STENCIL8, W, H)
+            if ns:
+                GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, ns,
+                                                    GL.GL_DEPTH32F_STENCIL8, W, H)
+                got = int(GL.glGetRenderbufferParameteriv(GL.GL_RENDERBUFFER,
+                                                          GL.GL_RENDERBUFFER_SAMPLES))
+                if got != ns:
+                    raise ValueError(f"{self.renderer} gives {got} samples where {ns} were "
+                                     f"asked for (llvmpipe has 4 only)")
+            else:
+                GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH32F_STENCIL8, W, H)
             GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, fbo.glo)
             GL.glFramebufferRenderbuffer(GL.GL_FRAMEBUFFER, GL.GL_DEPTH_STENCIL_ATTACHMENT,
                                          GL.GL_RENDERBUFFER, rb)
@@ -337,24 +359,67 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
         self._enter()
         GL = self._GL
         out = np.empty(shape, dtype=dtype)
+        resolved = self._resolve(fmt)
         GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT0)
         GL.glReadPixels(0, 0, self.width, self.height, fmt, gltype, out)
+        if resolved:
+            GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, self._fbo.glo)
         return out
 
+    def _resolve(self, fmt: int, attachment: int = 0) -> bool:
+        """On a multisampled framebuffer, blit what a read of ``fmt`` needs into the
+        single-sample one and leave it bound for reading (color attachment
+        ``attachment``: resolved by the driver's rule; depth and stencil: GL_NEAREST,
+        sample 0); False (nothing done) on a single-sample one."""
+        if self._resolve_fbo is None:
+            return False
+        GL = self._GL
+        W, H = self.width, self.height
+        if fmt == GL.GL_DEPTH_COMPONENT:
+            bits = GL.GL_DEPTH_BUFFER_BIT
+        elif fmt == GL.GL_STENCIL_INDEX:
+            bits = GL.GL_STENCIL_BUFFER_BIT
+        else:
+            bits = GL.GL_COLOR_BUFFER_BIT
+        with self._scissor_suspended():
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._fbo.glo)
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._resolve_fbo.glo)
+            GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT0 + attachment)
+            GL.glDrawBuffer(GL.GL_COLOR_ATTACHMENT0 + attachment)
+            GL.glBlitFramebuffer(0, 0, W, H, 0, 0, W, H, bits, GL.GL_NEAREST)
+            GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT0)  # the framebuffer's own read buffer
+        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, self._resolve_fbo.glo)
+        return True
+
+    @contextlib.contextmanager
+    def _scissor_suspended(self) -> Any:
+        """The scissor test off around a blit (glBlitFramebuffer honours it)."""
+        GL = self._GL
+        on = bool(GL.glIsEnabled(GL.GL_SCISSOR_TEST))
+        if on:
+            GL.glDisable(GL.GL_SCISSOR_TEST)
+        try:
+            yield
+        finally:
+            if on:
+                GL.glEnable(GL.GL_SCISSOR_TEST)
+
     def read_color(self) -> np.ndarray:
-        """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order)."""
+        """Return the color buffer, (H, W, 4) uint8, row 0 = bottom (glReadPixels order);
+        multisampled, resolved by a blit (the driver's rule)."""
         GL = self._GL
         return self._read(GL.GL_RGBA, GL.GL_UNSIGNED_BYTE, np.uint8,
                           (self.height, self.width, 4))
 
     def read_depth(self) -> np.ndarray:
-        """Return the depth buffer, (H, W) float32 window depth in [0, 1], row 0 = bottom."""
+        """Return the depth buffer, (H, W) float32 window depth in [0, 1], row 0 = bottom;
+        multisampled, sample 0 (a GL_NEAREST blit)."""
         GL = self._GL
         return self._read(GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT, np.float32,
                           (self.height, self.width))
 
     def read_stencil(self) -> np.ndarray:
-        """Return the stencil buffer, (H, W) uint8, row 0 = bottom."""
+        """Return the stencil buffer, (H, W) uint8, row 0 = bottom; multisampled, sample 0."""
         GL = self._GL
         return self._read(GL.GL_STENCIL_INDEX, GL.GL_UNSIGNED_BYTE, np.uint8,
                           (self.height, self.width))
@@ -385,9 +450,11 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
             for st in self._queries.values():
                 for buf in st.rec:
                     buf.release()
-            GL.glDeleteRenderbuffers(2, np.array(self._ds_rbs, dtype=np.uint32))
+            GL.glDeleteRenderbuffers(len(self._ds_rbs), np.array(self._ds_rbs,
+                                                                 dtype=np.uint32))
             for obj in (self._fbo, self._save_fbo, self._color_rb, self._count_rb,
-                        self._save_color_rb, self._wtex):
+                        self._save_color_rb, self._wtex, self._resolve_fbo,
+                        *(self._resolve_rbs or ())):
                 if obj is not None:
                     obj.release()
             if self._shared.user is not None and self._shared.user() is self:

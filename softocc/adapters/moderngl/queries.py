@@ -81,12 +81,16 @@ class QueryObjects:
 
     def _read_counts_into(self, buf: Any, offset: int) -> None:
         GL = self._GL
+        # Multisampled: the counts resolved (each pixel's mean over its samples).
+        resolved = self._resolve(GL.GL_RED, 1)
         GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT1)
         GL.glBindBuffer(GL.GL_PIXEL_PACK_BUFFER, buf.glo)
         GL.glReadPixels(0, 0, self.width, self.height, GL.GL_RED, GL.GL_FLOAT,
                         ctypes.c_void_p(offset))
         GL.glBindBuffer(GL.GL_PIXEL_PACK_BUFFER, 0)
         GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT0)
+        if resolved:
+            GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, self._fbo.glo)
 
     def _exec_query(self, q: Query, begin: bool) -> None:
         self._enter()
@@ -152,7 +156,9 @@ class QueryObjects:
             st.frags = total.reshape(self.height, self.width)
             st.wsum = float(total.sum())
         if q.record:
-            q._fragments = st.frags.astype(np.uint32)
+            # Multisampled, a pixel's resolved count is the mean over its samples.
+            q._fragments = (st.frags if self.samples == 1
+                            else np.rint(st.frags * self.samples)).astype(np.uint32)
         if q.weights is not None:
             q._wsum = st.wsum
         return st.count

@@ -85,10 +85,14 @@ class StateCache:
         GL.glBlendFunc(GL.GL_ONE, GL.GL_ONE)
         GL.glBlendEquation(GL.GL_FUNC_ADD)
         GL.glColorMaski(1, True, True, True, True)
-        for cap in (GL.GL_DITHER, GL.GL_MULTISAMPLE, GL.GL_POLYGON_OFFSET_FILL,
+        for cap in (GL.GL_DITHER, GL.GL_POLYGON_OFFSET_FILL,
                     GL.GL_DEPTH_CLAMP, GL.GL_RASTERIZER_DISCARD, GL.GL_SAMPLE_ALPHA_TO_COVERAGE,
-                    GL.GL_PRIMITIVE_RESTART, GL.GL_FRAMEBUFFER_SRGB):
+                    GL.GL_PRIMITIVE_RESTART, GL.GL_FRAMEBUFFER_SRGB, GL.GL_SAMPLE_MASK,
+                    GL.GL_SAMPLE_SHADING):
             GL.glDisable(cap)
+        # GL_MULTISAMPLE on for a multisampled framebuffer (per-sample coverage), off for
+        # a single-sample one (where it changes nothing).
+        (GL.glEnable if self.samples > 1 else GL.glDisable)(GL.GL_MULTISAMPLE)
         GL.glPolygonMode(GL.GL_FRONT_AND_BACK, GL.GL_FILL)
         GL.glDepthRange(0.0, 1.0)
         self._draw_buffers(self._recording is not None)
