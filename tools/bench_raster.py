@@ -33,10 +33,11 @@ def median_time(fn: Callable[[], object], repeat: int) -> float:
     return statistics.median(times)
 
 
-def bench_fill(repeat: int, size: int = 1024) -> tuple[str, float, str]:
-    """Large depth-tested triangles: full-screen quads, each nearer than the last."""
+def fill_time(repeat: int, size: int, samples: int = 1) -> float:
+    """Median seconds to clear and draw 16 full-screen depth-tested quads, each nearer
+    than the last, on a ``samples``-sample framebuffer."""
     layers = 16
-    ctx = softocc.create_context(size, size)
+    ctx = softocc.create_context(size, size, samples=samples)
     ctx.depth_test = True
     ctx.color_mask = (False, False, False, False)
     quad = [[-1, -1], [1, -1], [1, 1], [-1, 1]]
@@ -50,10 +51,24 @@ def bench_fill(repeat: int, size: int = 1024) -> tuple[str, float, str]:
         ctx.clear(depth=1.0)
         ctx.draw(mesh)
 
-    t = median_time(run, repeat)
-    frags = size * size * layers
-    return (f"large depth-tested triangles, {size}x{size} (1 core)", frags / t / 1e6,
+    return median_time(run, repeat)
+
+
+def bench_fill(repeat: int, size: int = 1024) -> tuple[str, float, str]:
+    """Large depth-tested triangles: full-screen quads, each nearer than the last."""
+    t = fill_time(repeat, size)
+    return (f"large depth-tested triangles, {size}x{size} (1 core)", size * size * 16 / t / 1e6,
             "Mfragments/s")
+
+
+def bench_fill_multisample(repeat: int, size: int = 512) -> list[tuple[str, float, str]]:
+    """The fill benchmark at 4 samples per pixel, and its cost against 1 sample in the
+    same run (target: at most 4x the single-sample time)."""
+    t1 = fill_time(repeat, size)
+    t4 = fill_time(repeat, size, samples=4)
+    return [(f"large depth-tested triangles, {size}x{size}, 4x multisampled (1 core)",
+             4 * size * size * 16 / t4 / 1e6, "Msamples/s"),
+            (f"4x multisampled fill time / single-sample, {size}x{size}", t4 / t1, "ratio")]
 
 
 def bench_small(repeat: int) -> tuple[str, float, str]:
@@ -227,7 +242,8 @@ def main(argv: list[str] | None = None) -> None:
     import numba
 
     rows = [bench_fill(args.repeat, 256), bench_fill(args.repeat, 1024),
-            bench_small(args.repeat), bench_small_mesh(args.repeat), *bench_queries(args.repeat),
+            *bench_fill_multisample(args.repeat), bench_small(args.repeat),
+            bench_small_mesh(args.repeat), *bench_queries(args.repeat),
             bench_first_query()]
     print(f"softocc {softocc.__version__}, numba threads {numba.get_num_threads()}, "
           f"cpus {os.cpu_count()}")

@@ -58,7 +58,8 @@ class Batch(BaseContext):
         jobs = self._check_int(jobs, "jobs")
         if jobs < 1:
             raise ValueError(f"a batch needs at least one job, got {jobs}")
-        super().__init__(ctx.width, ctx.height, log_queries=ctx.log_queries)
+        super().__init__(ctx.width, ctx.height, log_queries=ctx.log_queries,
+                         samples=ctx.samples)
         self.backend = ctx.backend
         self.jobs = jobs
         self._parent = ctx
@@ -141,6 +142,7 @@ class Batch(BaseContext):
         per job; 1 per pixel when None).  Returns the handle whose ``result`` is the
         ``ItemHistogram``."""
         self._check_open()
+        self._check_single_sample()
         h = Items(self, None if weights is None else self._check_weights(weights))
         self.commands.append(("items", h, len(self.item_slots)))
         self.item_slots.append(h)

@@ -398,12 +398,20 @@ class BaseContext:
         """The item histogram of the color buffer now (see ``softocc.pipeline.items``):
         each item id seen (R << 16 | G << 8 | B of a pixel, 0 = none) with the sum of
         ``weights`` (an (H, W) image of finite floats, rows bottom-up; 1 per pixel when
-        None) over the pixels that show it; one job."""
+        None) over the pixels that show it; one job.  Single-sample contexts only."""
+        self._check_single_sample()
         w = None if weights is None else self._check_weights(weights)
         return histogram(self.read_color()[None], w)
 
     def read_color(self) -> np.ndarray:
         raise NotImplementedError
+
+    def _check_single_sample(self) -> None:
+        """Item buffers need one sample per pixel: a resolved color mixes the ids of the
+        items sharing an edge pixel."""
+        if self.samples != 1:
+            raise ValueError(f"item buffers need a single-sample context; this one has "
+                             f"samples={self.samples}")
 
     def _check_weights(self, weights: object) -> np.ndarray:
         """The (H, W) float32 weight image, or a ValueError naming what is wrong."""

@@ -458,6 +458,8 @@ class SoftContext(BaseContext):
         item_sums = np.zeros(item_ids.shape)
         item_n = np.zeros((J, max(K, 1)), dtype=np.int64)
         workers = max(1, min(J, numba.get_num_threads()))
+        if not state_rows:
+            state_rows.append(self._state.pack())  # the kernel reads the samples there
         ex.run_jobs(
             J, workers, np.array(cmds, dtype=np.int64).reshape(-1, abi.CMD_WIDTH),
             np.array(mesh_rows, dtype=np.int64).reshape(-1, abi.MESH_WIDTH),
@@ -472,6 +474,8 @@ class SoftContext(BaseContext):
             copy_stencil, copy_color, item_ids, item_sums, item_n,
         )
         items = [from_lists(item_ids[:, k], item_sums[:, k], item_n[:, k]) for k in range(K)]
+        if self.samples > 1:
+            wresults /= self.samples  # a sample's weight: its pixel's / N (exact)
         return results, {slot: frags[:, k] for slot, k in rec_slots.items()}, wresults, items
 
     @staticmethod

@@ -35,6 +35,7 @@ from .abi import (
     ITEMS_SLOT,
     ITEMS_WEIGHT_STRIDE,
     ITEMS_WEIGHTS,
+    S_SAMPLES,
     MESH_T0,
     MESH_T1,
     MESH_V0,
@@ -123,7 +124,7 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
     wsum = 0.0
     skip = False
     dummy_col = cols[:1]
-    h, w = depth.shape
+    h, w = record.shape  # the pixels (depth holds a plane of them per sample)
     for c in range(cmds.shape[0]):
         op = cmds[c, CMD_OP]
         if op == OP_DRAW:
@@ -207,7 +208,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
     command list may read them before overwriting them (``copy_depth``, ``copy_stencil``,
     ``copy_color`` decided by the caller).  Items commands write (J, K, H W) ``item_ids``
     (int64) and ``item_sums`` (float64), their lengths (J, K) ``item_n``."""
-    h, w = depth0.shape
+    # Multisampled, the buffers hold ns planes of h rows (see draw.draw_mesh).
+    ns = states[0, S_SAMPLES] if states.shape[0] else 1
+    h, w = depth0.shape[0] // ns, depth0.shape[1]
     n_slots = results.shape[1]
     for wk in nb.prange(n_workers):
         # Worker-private copies of everything the jobs read: numba reference-counts arrays
@@ -226,9 +229,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         d0 = depth0.ravel().copy()
         s0 = stencil0.ravel().copy()
         c0 = color0.ravel().copy()
-        depth = np.empty((h, w), dtype=np.float32)
-        stencil = np.empty((h, w), dtype=np.uint8)
-        color = np.empty((h, w, 4), dtype=np.uint8)
+        depth = np.empty((ns * h, w), dtype=np.float32)
+        stencil = np.empty((ns * h, w), dtype=np.uint8)
+        color = np.empty((ns * h, w, 4), dtype=np.uint8)
         df = depth.ravel()
         sf = stencil.ravel()
         cf = color.ravel()

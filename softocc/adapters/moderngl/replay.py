@@ -96,7 +96,10 @@ class BatchReplay:
                         counts[j, k] = self._query_result(int(ids[j, k]))
                 images = {k: np.frombuffer(buf.read(), dtype=np.float32)
                           .reshape(J, self.height, self.width) for k, buf in pbos.items()}
-                frags = {k: images[k].astype(np.uint32) for k in images if slots[k].record}
+                # Multisampled, a resolved count is the mean over the pixel's samples.
+                frags = {k: (images[k] if self.samples == 1 else np.rint(
+                    images[k] * self.samples)).astype(np.uint32)
+                    for k in images if slots[k].record}
                 wsums = np.zeros(counts.shape, dtype=np.float64)
                 for k in images:
                     if slots[k].weights is not None:
