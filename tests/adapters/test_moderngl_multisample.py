@@ -433,3 +433,46 @@ def test_per_sample_depth_matches_llvmpipe() -> None:
     assert covered > 2000
     for s in range(4):
         np.testing.assert_array_equal(depth[s].view(np.uint32), got[s].view(np.uint32))
+
+
+@pytest.mark.parametrize("target", softocc.QUERY_TARGETS)
+def test_multisample_deqp_occlusion_matrix(target: str) -> None:
+    """The dEQP occlusion matrix (test_moderngl_deqp: 31 occluder combinations of scissor,
+    depth writes, scissored depth clears, stencil writes, scissored stencil clears) at
+    4x: the query agrees with the samples the framebuffer shows (per sample, from
+    read_samples: a pixel has recorded samples iff one of its samples shows the target;
+    any_samples_passed is True iff one does), and both backends give the same results
+    and the same resolved color buffers."""
+    from . import test_moderngl_deqp as deqp
+
+    require_gl()
+    soft = softocc.create_context(deqp.W, deqp.H, samples=SAMPLES)
+    gl = shader_scissor_context(deqp.W, deqp.H)
+    green = np.array([0, 255, 0, 255], np.uint8)
+    partial = 0
+    try:
+        for occluders in deqp.COMBOS:
+            for it in range(2):
+                seed = sum(ord(c) for c in "".join(occluders)) * 1000 + it
+                result, shown, frags = deqp.case(soft, occluders, target, seed)
+                samples_shown = (soft.read_samples()[2] == green).all(axis=3)  # (4, H, W)
+                any_shown = samples_shown.any(axis=0)
+                where = f"{'+'.join(occluders)} {target} iteration {it}"
+                if target == "samples_passed":
+                    assert frags.sum() == result, where
+                    assert np.array_equal(frags > 0, any_shown), where
+                    assert (frags >= samples_shown.sum(axis=0)).all(), where
+                    partial += int(((frags > 0) & (frags < 4)).sum())
+                elif target == "any_samples_passed":
+                    assert result == bool(any_shown.any()), where
+                else:
+                    assert result or not any_shown.any(), where
+                gl_result, gl_shown, gl_frags = deqp.case(gl, occluders, target, seed)
+                assert gl_result == result, where
+                assert np.array_equal(gl.read_color(), soft.read_color()), where
+                if frags is not None:
+                    assert np.array_equal(gl_frags, frags), where
+    finally:
+        gl.release()
+    if target == "samples_passed":
+        assert partial > 100  # edge pixels with some of their samples passed

@@ -196,3 +196,26 @@ def test_shared_edges_cover_each_sample_once(c: list, n: int) -> None:
         images.append(ctx.read_samples()[1])
     assert images[0].max() <= 1
     np.testing.assert_array_equal(images[0], images[1])
+
+
+def test_parallel_draw_equals_serial_per_sample() -> None:
+    """A mesh of 4,096 triangles or more is drawn on every thread (stripes of rows); at
+    4x its counts and every sample plane equal the same triangles drawn in serial parts."""
+    rng = np.random.default_rng(11)
+    n = 5000
+    pos = np.column_stack([rng.uniform(-1.1, 1.1, (3 * n, 2)), rng.uniform(-0.9, 0.9, 3 * n)])
+    tris = np.arange(3 * n, dtype=np.int32).reshape(n, 3)
+    out = []
+    for parts in (1, 2):
+        ctx = softocc.create_context(300, 260, samples=4)
+        ctx.depth_test = True
+        ctx.stencil_test = True
+        ctx.stencil_op("keep", "incr", "incr")
+        q = ctx.query()
+        with q:
+            for t in np.array_split(tris, parts):
+                ctx.draw(ctx.mesh(pos, t))
+        out.append((q.result, ctx.read_samples()))
+    assert out[0][0] == out[1][0] > 4 * 300 * 260
+    for a, b in zip(out[0][1], out[1][1], strict=True):
+        np.testing.assert_array_equal(a, b)
