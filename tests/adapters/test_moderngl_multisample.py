@@ -408,13 +408,16 @@ def test_per_sample_depth_matches_llvmpipe() -> None:
                                    np.float32).tobytes())
         vr = mgl.vertex_array(rd, [(quad, "4f", "p")])
         out = mgl.framebuffer(color_attachments=[mgl.texture((w, h), 1, dtype="u4")])
-        out.use()
+        # Bound by raw GL: moderngl rebinds the framebuffer it last .use()d, which must not
+        # be one released here.
+        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, out.glo)
         GL.glActiveTexture(GL.GL_TEXTURE0)
         GL.glBindTexture(GL.GL_TEXTURE_2D_MULTISAMPLE, dtex)
         rd["d"].value = 0
         got = []
         for s in range(4):
             rd["s"].value = s
+            GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, out.glo)  # (a read rebinds moderngl's)
             vr.render(4)
             got.append(np.frombuffer(out.read(components=1, dtype="u4"),
                                      np.uint32).reshape(h, w).view(np.float32))
