@@ -622,30 +622,36 @@ def clear_buffers(st: np.ndarray, which: int, rgba: np.ndarray, zval: np.float32
                                               and wm8 != 0xFF)):
         zn = np.float32(np.float32(np.float32(2.0) * zval) - np.float32(1.0))
         zval = np.float32(zn * np.float32(0.5) + np.float32(0.5))
-    # One loop per buffer, so that each is a plain vectorised fill (unsigned indices into
-    # the rows: no negative-index wrap-around to test per element).
     if x1 <= x0:
         which = 0
+    for s in range(ns):  # every sample plane (rows s fbh .. (s + 1) fbh - 1)
+        r = s * fbh
+        clear_plane(which, rgba, zval, sv, wmask, cmask, (x0, y0, x1, y1),
+                    depth[r:r + fbh], stencil[r:r + fbh], color[r:r + fbh])
+
+
+@nb.njit(**NO_ALLOC)
+def clear_plane(which: int, rgba: np.ndarray, zval: np.float32, sv: int, wmask: int,
+                cmask: int, box: tuple, depth: np.ndarray, stencil: np.ndarray,
+                color: np.ndarray) -> None:
+    """clear_buffers' writes on one (sample) plane: pixels x0..x1-1, y0..y1-1 of ``box``."""
+    x0, y0, x1, y1 = box
+    # One loop per buffer, so that each is a plain vectorised fill (unsigned indices into
+    # the rows: no negative-index wrap-around to test per element).
     if which & WHICH_DEPTH:
-        for y in range(y0, y1 + (ns - 1) * fbh):  # each sample plane's rows y0..y1-1
-            if (y - y0) % fbh >= y1 - y0:
-                continue
+        for y in range(y0, y1):
             row = depth[y]
             for x in range(np.uint64(x0), np.uint64(x1)):
                 row[x] = zval
     if which & WHICH_STENCIL:
         keep = np.uint8(~wmask & 0xFF)
         put = np.uint8(sv & wmask)
-        for y in range(y0, y1 + (ns - 1) * fbh):
-            if (y - y0) % fbh >= y1 - y0:
-                continue
+        for y in range(y0, y1):
             srow = stencil[y]
             for x in range(np.uint64(x0), np.uint64(x1)):
                 srow[x] = (srow[x] & keep) | put
     if which & WHICH_COLOR:
-        for y in range(y0, y1 + (ns - 1) * fbh):
-            if (y - y0) % fbh >= y1 - y0:
-                continue
+        for y in range(y0, y1):
             for x in range(x0, x1):
                 for k in range(4):
                     if (cmask >> k) & 1:

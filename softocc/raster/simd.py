@@ -77,11 +77,16 @@ def _xf(builder: ir.IRBuilder, x: ir.Value) -> ir.Value:
     return builder.sitofp(builder.add(_splat(builder, builder.trunc(x, _I32)), _LANE), _VF)
 
 
+def _xs(builder: ir.IRBuilder, row: _Row, x: ir.Value) -> ir.Value:
+    """Where the plane is evaluated for pixels x..x+LANES-1 (x an int64 scalar): their
+    indices as float32, plus the sample's x offset on a multisampled plane (exact; a span
+    carries this vector from block to block, so the offset costs nothing per block)."""
+    xf = _xf(builder, x)
+    return xf if row.sx is None else builder.fadd(xf, row.sx)
+
+
 def _inner(builder: ir.IRBuilder, row: _Row, xf: ir.Value) -> ir.Value:
-    """fma(dz/dx, x, a0) at pixels ``xf`` (plus the sample's x offset on a multisampled
-    plane): the plane's x part, the same on every row."""
-    if row.sx is not None:
-        xf = builder.fadd(xf, row.sx)
+    """fma(dz/dx, x, a0) at ``xf`` (see _xs): the plane's x part, the same on every row."""
     return builder.call(row.fma, [row.dzdx, xf, row.a0])
 
 
@@ -194,8 +199,8 @@ def depth_block(typingctx, depth, off, x, lanes, y, plane, dfunc, depth_write,
                            builder.extract_value(lanes_v, 1))
         if with_edges:
             mask = builder.and_(mask, _inside(builder, _edge_lanes(builder, edges_v, 2)))
-        passed = _block(builder, row, off_v, _inner(builder, row, _xf(builder, x_v)), row.y,
-                        mask, None)
+        passed = _block(builder, row, off_v, _inner(builder, row, _xs(builder, row, x_v)),
+                        row.y, mask, None)
         return context.make_tuple(builder, signature.return_type, _count(builder, passed))
 
     return sig, codegen
@@ -240,7 +245,7 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     count (int64)."""
     step = ir.Constant(_I64, LANES)
     stepf = ir.Constant(_VF, [float(LANES)] * LANES)
-    first = _xf(builder, lo)
+    first = _xs(builder, row, lo)
     entry = builder.block
     body = builder.append_basic_block("span.body")
     tail = builder.append_basic_block("span.tail")
@@ -274,8 +279,8 @@ def _span_loop(builder: ir.IRBuilder, row: _Row, row_off: ir.Value, lo: ir.Value
     xb = builder.sub(width, step)
     xb = builder.select(builder.icmp_signed("<", xl, xb), xl, xb)
     mask = _lane_range(builder, builder.sub(xl, xb), builder.sub(hi, xb))
-    passed = _block(builder, row, builder.add(row_off, xb), _inner(builder, row, _xf(builder, xb)),
-                    row.y, mask, write)
+    passed = _block(builder, row, builder.add(row_off, xb),
+                    _inner(builder, row, _xs(builder, row, xb)), row.y, mask, write)
     last_total = builder.add(before, _count(builder, passed)[0])
     last_end = builder.block
     builder.branch(out)
@@ -306,7 +311,7 @@ def depth_rows(typingctx, depth, x, lanes, rows, plane, dfunc, depth_write, edge
                    signature.args[4])
         width = builder.extract_value(context.make_array(signature.args[0])(
             context, builder, value=ary).shape, 1)
-        inner = _inner(builder, row, _xf(builder, x_v))
+        inner = _inner(builder, row, _xs(builder, row, x_v))
         lanes = _lane_range(builder, builder.extract_value(lanes_v, 0),
                             builder.extract_value(lanes_v, 1))
         first = _edge_lanes(builder, edges_v, 3)
