@@ -381,6 +381,11 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
             bits = GL.GL_STENCIL_BUFFER_BIT
         else:
             bits = GL.GL_COLOR_BUFFER_BIT
+        # A blit is a rendering command: an active conditional render would discard it
+        # (a query recorded inside one read nothing).  Suspended around it.
+        cond = self._cond_mode == "gl"
+        if cond:
+            GL.glEndConditionalRender()
         with self._scissor_suspended():
             GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._fbo.glo)
             GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._resolve_fbo.glo)
@@ -388,6 +393,8 @@ class ModernGLContext(StateCache, QueryObjects, BatchReplay, BaseContext):
             GL.glDrawBuffer(GL.GL_COLOR_ATTACHMENT0 + attachment)
             GL.glBlitFramebuffer(0, 0, W, H, 0, 0, W, H, bits, GL.GL_NEAREST)
             GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT0)  # the framebuffer's own read buffer
+        if cond:
+            GL.glBeginConditionalRender(self._cond_id, GL.GL_QUERY_WAIT)
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, self._resolve_fbo.glo)
         return True
 
