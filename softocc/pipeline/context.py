@@ -29,6 +29,7 @@ from .state import (
     MAX_SIZE,
     GLState,
     check_rect,
+    check_samples,
     flag_setter,
     func_code,
     op_code,
@@ -225,9 +226,11 @@ class BaseContext:
     _query_end_hook = True
     _counts_ready = False
 
-    def __init__(self, width: int, height: int, log_queries: bool = False) -> None:
+    def __init__(self, width: int, height: int, log_queries: bool = False,
+                 samples: int = 1) -> None:
         self.width, self.height = check_size(width, height)
-        self._state = GLState(self.width, self.height)
+        self.samples: int = check_samples(samples)
+        self._state = GLState(self.width, self.height, samples=self.samples)
         self._active: Query | None = None
         self._condition: Query | None = None
         self.log_queries = bool(log_queries)
@@ -395,12 +398,20 @@ class BaseContext:
         """The item histogram of the color buffer now (see ``softocc.pipeline.items``):
         each item id seen (R << 16 | G << 8 | B of a pixel, 0 = none) with the sum of
         ``weights`` (an (H, W) image of finite floats, rows bottom-up; 1 per pixel when
-        None) over the pixels that show it; one job."""
+        None) over the pixels that show it; one job.  Single-sample contexts only."""
+        self._check_single_sample()
         w = None if weights is None else self._check_weights(weights)
         return histogram(self.read_color()[None], w)
 
     def read_color(self) -> np.ndarray:
         raise NotImplementedError
+
+    def _check_single_sample(self) -> None:
+        """Item buffers need one sample per pixel: a resolved color mixes the ids of the
+        items sharing an edge pixel."""
+        if self.samples != 1:
+            raise ValueError(f"item buffers need a single-sample context; this one has "
+                             f"samples={self.samples}")
 
     def _check_weights(self, weights: object) -> np.ndarray:
         """The (H, W) float32 weight image, or a ValueError naming what is wrong."""

@@ -48,6 +48,7 @@ from .abi import (
     OP_DRAW,
     OP_END,
     S_DEPTH_MASK,
+    S_SAMPLES,
     S_SC,
     S_SCISSOR_ON,
     WHICH_DEPTH,
@@ -205,7 +206,7 @@ def run_job(j: int, cmds: np.ndarray, meshes: np.ndarray, pos: np.ndarray, tris:
     form_done = -1
     wsum = 0.0
     skip = False
-    h, w = depth.shape
+    h, w = record.shape  # the pixels (depth holds a plane of them per sample)
     cls, run_end, boxes, items = cl
     plan, zr, order, st2, tmax, tdirty = sc
     # Without culling the footprint is every pixel and nothing is planned.
@@ -358,7 +359,11 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
     NCOUNTERS) int64 gets each worker's counts of draws made and not made.  ``forms``
     (N, 8) float64: the rows of form-factor constants that queries begun with
     ``BEGIN_FORM`` read (see run_job)."""
-    h, w = depth0.shape
+    # Multisampled, the buffers hold ns planes of h rows (see draw.draw_mesh); the culls
+    # read single-sample depth, so they are off there.
+    ns = states[0, S_SAMPLES] if states.shape[0] else 1
+    h, w = depth0.shape[0] // ns, depth0.shape[1]
+    cull = cull and ns == 1
     n_slots = results.shape[1]
     n_cmds = cmds.shape[0]
     cls, run_end, items = command_classes(cmds, states)
@@ -380,9 +385,9 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
         d0 = depth0.ravel().copy()
         s0 = stencil0.ravel().copy()
         c0 = color0.ravel().copy()
-        depth = np.empty((h, w), dtype=np.float32)
-        stencil = np.empty((h, w), dtype=np.uint8)
-        color = np.empty((h, w, 4), dtype=np.uint8)
+        depth = np.empty((ns * h, w), dtype=np.float32)
+        stencil = np.empty((ns * h, w), dtype=np.uint8)
+        color = np.empty((ns * h, w, 4), dtype=np.uint8)
         df = depth.ravel()
         sf = stencil.ravel()
         cf = color.ravel()
