@@ -37,45 +37,67 @@ void main() { gl_Position = mvp * p; }
 FRAGMENT = """#version 330
 void main() {}
 """
-CULL = ("back", "front")  # softocc.stages.vertex.CULL_FOR_SIDE
 
 
 def capture_hq(scene_path: str, resolution: int) -> tuple[list[dict], Any]:
-    """Run ``sample(hq, resolution)`` on the software backend and keep every
-    ``run_pass`` call's jobs: per call the meshes, per-job float32 matrices, occluder
-    enables, horizon quads and softocc's counts.  Returns (calls, the SampleResult)."""
+    """Run ``sample(hq, resolution)`` on the software backend and keep each batch that
+    ``run_pass`` runs, as the draws it records (read at the batch API, so the capture
+    does not depend on how the stages build them): per batch the per-job float32
+    matrices, the horizon draw, the light draws of the first query (mesh, cull face,
+    enabled), the occluder draws (mesh, enabled) and softocc's counts.  Returns
+    (calls, the SampleResult)."""
     import softocc
-    from softocc.geometry import boxes_in_frusta
+    from softocc.pipeline.batch import Batch
     from softocc.sampling import sample
     from softocc.stages import vertex as vx
 
     calls: list[dict] = []
-    original = vx.run_pass
+    original_pass, original_draw, original_count = vx.run_pass, Batch.draw, vx._count_lights
+    phase: dict[int, int] = {}  # per batch: 0 horizon, 1 first query, 2 occluders, 3 second
 
-    def spy(ctx, p, occluders, occ_bounds, lights, chunk=8192, progress=None,  # noqa: ANN001, ANN202
-            normals=None, planes=None, origin=None, horizon=None, inside=None, cones=None):
-        r = original(ctx, p, occluders, occ_bounds, lights, chunk, progress, normals,
-                     planes, origin, horizon, inside, cones)
-        to_world = np.eye(4)
-        if origin is not None:
-            to_world[:3, 3] = origin
-        if inside is None:
-            inside = (boxes_in_frusta(p.mvps, occ_bounds, planes) if len(occluders)
-                      else np.zeros((len(p.vertex), 0), dtype=bool))
-        (group,) = p.groups  # hq: one query group per job
-        calls.append({
-            "size": ctx.width, "mvps": (p.mvps @ to_world).astype(np.float32),
-            "occluders": list(occluders), "enabled": inside, "lights": list(lights),
-            "group": group, "horizon": horizon,
-            "unoccluded": r.unoccluded[:, 0].copy(), "occluded": r.occluded[:, 0].copy()})
+    def seen(b) -> None:  # noqa: ANN001 - a batch: its record, made at its first call
+        if id(b) not in phase:
+            phase[id(b)] = 0
+            calls.append({"jobs": b.jobs, "horizon": None, "lights": [], "occluders": [],
+                          "mvps": None})
+
+    def draw(b, mesh, mvp=None, color=(1, 1, 1, 1), colors=None, enabled=None):  # noqa: ANN001, ANN202
+        seen(b)
+        call, k = calls[-1], phase[id(b)]
+        on = (np.ones(b.jobs, bool) if enabled is None else np.asarray(enabled, bool)).copy()
+        if k == 0:
+            call["horizon"] = (mesh, np.asarray(mvp, np.float32), on)
+        elif k == 1:
+            call["mvps"] = np.asarray(mvp, np.float32)
+            call["lights"].append((mesh, b.cull_face, on))
+        elif k == 2:
+            call["occluders"].append((mesh, on))
+        return original_draw(b, mesh, mvp, color, colors, enabled)
+
+    def count(b, *args, **kw):  # noqa: ANN001, ANN202
+        seen(b)
+        phase[id(b)] += 1  # into the first or the second query
+        q = original_count(b, *args, **kw)
+        phase[id(b)] += 1  # out of it
+        return q
+
+    def run_pass(*args, **kw):  # noqa: ANN202
+        first = len(calls)
+        r = original_pass(*args, **kw)
+        j0 = 0
+        for call in calls[first:]:
+            j1 = j0 + call["jobs"]
+            call["unoccluded"] = r.unoccluded[j0:j1, 0].copy()  # hq: one group per job
+            call["occluded"] = r.occluded[j0:j1, 0].copy()
+            j0 = j1
         return r
 
-    vx.run_pass = spy
+    vx.run_pass, Batch.draw, vx._count_lights = run_pass, draw, count
     try:
         result = sample(softocc.load_scene(scene_path), method="hq", resolution=resolution)
     finally:
-        vx.run_pass = original
-    return calls, result
+        vx.run_pass, Batch.draw, vx._count_lights = original_pass, original_draw, original_count
+    return [c for c in calls if c["mvps"] is not None], result
 
 
 class Lean:
@@ -126,15 +148,15 @@ def run_lean(lean: Lean, call: dict, deferred: bool) -> tuple[np.ndarray, np.nda
     mvp_write = lean.mvp.write
     J = len(call["mvps"])
     cols = [m.T.tobytes() for m in call["mvps"]]  # GLSL matrices are column-major
-    lights = [(lean.vao(call["lights"][lo]), CULL[s], on.tolist()) for lo, s, on in call["group"]]
-    occ = [(lean.vao(m), call["enabled"][:, k].tolist())
-           for k, m in enumerate(call["occluders"])]
-    drawn = call["enabled"].any(axis=1).tolist()
+    lights = [(lean.vao(m), cull, on.tolist()) for m, cull, on in call["lights"]]
+    occ = [(lean.vao(m), on.tolist()) for m, on in call["occluders"]]
+    drawn = (np.any([on for _, on in call["occluders"]], axis=0) if call["occluders"]
+             else np.zeros(J, bool)).tolist()
     hz_vao = hz_cols = hz_on = None
     if call["horizon"] is not None:
         mesh, quads, on = call["horizon"]
         hz_vao, hz_on = lean.vao(mesh), on.tolist()
-        hz_cols = [m.T.tobytes() for m in quads.astype(np.float32)]
+        hz_cols = [m.T.tobytes() for m in quads]
     q1 = [ctx.query(samples=True) for _ in range(J if deferred else 1)]
     q2 = [ctx.query(samples=True) for _ in range(J if deferred else 1)]
     unocc = np.zeros(J, np.int64)

@@ -70,12 +70,11 @@ from .abi import (
     S_DEPTH_FUNC,
     S_DEPTH_MASK,
     S_DEPTH_TEST,
-    S_SC,
-    S_SCISSOR_ON,
     S_STENCIL_TEST,
     S_VP,
 )
 from .borrow import NO_ALLOC
+from .draw import drawable_rect
 
 CLS_OBSERVER, CLS_FILL = 0, 1
 LESS, LEQUAL = FUNCS["<"], FUNCS["<="]
@@ -178,15 +177,7 @@ def project_box(box: np.ndarray, m: np.ndarray, has_mvp: bool, st: np.ndarray, f
     is a convex combination of the corners in clip space, and with w > 0 on the whole box
     the perspective divide maps that hull onto the hull of the projected corners; a
     vertex made by clipping lies on an edge, inside it too."""
-    x0 = max(0, st[S_VP])
-    y0 = max(0, st[S_VP + 1])
-    x1 = min(fbw, st[S_VP] + st[S_VP + 2]) - 1
-    y1 = min(fbh, st[S_VP + 1] + st[S_VP + 3]) - 1
-    if st[S_SCISSOR_ON] != 0:
-        x0 = max(x0, st[S_SC])
-        y0 = max(y0, st[S_SC + 1])
-        x1 = min(x1, st[S_SC] + st[S_SC + 2] - 1)
-        y1 = min(y1, st[S_SC + 1] + st[S_SC + 3] - 1)
+    x0, y0, x1, y1 = drawable_rect(st, fbw, fbh)
     if box[8] == 0.0:
         return ST_UNBOUNDED, x0, y0, x1, y1, -np.inf, np.inf
     # Clip coordinates of the corners (the w range of a mesh of points is [1, 1]: 8).
