@@ -164,3 +164,19 @@ def lamp_toml(center: list | None = None, intensity: float = 10.0,
     named = {} if name is None else {"name": name}
     return toml_table("[[light]]", **named, primitive="quad", size=[1, 1],
                       center=center or [0, 0, 4], normal=[0, 0, -1], intensity=intensity)
+
+
+def require_module(name: str, hint: str) -> None:
+    """Import ``name`` or skip the calling test module (at import time) with ``hint``;
+    under CI=true a missing module is a failure instead (CI installs the test extras)."""
+    import importlib
+    import os
+
+    import pytest
+
+    try:
+        importlib.import_module(name)
+    except ImportError:
+        if os.environ.get("CI") == "true":
+            raise
+        pytest.skip(f"{name} is not installed ({hint})", allow_module_level=True)

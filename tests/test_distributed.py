@@ -22,16 +22,12 @@ import pytest
 import softocc
 from softocc.result import ROW_ARRAYS
 from softocc.sampling import sample
+from tests.helpers import require_module
 
-try:
-    import dask
-    import dask.distributed
-except ImportError:
-    # CI installs the test extra, dask included: a missing one there is a failure.
-    if os.environ.get("CI") == "true":
-        raise
-    pytest.skip("dask[distributed] is not installed (pip install 'softocc[dask]')",
-                allow_module_level=True)
+require_module("dask.distributed", "pip install 'softocc[dask]'")
+
+import dask  # noqa: E402 - after the check
+import dask.distributed  # noqa: E402
 
 from softocc import distributed as sd  # noqa: E402 - after the dask check
 

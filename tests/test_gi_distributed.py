@@ -4,18 +4,13 @@ single process on 1 and 2 worker processes and at several chunk sizes."""
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
-try:
-    import dask
-    import dask.distributed  # noqa: F401 - the check
-except ImportError:
-    if os.environ.get("CI") == "true":
-        raise
-    pytest.skip("dask[distributed] is not installed (pip install 'softocc[dask]')",
-                allow_module_level=True)
+from tests.helpers import require_module
+
+require_module("dask.distributed", "pip install 'softocc[dask]'")
+
+import dask  # noqa: E402 - after the check
 
 from softocc import distributed as sd  # noqa: E402 - after the dask check
 from softocc.radiosity import global_illumination  # noqa: E402

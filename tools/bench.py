@@ -147,18 +147,24 @@ class Errors:
         return self(r.visibility[self.rows], r.irradiance[self.rows][..., 0].sum(axis=1))
 
 
-def adapter_run(scene_path: str, resolution: int, lp_threads: str | None,
-                out: Path) -> dict:
-    """Run ``hq`` at ``resolution`` through the moderngl adapter in a fresh process
-    (LP_NUM_THREADS is read when llvmpipe loads); returns its time per vertex, counts
-    file and renderer, or {"error": ...} when GL is unavailable."""
+def _gl_env(lp_threads: str | None) -> dict:
+    """The environment of a GL worker process: it imports the softocc this process runs
+    (not whichever one is installed), with LP_NUM_THREADS set or unset."""
     env = dict(os.environ)
-    # The worker imports the softocc this process runs (not whichever one is installed).
     env["PYTHONPATH"] = os.pathsep.join(
         [str(Path(softocc.__file__).resolve().parents[1]), env.get("PYTHONPATH", "")])
     env.pop("LP_NUM_THREADS", None)
     if lp_threads is not None:
         env["LP_NUM_THREADS"] = lp_threads
+    return env
+
+
+def adapter_run(scene_path: str, resolution: int, lp_threads: str | None,
+                out: Path) -> dict:
+    """Run ``hq`` at ``resolution`` through the moderngl adapter in a fresh process
+    (LP_NUM_THREADS is read when llvmpipe loads); returns its time per vertex, counts
+    file and renderer, or {"error": ...} when GL is unavailable."""
+    env = _gl_env(lp_threads)
     npz = out / f"adapter_{lp_threads or 'default'}.npz"
     proc = subprocess.run([sys.executable, __file__, "--adapter-worker", scene_path,
                            str(resolution), str(npz)], env=env, capture_output=True,
@@ -172,12 +178,7 @@ def lean_run(scene_path: str, resolution: int, lp_threads: str | None,
              deferred: bool) -> dict:
     """Run ``tools/llvmpipe_lean.py`` (the same queries in plain moderngl, no adapter) in
     a fresh process at ``lp_threads``; returns its JSON or {"error": ...}."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(Path(softocc.__file__).resolve().parents[1]), env.get("PYTHONPATH", "")])
-    env.pop("LP_NUM_THREADS", None)
-    if lp_threads is not None:
-        env["LP_NUM_THREADS"] = lp_threads
+    env = _gl_env(lp_threads)
     cmd = [sys.executable, str(ROOT / "tools" / "llvmpipe_lean.py"), "--scene", scene_path,
            "--resolution", str(resolution)] + (["--deferred"] if deferred else [])
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)

@@ -16,6 +16,7 @@ first seed.  A failing stream is reported with its first divergent command.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -665,17 +666,19 @@ def play_batch(ctx: softocc.BaseContext, s: Stream, jobs: int) -> dict:
     }
 
 
-def test_batch_streams_identical() -> None:
-    """N_STREAMS / 8 random streams recorded as batches of 1..5 jobs (per-job mvp and
-    enabled): per-job results and fragments identical; the framebuffer is unchanged."""
-    require_gl()
+def batch_streams(seeds: range | list[int], make_soft: Callable,
+                  make_gl_ctx: Callable) -> tuple[list, int]:
+    """Each seed's random stream recorded as a batch of 1 + seed % 5 jobs on the contexts
+    ``make_soft(w, h)`` and ``make_gl_ctx(w, h)`` (both with query logs): the streams
+    whose per-job results, fragments or logs differ, or whose framebuffer changed, and
+    the number of per-job query results compared."""
     bad = []
     n_results = 0
-    for seed in range(FIRST_SEED, FIRST_SEED + N_BATCH_STREAMS):
+    for seed in seeds:
         s = gen_stream(seed)
         jobs = 1 + seed % 5
-        soft = softocc.create_context(s.width, s.height, log_queries=True)
-        gl = make_gl(s.width, s.height, log_queries=True)
+        soft = make_soft(s.width, s.height)
+        gl = make_gl_ctx(s.width, s.height)
         try:
             a, b = play_batch(soft, s, jobs), play_batch(gl, s, jobs)
         finally:
@@ -688,5 +691,16 @@ def test_batch_streams_identical() -> None:
                 and a["log"] == b["log"])
         if not (same and a["unchanged"] and b["unchanged"]):
             bad.append((seed, jobs, a["unchanged"], b["unchanged"], sorted(s.features)))
+    return bad, n_results
+
+
+def test_batch_streams_identical() -> None:
+    """N_STREAMS / 8 random streams recorded as batches of 1..5 jobs (per-job mvp and
+    enabled): per-job results and fragments identical; the framebuffer is unchanged."""
+    require_gl()
+    bad, n_results = batch_streams(
+        range(FIRST_SEED, FIRST_SEED + N_BATCH_STREAMS),
+        lambda w, h: softocc.create_context(w, h, log_queries=True),
+        lambda w, h: make_gl(w, h, log_queries=True))
     print(f"\nbatch streams: {N_BATCH_STREAMS}, per-job query results: {n_results}")
     assert not bad, f"{len(bad)} batch streams differ: {bad[:5]}"
