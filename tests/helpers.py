@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import operator
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -180,3 +181,16 @@ def require_module(name: str, hint: str) -> None:
         if os.environ.get("CI") == "true":
             raise
         pytest.skip(f"{name} is not installed ({hint})", allow_module_level=True)
+
+
+def load_tool(name: str) -> ModuleType:
+    """The command-line tool ``tools/<name>.py`` imported as a module (tools/ is no
+    package: its files are fronts run as scripts)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "tools" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -1,18 +1,15 @@
 """tools/bench.py: the Pareto front, and a quick run on a tiny scene writes its outputs."""
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.helpers import lamp_toml, object_toml
+from tests.helpers import lamp_toml, load_tool, object_toml
 
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("bench", ROOT / "tools" / "bench.py")
-bench = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(bench)
+bench = load_tool("bench")
 
 TINY = (object_toml("floor", "plane", size=[4, 4], subdivisions=4)
         + object_toml("block", "box", extents=[1, 1, 0.5], translate=[0.5, 0.0, 1.0])

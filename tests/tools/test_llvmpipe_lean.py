@@ -1,18 +1,15 @@
 """tools/llvmpipe_lean.py: the lean raw-GL loop replays softocc's hq jobs on llvmpipe and
 gets softocc's counts (a differential check of the captured jobs, not only a timer)."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 
 from tests.adapters.gl_support import require_gl
-from tests.helpers import lamp_toml, object_toml
+from tests.helpers import lamp_toml, load_tool, object_toml
 
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("llvmpipe_lean", ROOT / "tools" / "llvmpipe_lean.py")
-lean = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(lean)
+lean = load_tool("llvmpipe_lean")
 
 SCENE = (object_toml("floor", "plane", size=[4, 4], subdivisions=6)
          + object_toml("block", "box", extents=[1, 1, 0.5], translate=[0.4, 0.2, 1.0])

@@ -1,15 +1,14 @@
 """tools/scaling.py: the exponent fit, the scenes it builds, and a quick run's outputs."""
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 
+from tests.helpers import load_tool
+
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("scaling", ROOT / "tools" / "scaling.py")
-scaling = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(scaling)
+scaling = load_tool("scaling")
 
 
 def test_exponent_of_a_power_law():
