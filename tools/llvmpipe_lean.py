@@ -163,6 +163,14 @@ def run_lean(lean: Lean, call: dict, deferred: bool) -> tuple[np.ndarray, np.nda
     occl = np.zeros(J, np.int64)
     queries = 0
     TRIANGLES, CULL_FACE = mgl.TRIANGLES, mgl.CULL_FACE
+
+    def light_query(q: Any, j: int) -> None:  # job j's lights, counted by query q
+        with q:
+            for vao, cull, on in lights:
+                if on[j]:
+                    ctx.cull_face = cull
+                    vao.render(TRIANGLES)
+
     t = time.perf_counter()
     for j in range(J):
         a, b = (q1[j], q2[j]) if deferred else (q1[0], q2[0])
@@ -175,11 +183,7 @@ def run_lean(lean: Lean, call: dict, deferred: bool) -> tuple[np.ndarray, np.nda
         fbo.depth_mask = False
         mvp_write(cols[j])
         ctx.enable(CULL_FACE)
-        with a:
-            for vao, cull, on in lights:
-                if on[j]:
-                    ctx.cull_face = cull
-                    vao.render(TRIANGLES)
+        light_query(a, j)
         queries += 1
         if drawn[j]:
             ctx.disable(CULL_FACE)
@@ -189,11 +193,7 @@ def run_lean(lean: Lean, call: dict, deferred: bool) -> tuple[np.ndarray, np.nda
                     vao.render(TRIANGLES)
             fbo.depth_mask = False
             ctx.enable(CULL_FACE)
-            with b:
-                for vao, cull, on in lights:
-                    if on[j]:
-                        ctx.cull_face = cull
-                        vao.render(TRIANGLES)
+            light_query(b, j)
             queries += 1
         if not deferred:
             unocc[j] = a.samples
