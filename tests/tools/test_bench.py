@@ -62,7 +62,10 @@ def test_quick_run_writes_csv_table_and_chart(tmp_path):
 
     if gl_status()[0] is not None or on_ci():
         assert "adapter llvmpipe LP_NUM_THREADS=0 hq R=32" in names
-        assert md.count("counts identical: yes") == 2
+        assert any(n.startswith("llvmpipe lean loop LP_NUM_THREADS=0") for n in names)
+        assert "not run" not in md
+        # Per thread setting: softocc vs the adapter, vs the lean loop, the adapter vs it.
+        assert md.count("counts identical: yes") == 6
 
 
 def test_ceil2_rounds_up_to_two_digits():
