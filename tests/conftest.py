@@ -8,29 +8,35 @@ import os
 import pytest
 
 # Without the test extras every module fails to import, each with its own traceback: say
-# once what is missing and how to install it instead.
+# once what is missing and how to install it instead (pytest_configure, before collection).
 _MISSING = [m for m in ("numpy", "numba", "trimesh", "skimage", "hypothesis", "scipy")
             if importlib.util.find_spec(m) is None]
-if _MISSING:
-    pytest.exit(f"softocc's dependencies are not installed ({', '.join(_MISSING)}): run "
-                "pip install -e \".[test]\" first (the README's test command)", returncode=4)
 
-from hypothesis import HealthCheck, settings  # noqa: E402 - after the dependency check
 
-settings.register_profile(
-    "ci", max_examples=200, derandomize=True, deadline=None,
-    suppress_health_check=[HealthCheck.too_slow],
-)
-settings.register_profile(
-    "dev", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-)
-settings.register_profile(
-    "fast", max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-)
-# HYPOTHESIS_PROFILE=fast for a quick look; CI runs "ci"; tests scale their share of it
-# (tests.helpers.examples) instead of hard-coding counts.
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE")
-                      or ("ci" if os.environ.get("CI") == "true" else "dev"))
+def pytest_configure(config):
+    if _MISSING:
+        pytest.exit(f"softocc's dependencies are not installed ({', '.join(_MISSING)}): run "
+                    "pip install -e \".[test]\" first (the README's test command)", returncode=4)
+    _hypothesis_profiles()
+
+
+def _hypothesis_profiles() -> None:
+    from hypothesis import HealthCheck, settings
+
+    settings.register_profile(
+        "ci", max_examples=200, derandomize=True, deadline=None,
+        suppress_health_check=[HealthCheck.too_slow],
+    )
+    settings.register_profile(
+        "dev", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+    )
+    settings.register_profile(
+        "fast", max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+    )
+    # HYPOTHESIS_PROFILE=fast for a quick look; CI runs "ci"; tests scale their share of
+    # it (tests.helpers.examples) instead of hard-coding counts.
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE")
+                          or ("ci" if os.environ.get("CI") == "true" else "dev"))
 
 
 def pytest_collection_modifyitems(config, items):
