@@ -55,8 +55,7 @@ def test_cornell_box_against_mitsuba_at_1_and_8_bounces(bounces):
     # The convergence check: references made at 1 and 8 bounces
     # (docs/gi_reference_cornell_b{1,8}.npz, 16,384 paths a vertex).
     path = ROOT / "docs" / f"gi_reference_cornell_b{bounces}.npz"
-    if not path.exists():
-        pytest.skip(f"{path.name} not made yet (tools/gi_reference.py --bounces {bounces})")
+    assert path.exists(), f"{path.name} missing (tools/gi_reference.py --bounces {bounces})"
     ref = np.load(path)
     assert int(ref["bounces"]) == bounces
     scn = load_scene(ROOT / "scenes" / "cornell.toml")
