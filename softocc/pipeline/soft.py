@@ -474,8 +474,6 @@ class SoftContext(BaseContext):
         item_n = np.zeros((J, max(K, 1)), dtype=np.int64)
         workers = max(1, min(J, numba.get_num_threads()))
         cull_stats = np.zeros((workers, ex.NCOUNTERS), dtype=np.int64)
-        if not state_rows:
-            state_rows.append(self._state.pack())  # the kernel reads the samples there
         ex.run_jobs(
             J, workers, np.array(cmds, dtype=np.int64).reshape(-1, abi.CMD_WIDTH),
             np.array(mesh_rows, dtype=np.int64).reshape(-1, abi.MESH_WIDTH),
@@ -488,7 +486,7 @@ class SoftContext(BaseContext):
             results, frags, (wimgs[0] if len(wimgs) == 1 and wimgs[0].flags.writeable
                              else cat(wimgs, (1, 1, 1), np.float32)), wresults, copy_depth,
             copy_stencil, copy_color, item_ids, item_sums, item_n, bool(batch.cull),
-            cull_stats, cat(forms, (1, 8), np.float64),
+            cull_stats, cat(forms, (1, 8), np.float64), self.samples,
         )
         batch.draw_stats = dict(zip(ex.COUNTER_NAMES, cull_stats.sum(axis=0).tolist(),
                                     strict=True))

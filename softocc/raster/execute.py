@@ -48,7 +48,6 @@ from .abi import (
     OP_DRAW,
     OP_END,
     S_DEPTH_MASK,
-    S_SAMPLES,
     S_SC,
     S_SCISSOR_ON,
     WHICH_DEPTH,
@@ -340,7 +339,7 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
              color0: np.ndarray, results: np.ndarray, frags: np.ndarray, wimgs: np.ndarray,
              wresults: np.ndarray, copy_depth: bool, copy_stencil: bool, copy_color: bool,
              item_ids: np.ndarray, item_sums: np.ndarray, item_n: np.ndarray, cull: bool,
-             stats: np.ndarray, forms: np.ndarray) -> None:
+             stats: np.ndarray, forms: np.ndarray, ns: int) -> None:
     """Run jobs 0..n_jobs-1, each from a copy of (depth0, stencil0, color0); worker w takes
     a contiguous block of jobs.  The split changes nothing but speed.  Mesh i's vertices
     are ``meshes[i]``'s span v0..v1 of ``pos``, its components row by row (4, v1 - v0)
@@ -359,9 +358,8 @@ def run_jobs(n_jobs: int, n_workers: int, cmds: np.ndarray, meshes: np.ndarray,
     NCOUNTERS) int64 gets each worker's counts of draws made and not made.  ``forms``
     (N, 8) float64: the rows of form-factor constants that queries begun with
     ``BEGIN_FORM`` read (see run_job)."""
-    # Multisampled, the buffers hold ns planes of h rows (see draw.draw_mesh); the culls
+    # ``ns`` samples: the buffers hold ns planes of h rows (see draw.draw_mesh); the culls
     # read single-sample depth, so they are off there.
-    ns = states[0, S_SAMPLES] if states.shape[0] else 1
     h, w = depth0.shape[0] // ns, depth0.shape[1]
     cull = cull and ns == 1
     n_slots = results.shape[1]
